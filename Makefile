@@ -1,0 +1,34 @@
+# tprl: the two commands a new user needs are `make study` and `make test`.
+VENV   := .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.tprl-installed
+OUT    ?= out
+
+.PHONY: study test test-all bench setup clean
+
+$(STAMP): pyproject.toml tools/setup.sh
+	bash tools/setup.sh
+	touch $(STAMP)
+
+setup: $(STAMP)
+
+## The main job (until the study exists): the geodesics cross-check on the built-in surfaces.
+study: $(STAMP)
+	@mkdir -p $(OUT)
+	$(VENV)/bin/tprl geodesics-check --builtin sphere --json $(OUT)/geodesics_sphere.json
+	$(VENV)/bin/tprl geodesics-check --builtin disk --json $(OUT)/geodesics_disk.json
+
+## The test suite (without the tests marked slow).
+test: $(STAMP)
+	$(PY) -m pytest -m "not slow" --doctest-modules tprl tests
+
+## Everything, slow tests included.
+test-all: $(STAMP)
+	$(PY) -m pytest --doctest-modules tprl tests
+
+## Speed figures (not tests): prints a table.
+bench: $(STAMP)
+	$(PY) benchmarks/bench_foundation.py
+
+clean:
+	rm -rf $(VENV) $(OUT) .pytest_cache

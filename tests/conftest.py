@@ -1,0 +1,59 @@
+"""Shared fixtures: small analytic surfaces and the Surrey Face Model folder."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tprl import surfaces
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def sfm_folder() -> Path | None:
+    """The Surrey Face Model folder: ``TPRL_SFM_DIR``, else ``../shared/data/sfm`` beside the repo."""
+    candidates = [os.environ.get("TPRL_SFM_DIR"), REPO.parent / "shared" / "data" / "sfm"]
+    for c in candidates:
+        if c and (Path(c) / "sfm_reference.obj").is_file():
+            return Path(c)
+    return None
+
+
+@pytest.fixture
+def rng():
+    return np.random.default_rng(20261214)
+
+
+@pytest.fixture(scope="session")
+def sphere50():
+    """Sphere of radius 50 with 10,242 vertices."""
+    return surfaces.icosphere(50.0, subdivisions=5)
+
+
+@pytest.fixture(scope="session")
+def small_sphere():
+    """Sphere of radius 1 with 642 vertices."""
+    return surfaces.icosphere(1.0, subdivisions=3)
+
+
+@pytest.fixture(scope="session")
+def disk():
+    """Flat irregular disk of radius 50 with about 4,000 vertices."""
+    return surfaces.flat_disk(50.0, n_vertices=4000, seed=1)
+
+
+@pytest.fixture(scope="session")
+def bumpy():
+    """Face-sized bumpy open surface (radius 60 mm)."""
+    return surfaces.bumpy_disk(60.0, n_vertices=4000, seed=2)
+
+
+@pytest.fixture(scope="session")
+def sfm_dir():
+    path = sfm_folder()
+    if path is None:
+        pytest.skip("Surrey Face Model folder not found (set TPRL_SFM_DIR or put it at ../shared/data/sfm)")
+    return path

@@ -1,0 +1,181 @@
+"""Geodesic potentials against analytic truth, and their bad-input errors."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from tprl import surfaces
+from tprl.errors import LandmarkError, UnreachableVerticesError
+from tprl.geodesic_check import builtin_case, geodesics_check, relative_errors
+from tprl.geodesics import METHODS, GeodesicSolver, geodesic_distances
+
+# The issue's accuracy targets: mean relative error beyond 10% of the max distance.
+TOLERANCE = {"exact": 0.001, "heat": 0.02, "dijkstra": 0.10}
+
+
+def _random_rotation(rng):
+    q, r = np.linalg.qr(rng.normal(size=(3, 3)))
+    q *= np.sign(np.diag(r))
+    return q if np.linalg.det(q) > 0 else -q
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_sphere_matches_great_circles(sphere50, method):
+    V, F = sphere50
+    sources = np.array([0, 4321])
+    D = geodesic_distances(V, F, sources, method=method)
+    truth = np.stack([surfaces.great_circle_distances(V, V[s], 50.0) for s in sources])
+    mean, _ = relative_errors(D, truth)
+    assert mean <= TOLERANCE[method]
+    assert np.all(D[np.arange(2), sources] == 0)
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_flat_disk_matches_euclidean(disk, method):
+    V, F = disk
+    sources = np.array([10, 1500, 3000])
+    D = geodesic_distances(V, F, sources, method=method)
+    truth = np.linalg.norm(V[None] - V[sources][:, None], axis=2)
+    mean, _ = relative_errors(D, truth)
+    assert mean <= TOLERANCE[method]
+    if method == "exact":  # a convex flat domain: exact geodesics are straight lines
+        np.testing.assert_allclose(D, truth, rtol=1e-9, atol=1e-9)
+
+
+def test_dijkstra_is_never_shorter_than_exact(disk):
+    V, F = disk
+    D = geodesic_distances(V, F, [7], method="dijkstra")
+    truth = np.linalg.norm(V - V[7], axis=1)
+    assert np.all(D[0] >= truth - 1e-9)
+
+
+@pytest.mark.parametrize("where", ["inside", "edge", "vertex"])
+def test_point_source_on_flat_disk_is_exact(disk, where):
+    """A point source is inserted into the mesh, so exact distances stay straight lines from it."""
+    V, F = disk
+    tri = F[1234]
+    bary = {"inside": [0.2, 0.3, 0.5], "edge": [0.5, 0.5, 0.0], "vertex": [1.0, 0.0, 0.0]}[where]
+    p = np.asarray(bary) @ V[tri]
+    D = geodesic_distances(V, F, p[None, :], method="exact")
+    assert D.shape == (1, len(V))
+    np.testing.assert_allclose(D[0], np.linalg.norm(V - p, axis=1), rtol=1e-9, atol=1e-9)
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_point_sources_on_sphere(sphere50, rng, method):
+    V, F = sphere50
+    P = rng.normal(size=(2, 3))
+    P = 50.0 * P / np.linalg.norm(P, axis=1, keepdims=True)
+    D = geodesic_distances(V, F, P, method=method)
+    truth = np.stack([surfaces.great_circle_distances(V, p, 50.0) for p in P])
+    assert relative_errors(D, truth)[0] <= TOLERANCE[method]
+
+
+def test_point_off_the_surface_is_refused(small_sphere):
+    V, F = small_sphere
+    with pytest.raises(LandmarkError, match=r"sources\[0\].*lies 0\.5.* from the surface"):
+        geodesic_distances(V, F, np.array([[0.0, 0.0, 1.5]]))
+
+
+@pytest.mark.parametrize("method", ["heat", "dijkstra"])
+def test_rigid_motion_and_vertex_order_change_nothing(small_sphere, rng, method):
+    V, F = small_sphere
+    R, t = _random_rotation(rng), rng.normal(size=3) * 10
+    perm = rng.permutation(len(V))
+    inverse = np.argsort(perm)
+    D = geodesic_distances(V, F, [3, 100], method=method)
+    moved = geodesic_distances(V @ R.T + t, F, [3, 100], method=method)
+    reordered = geodesic_distances(V[perm], inverse[F], inverse[[3, 100]], method=method)
+    np.testing.assert_allclose(moved, D, rtol=1e-7, atol=1e-9)
+    np.testing.assert_allclose(reordered[:, inverse], D, rtol=1e-7, atol=1e-9)
+
+
+def test_solver_reuses_its_factorization(small_sphere):
+    V, F = small_sphere
+    solver = GeodesicSolver(V, F, method="heat")
+    first = solver.distances([0, 1])
+    data = solver._parts[0][2]
+    second = solver.distances([0, 1])
+    assert solver._parts[0][2] is data
+    np.testing.assert_array_equal(first, second)
+    np.testing.assert_allclose(first, geodesic_distances(V, F, [0, 1], method="heat"))
+
+
+def _two_spheres():
+    V, F = surfaces.icosphere(1.0, subdivisions=2)
+    return np.concatenate([V, V + [5.0, 0, 0]]), np.concatenate([F, F + len(V)]), len(V)
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_other_component_is_unreachable(method):
+    V, F, n = _two_spheres()
+    with pytest.raises(UnreachableVerticesError, match=rf"{n} of {2 * n} vertices .* without source 0"):
+        geodesic_distances(V, F, [0], method=method)
+    D = geodesic_distances(V, F, [0, n], method=method, on_unreachable="inf")
+    assert np.all(np.isinf(D[0, n:])) and np.all(np.isinf(D[1, :n]))
+    # each component on its own gives the same distances as the sphere alone
+    alone = geodesic_distances(V[:n], F[: len(F) // 2], [0], method=method)
+    np.testing.assert_allclose(D[0, :n], alone[0], rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(D[1, n:], alone[0], rtol=1e-9, atol=1e-12)
+
+
+def test_unreferenced_vertices_are_refused(small_sphere):
+    V, F = small_sphere
+    V = np.concatenate([V, [[9.0, 9.0, 9.0]]])
+    with pytest.raises(ValueError, match=r"1 vertices are used by no face \(first: \[642\]\)"):
+        geodesic_distances(V, F, [0], method="heat")
+
+
+@pytest.mark.parametrize(
+    "mutate, message",
+    [
+        (lambda V, F: (np.where(np.arange(len(V))[:, None] == 5, np.nan, V), F), r"NaN or infinite .* index 5"),
+        (lambda V, F: (V, np.concatenate([F, [[0, 1, len(V)]]])), r"face indices must lie in \[0, 641\]"),
+        (lambda V, F: (V, F[:0]), r"no faces"),
+        (lambda V, F: (V[:, :2], F), r"V must have shape \(n, 3\), got \(642, 2\)"),
+    ],
+)
+def test_bad_meshes_are_refused(small_sphere, mutate, message):
+    V, F = mutate(*small_sphere)
+    with pytest.raises(ValueError, match=message):
+        geodesic_distances(V, F, [0])
+
+
+def test_bad_arguments_are_refused(small_sphere):
+    V, F = small_sphere
+    with pytest.raises(ValueError, match="method must be one of dijkstra, heat, exact; got 'fmm'"):
+        geodesic_distances(V, F, [0], method="fmm")
+    with pytest.raises(ValueError, match="source vertex 642 is out of range: the mesh has 642 vertices"):
+        geodesic_distances(V, F, [642])
+    with pytest.raises(ValueError, match="sources is empty"):
+        geodesic_distances(V, F, np.array([], dtype=int))
+    with pytest.raises(ValueError, match="heat_time_factor must be a positive number"):
+        GeodesicSolver(V, F, heat_time_factor=0)
+
+
+def test_callers_arrays_are_untouched(small_sphere):
+    V, F = small_sphere
+    V0, F0 = V.copy(), F.copy()
+    geodesic_distances(V, F, np.array([[0.0, 0.0, 1.0]]), method="dijkstra")
+    np.testing.assert_array_equal(V, V0)
+    np.testing.assert_array_equal(F, F0)
+
+
+def test_cross_check_orders_the_methods_on_the_disk():
+    V, F, sources, truth, name = builtin_case("disk")
+    check = geodesics_check(V, F, sources, truth=truth, truth_name=name)
+    exact, heat, dijkstra = check.row("exact"), check.row("heat"), check.row("dijkstra")
+    assert exact.mean_error_vs_exact == 0.0
+    assert exact.mean_error_vs_truth < 1e-9
+    assert heat.mean_error_vs_truth < dijkstra.mean_error_vs_truth <= TOLERANCE["dijkstra"]
+    assert all(r.seconds > 0 for r in check.rows)
+    assert "euclidean" in check.table()
+
+
+def test_relative_errors_known_values():
+    ref = np.array([[0.0, 1.0, 2.0, 10.0]])
+    D = np.array([[5.0, 1.1, 2.0, 9.0]])
+    mean, worst = relative_errors(D, ref, min_fraction=0.05)  # below 0.5: vertex 0 is left out
+    assert mean == pytest.approx((0.1 + 0.0 + 0.1) / 3)
+    assert worst == pytest.approx(0.1)

@@ -1,0 +1,64 @@
+"""The exceptions tprl raises for bad data.
+
+Bad *arguments* (a wrong shape, an unknown method name) raise the built-in
+``ValueError`` / ``TypeError``.  Failures that depend on the data (a file that
+cannot be parsed, a landmark off the surface, vertices no source can reach)
+raise a subclass of :class:`TprlError`, which also derives from ``ValueError``
+so that ``except ValueError`` keeps working for callers who do not care.
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "TprlError",
+    "MeshFormatError",
+    "LandmarkError",
+    "UnreachableVerticesError",
+    "PreprocessError",
+]
+
+
+class TprlError(ValueError):
+    """Base class of every data-dependent error raised by tprl."""
+
+
+class MeshFormatError(TprlError):
+    """A mesh or landmark file is empty, truncated, malformed or of an unknown format.
+
+    Parameters
+    ----------
+    path : str or path-like
+        The file that could not be read.
+    message : str
+        What is wrong with it.
+    line : int, optional
+        The 1-based line number where the problem was found, for text formats.
+    """
+
+    def __init__(self, path, message: str, *, line: int | None = None):
+        self.path = str(path)
+        self.line = line
+        where = f"{self.path}, line {line}" if line is not None else self.path
+        super().__init__(f"{where}: {message}")
+
+
+class LandmarkError(TprlError):
+    """A landmark is missing, out of range, or too far from the surface."""
+
+
+class UnreachableVerticesError(TprlError):
+    """Some vertices lie in a connected component that holds no source.
+
+    Attributes
+    ----------
+    unreachable : (n,) int64
+        Indices of the vertices no source reaches.
+    """
+
+    def __init__(self, message: str, unreachable):
+        self.unreachable = unreachable
+        super().__init__(message)
+
+
+class PreprocessError(TprlError):
+    """A pre-processing step could not do what was asked (for example a vertex count)."""

@@ -1,0 +1,417 @@
+"""Geodesic potentials: distance from reference points to every vertex of a mesh.
+
+The paper computes U_r(p), the geodesic distance from a reference point r to
+every vertex p, with Dijkstra's algorithm on the mesh edges.  Three methods
+are offered behind one entry, :func:`geodesic_distances`, and a reusable
+per-mesh :class:`GeodesicSolver`:
+
+``"dijkstra"``
+    Shortest paths along mesh edges (scipy's csgraph), the paper's baseline.
+    Fast, but paths are confined to edges: on a well-shaped mesh they are a
+    few percent longer than the true geodesics (about 8% on a sphere).
+``"heat"``
+    The heat method of Crane et al. (2013), as implemented by libigl
+    (``heat_geodesics_precompute`` / ``heat_geodesics_solve``): two sparse
+    factorizations once per mesh, then two back-substitutions per source.
+    The time step is ``t = heat_time_factor * h**2`` with ``h`` the mean edge
+    length; libigl's own default is a factor of 1.
+``"exact"``
+    The exact polyhedral geodesics of Mitchell, Mount & Papadimitriou, as
+    implemented by libigl (``exact_geodesic``).  Exact on the mesh, but takes
+    seconds per source on a 10k-vertex mesh.
+
+Sources are vertex indices, or points on the surface.  A point source is
+inserted into the mesh as a new vertex (its triangle, or its edge, is split),
+so every method measures from the point itself rather than from the nearest
+vertex; the extra vertex is dropped from the output.
+
+Vertices in a connected component that holds no source cannot be reached.
+By default this raises :class:`~tprl.errors.UnreachableVerticesError` rather
+than returning infinities that would silently poison a sum of potentials.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import igl
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse import csgraph
+
+from .errors import LandmarkError, UnreachableVerticesError
+from .mesh import connected_components, edge_lengths, mesh_edges, validate_mesh
+
+__all__ = ["METHODS", "GeodesicSolver", "geodesic_distances", "SurfacePoints", "locate_on_surface"]
+
+log = logging.getLogger("tprl.geodesics")
+
+#: The geodesic methods, in order of speed.
+METHODS = ("dijkstra", "heat", "exact")
+
+
+@dataclass(frozen=True)
+class SurfacePoints:
+    """Points located on a triangle mesh.
+
+    Attributes
+    ----------
+    points : (k, 3) float64
+        The closest points on the surface.
+    faces : (k,) int64
+        The triangle holding each point.
+    barycentric : (k, 3) float64
+        Barycentric coordinates of each point in its triangle.
+    offsets : (k,) float64
+        Distance from each query point to the surface.
+    """
+
+    points: np.ndarray
+    faces: np.ndarray
+    barycentric: np.ndarray
+    offsets: np.ndarray
+
+
+def locate_on_surface(V, F, P, *, tolerance: float | None = None, name: str = "sources"):
+    """Project points onto a mesh, refusing points that are too far from it.
+
+    Parameters
+    ----------
+    V : (n, 3) float64
+    F : (m, 3) int64
+    P : (k, 3) float64
+        Query points.
+    tolerance : float, optional
+        Largest accepted distance from the surface; default 2% of the
+        bounding-box diagonal of ``V``.  ``np.inf`` accepts any point.
+    name : str
+        How to call the points in the error message.
+
+    Returns
+    -------
+    SurfacePoints
+
+    Raises
+    ------
+    LandmarkError
+        If a point lies farther than ``tolerance`` from the surface; the
+        message says which point and how far.
+    """
+    V, F = validate_mesh(V, F)
+    P = np.asarray(P, dtype=np.float64).reshape(-1, 3)
+    if not np.isfinite(P).all():
+        raise ValueError(f"{name} hold NaN or infinite coordinates")
+    if tolerance is None:
+        tolerance = 0.02 * float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
+    d2, faces, closest = igl.point_mesh_squared_distance(P, V, F)
+    offsets = np.sqrt(d2)
+    far = np.flatnonzero(offsets > tolerance)
+    if far.size:
+        i = int(far[0])
+        raise LandmarkError(
+            f"{name}[{i}] = {P[i].tolist()} lies {offsets[i]:.4g} from the surface "
+            f"(tolerance {tolerance:.4g}); is it in the same units and pose as the mesh?"
+        )
+    faces = faces.astype(np.int64)
+    bary = _barycentric(closest, V[F[faces, 0]], V[F[faces, 1]], V[F[faces, 2]])
+    return SurfacePoints(closest, faces, bary, offsets)
+
+
+def _barycentric(P, A, B, C):
+    """Barycentric coordinates of points P in triangles (A, B, C), rows matched."""
+    v0, v1, v2 = B - A, C - A, P - A
+    d00 = np.einsum("ij,ij->i", v0, v0)
+    d01 = np.einsum("ij,ij->i", v0, v1)
+    d11 = np.einsum("ij,ij->i", v1, v1)
+    d20 = np.einsum("ij,ij->i", v2, v0)
+    d21 = np.einsum("ij,ij->i", v2, v1)
+    denom = d00 * d11 - d01 * d01
+    denom = np.where(denom == 0, 1.0, denom)
+    b = (d11 * d20 - d01 * d21) / denom
+    c = (d00 * d21 - d01 * d20) / denom
+    bary = np.clip(np.stack([1 - b - c, b, c], axis=1), 0.0, 1.0)
+    return bary / bary.sum(axis=1, keepdims=True)
+
+
+def _insert_points(V, F, located: SurfacePoints, snap: float = 1e-6):
+    """Insert located points into the mesh as vertices.
+
+    A point whose barycentric coordinate on some corner exceeds ``1 - snap``
+    is that corner; one with a coordinate below ``snap`` lies on the opposite
+    edge, and that edge (with both triangles beside it) is split; otherwise
+    its triangle is split in three.  Points are inserted one after the other,
+    each located again on the refined mesh.
+
+    Returns
+    -------
+    V2 : (n + r, 3) float64
+    F2 : (m2, 3) int64
+        The refined mesh; vertices ``0..n-1`` are the original ones.
+    index : (k,) int64
+        The vertex of each point in the refined mesh.
+    """
+    V2, F2 = V, F
+    index = np.empty(len(located.points), dtype=np.int64)
+    for i, p in enumerate(located.points):
+        if i == 0:
+            face, bary = located.faces[0], located.barycentric[0]
+        else:
+            _, f, c = igl.point_mesh_squared_distance(p[None, :], V2, F2)
+            face = int(f[0])
+            tri = F2[face]
+            bary = _barycentric(c, V2[tri[0]][None], V2[tri[1]][None], V2[tri[2]][None])[0]
+        V2, F2, index[i] = _insert_point(V2, F2, int(face), bary, snap)
+    return V2, F2, index
+
+
+def _insert_point(V, F, face, bary, snap):
+    tri = F[face]
+    corner = int(np.argmax(bary))
+    if bary[corner] > 1.0 - snap:
+        return V, F, int(tri[corner])
+    p = bary @ V[tri]
+    new = len(V)
+    V = np.concatenate([V, p[None, :]])
+    low = int(np.argmin(bary))
+    if bary[low] >= snap:  # strictly inside: 1-to-3 split
+        a, b, c = tri
+        F = np.concatenate([np.delete(F, face, axis=0), [[a, b, new], [b, c, new], [c, a, new]]])
+        return V, F, new
+    # on the edge opposite corner `low`: split both triangles sharing it
+    a, b = tri[(low + 1) % 3], tri[(low + 2) % 3]
+    has_a = (F == a).any(axis=1)
+    has_b = (F == b).any(axis=1)
+    sharing = np.flatnonzero(has_a & has_b)
+    kept = np.delete(F, sharing, axis=0)
+    added = []
+    for s in sharing:
+        t = F[s]
+        # rotate so the edge is (t0, t1) in the triangle's own orientation
+        for r in range(3):
+            u, v, w = t[r], t[(r + 1) % 3], t[(r + 2) % 3]
+            if {u, v} == {a, b}:
+                break
+        added += [[u, new, w], [new, v, w]]
+    return V, np.concatenate([kept, np.array(added, dtype=np.int64)]), new
+
+
+class GeodesicSolver:
+    """Geodesic distances on one mesh, from any number of source sets.
+
+    The expensive set-up (the edge graph for Dijkstra, the two sparse
+    factorizations for the heat method) is done once, on first use, and reused
+    by every call of :meth:`distances` with vertex sources.
+
+    Parameters
+    ----------
+    V : (n, 3) float64
+        Vertex positions.
+    F : (m, 3) int64
+        Triangles.  Every vertex must be used by some face.
+    method : {"dijkstra", "heat", "exact"}
+        See the module documentation.
+    heat_time_factor : float
+        Heat method time step, in units of the squared mean edge length.
+
+    Examples
+    --------
+    >>> from tprl.surfaces import icosphere
+    >>> V, F = icosphere(1.0, subdivisions=3)
+    >>> solver = GeodesicSolver(V, F, method="heat")
+    >>> D = solver.distances([0, 5])
+    >>> D.shape
+    (2, 642)
+    >>> bool(abs(D[0].max() - np.pi) < 0.1)   # the antipode is pi away on the unit sphere
+    True
+    """
+
+    def __init__(self, V, F, *, method: str = "heat", heat_time_factor: float = 1.0):
+        if method not in METHODS:
+            raise ValueError(f"method must be one of {', '.join(METHODS)}; got {method!r}")
+        if not (np.isfinite(heat_time_factor) and heat_time_factor > 0):
+            raise ValueError(f"heat_time_factor must be a positive number, got {heat_time_factor!r}")
+        V, F = validate_mesh(V, F, allow_unreferenced=False)
+        self.V, self.F = V, F
+        self.method = method
+        self.heat_time_factor = float(heat_time_factor)
+        self.n_components, self.labels = connected_components(F, len(V))
+        self._graph = None
+        self._parts = {}  # component label -> (vertex ids, local F, heat data or None)
+
+    @property
+    def n_vertices(self) -> int:
+        return len(self.V)
+
+    def distances(self, sources, *, on_unreachable: str = "raise", tolerance: float | None = None):
+        """Geodesic distance from each source to every vertex.
+
+        Parameters
+        ----------
+        sources : (k,) int array_like, or (k, 3) / (3,) float array_like
+            Vertex indices (an integer dtype), or points on (or near) the
+            surface (a float dtype), which are projected onto it.
+        on_unreachable : {"raise", "inf"}
+            What to do when a source's connected component does not hold every
+            vertex: raise :class:`~tprl.errors.UnreachableVerticesError`
+            (default), or return ``np.inf`` for the unreached vertices.
+        tolerance : float, optional
+            For point sources: the largest accepted distance from the surface
+            (default 2% of the bounding-box diagonal).
+
+        Returns
+        -------
+        D : (k, n) float64
+            ``D[i, p]`` is the distance from source ``i`` to vertex ``p``.
+        """
+        if on_unreachable not in ("raise", "inf"):
+            raise ValueError(f"on_unreachable must be 'raise' or 'inf', got {on_unreachable!r}")
+        kind, src = _parse_sources(sources, self.n_vertices)
+        if kind == "points":
+            located = locate_on_surface(self.V, self.F, src, tolerance=tolerance)
+            V2, F2, index = _insert_points(self.V, self.F, located)
+            if len(V2) == self.n_vertices:  # every point is a vertex already
+                D = self._vertex_distances(index)
+            else:
+                refined = GeodesicSolver(V2, F2, method=self.method, heat_time_factor=self.heat_time_factor)
+                D = refined._vertex_distances(index)[:, : self.n_vertices]
+        else:
+            D = self._vertex_distances(src)
+            index = src
+        if on_unreachable == "raise":
+            _raise_if_unreachable(D, src if kind == "vertices" else None)
+        return D
+
+    # -- per-method kernels ------------------------------------------------
+
+    def _vertex_distances(self, sources):
+        if self.method == "dijkstra":
+            return csgraph.dijkstra(self._edge_graph(), directed=False, indices=sources)
+        D = np.full((len(sources), self.n_vertices), np.inf)
+        for i, s in enumerate(sources):
+            ids, Fc, data = self._part(self.labels[s])
+            local = int(np.searchsorted(ids, s))
+            if self.method == "heat":
+                d = igl.heat_geodesics_solve(data, np.array([local], dtype=np.int64))
+                d = np.maximum(d, 0.0)
+            else:
+                d = igl.exact_geodesic(
+                    V=np.ascontiguousarray(self.V[ids]), F=Fc,
+                    VS=np.array([local], dtype=np.int64), VT=np.arange(len(ids), dtype=np.int64),
+                )
+            D[i, ids] = d
+        return D
+
+    def _edge_graph(self):
+        if self._graph is None:
+            E = mesh_edges(self.F)
+            w = edge_lengths(self.V, E)
+            n = self.n_vertices
+            self._graph = sp.csr_matrix((w, (E[:, 0], E[:, 1])), shape=(n, n))
+        return self._graph
+
+    def _part(self, label):
+        """The connected component ``label`` as its own mesh (and its heat factorization)."""
+        if label not in self._parts:
+            ids = np.flatnonzero(self.labels == label)
+            if self.n_components == 1:
+                Fc = self.F
+            else:
+                local = np.full(self.n_vertices, -1, dtype=np.int64)
+                local[ids] = np.arange(len(ids))
+                Fc = np.ascontiguousarray(local[self.F[np.isin(self.F[:, 0], ids)]])
+            data = None
+            if self.method == "heat":
+                Vc = np.ascontiguousarray(self.V[ids])
+                h = float(edge_lengths(Vc, mesh_edges(Fc)).mean())
+                data = igl.HeatGeodesicsData()
+                igl.heat_geodesics_precompute(Vc, Fc, self.heat_time_factor * h * h, data)
+            self._parts[label] = (ids, Fc, data)
+        return self._parts[label]
+
+    def prefactor(self):
+        """Do the set-up now (for timing, or before forking workers)."""
+        if self.method == "dijkstra":
+            self._edge_graph()
+        else:
+            for label in np.unique(self.labels):
+                if self.method == "heat" or label == 0:
+                    self._part(int(label))
+        return self
+
+
+def _parse_sources(sources, n_vertices):
+    """Tell vertex indices (integer dtype) from surface points (float dtype)."""
+    arr = np.asarray(sources)
+    if arr.size == 0:
+        raise ValueError("sources is empty: give at least one vertex index or point")
+    if np.issubdtype(arr.dtype, np.integer):
+        idx = arr.astype(np.int64).reshape(-1)
+        bad = (idx < 0) | (idx >= n_vertices)
+        if bad.any():
+            raise ValueError(
+                f"source vertex {int(idx[bad][0])} is out of range: the mesh has {n_vertices} vertices"
+            )
+        return "vertices", idx
+    if np.issubdtype(arr.dtype, np.floating):
+        if arr.shape == (3,):
+            arr = arr[None, :]
+        if arr.ndim != 2 or arr.shape[1] != 3:
+            raise ValueError(
+                f"point sources must have shape (k, 3), got {arr.shape}; "
+                "vertex indices must have an integer dtype"
+            )
+        return "points", arr.astype(np.float64)
+    raise TypeError(f"sources must be integer vertex indices or float points, got dtype {arr.dtype}")
+
+
+def _raise_if_unreachable(D, vertices=None):
+    unreached = ~np.isfinite(D)
+    if not unreached.any():
+        return
+    i = int(np.flatnonzero(unreached.any(axis=1))[0])
+    missing = np.flatnonzero(unreached[i])
+    which = f"source {i}" + (f" (vertex {int(vertices[i])})" if vertices is not None else "")
+    raise UnreachableVerticesError(
+        f"{missing.size} of {D.shape[1]} vertices lie in a connected component without "
+        f"{which}, e.g. vertex {int(missing[0])}; keep only the face's "
+        "component first (tprl.preprocess with keep_component='landmarks'), or pass "
+        "on_unreachable='inf' to get np.inf there explicitly",
+        missing,
+    )
+
+
+def geodesic_distances(V, F, sources, *, method: str = "heat", heat_time_factor: float = 1.0,
+                       on_unreachable: str = "raise", tolerance: float | None = None):
+    """Geodesic distance from each source to every vertex of a mesh.
+
+    A one-call form of :class:`GeodesicSolver`; build the solver instead when
+    the same mesh is queried more than once.
+
+    Parameters
+    ----------
+    V : (n, 3) float64
+    F : (m, 3) int64
+    sources : (k,) int array_like, or (k, 3) float array_like
+        Vertex indices, or points on the surface.
+    method : {"dijkstra", "heat", "exact"}
+    heat_time_factor : float
+        Heat method time step in units of the squared mean edge length.
+    on_unreachable : {"raise", "inf"}
+    tolerance : float, optional
+        Largest distance of a point source from the surface.
+
+    Returns
+    -------
+    D : (k, n) float64
+
+    Examples
+    --------
+    >>> from tprl.surfaces import flat_disk
+    >>> V, F = flat_disk(1.0, n_vertices=500)
+    >>> D = geodesic_distances(V, F, [0], method="exact")
+    >>> bool(np.allclose(D[0], np.linalg.norm(V - V[0], axis=1)))
+    True
+    """
+    solver = GeodesicSolver(V, F, method=method, heat_time_factor=heat_time_factor)
+    return solver.distances(sources, on_unreachable=on_unreachable, tolerance=tolerance)
