@@ -1,0 +1,353 @@
+"""Pre-processing of a raw scan: cleaning, component, holes, crop, remeshing, landmarks."""
+
+from __future__ import annotations
+
+import logging
+
+import igl
+import numpy as np
+import pytest
+
+from tprl import surfaces
+from tprl.errors import LandmarkError, PreprocessError
+from tprl.mesh import FaceMesh, connected_components, mean_edge_length
+from tprl.preprocess import PreprocessConfig, PreprocessResult, preprocess
+
+HOLE_CENTRES = [(20.0, 5.0), (-25.0, 10.0), (0.0, -30.0)]
+HOLE_RADIUS = 3.0
+LANDMARK_XY = {"nose_tip": (1.0, 1.0), "right_eye_outer": (-30.0, 22.0), "left_eye_outer": (30.0, 22.0)}
+FRAGMENT_SHIFT = np.array([150.0, 0.0, 0.0])
+
+
+def _point_on_surface(V, F, xy):
+    """The centroid of the triangle above ``xy`` (a point on the surface, not a vertex)."""
+    C = V[F].mean(axis=1)
+    face = np.argmin(np.linalg.norm(C[:, :2] - np.asarray(xy), axis=1))
+    return C[face]
+
+
+def _landmarks(V, F):
+    return {name: _point_on_surface(V, F, xy) for name, xy in LANDMARK_XY.items()}
+
+
+def _boundary_loop_sizes(F):
+    return sorted(len(loop) for loop in igl.boundary_loop_all(np.ascontiguousarray(F)))
+
+
+@pytest.fixture(scope="module")
+def clean_disk():
+    V, F = surfaces.bumpy_disk(60.0, n_vertices=4000, seed=2)
+    return V, F
+
+
+@pytest.fixture(scope="module")
+def raw_scan(clean_disk):
+    """The bumpy disk with three holes, a detached fragment and duplicated vertices."""
+    V, F = clean_disk
+    rng = np.random.default_rng(7)
+    C = V[F].mean(axis=1)
+    in_hole = np.zeros(len(F), dtype=bool)
+    for centre in HOLE_CENTRES:
+        in_hole |= np.linalg.norm(C[:, :2] - centre, axis=1) < HOLE_RADIUS
+    F_holed = F[~in_hole]
+    # a detached fragment: a small patch, copied and moved away from the face
+    patch = F[np.linalg.norm(C[:, :2] - (30.0, -20.0), axis=1) < 6.0]
+    patch_vertices, patch_faces = np.unique(patch, return_inverse=True)
+    V_fragment = V[patch_vertices] + FRAGMENT_SHIFT
+    F_fragment = patch_faces.reshape(-1, 3) + len(V)
+    V_all = np.concatenate([V, V_fragment])
+    F_all = np.concatenate([F_holed, F_fragment])
+    # duplicated vertices: copies of interior vertices, some faces re-pointed to the copies
+    interior = np.flatnonzero(np.linalg.norm(V[:, :2], axis=1) < 45.0)
+    chosen = rng.choice(interior, size=40, replace=False)
+    copies = len(V_all) + np.arange(len(chosen))
+    V_all = np.concatenate([V_all, V[chosen]])
+    F_all = F_all.copy()
+    for vertex, copy in zip(chosen, copies):
+        rows = np.flatnonzero((F_all == vertex).any(axis=1))[::2]
+        F_all[rows] = np.where(F_all[rows] == vertex, copy, F_all[rows])
+    return FaceMesh(V_all, F_all, _landmarks(V, F), name="raw_scan")
+
+
+@pytest.fixture(scope="module")
+def processed(raw_scan):
+    return preprocess(raw_scan, close_holes=20, target_vertices=6000)
+
+
+def test_raw_scan_has_the_defects_it_is_meant_to_have(raw_scan):
+    _, labels = connected_components(raw_scan.F, raw_scan.n_vertices)
+    assert np.unique(labels[raw_scan.F]).size == 2  # the face and the fragment
+    # outer border, three holes, the fragment's border, and cracks at the duplicated vertices
+    assert len(igl.boundary_loop_all(raw_scan.F)) > 5
+
+
+def test_preprocess_leaves_one_component_with_only_the_outer_border(processed):
+    mesh = processed.mesh
+    n_components, _ = connected_components(mesh.F, mesh.n_vertices)
+    assert n_components == 1
+    loops = igl.boundary_loop_all(mesh.F)
+    assert len(loops) == 1
+    radii = np.linalg.norm(mesh.V[loops[0], :2], axis=1)
+    assert radii.min() > 55.0  # it is the outer border of the radius-60 disk
+    assert abs(mesh.n_vertices - 6000) <= 0.05 * 6000
+    assert mesh.name == "raw_scan"
+
+
+def test_preprocess_moves_landmarks_by_less_than_an_edge(raw_scan, processed):
+    mesh = processed.mesh
+    h = mean_edge_length(mesh.V, mesh.F)
+    assert set(mesh.landmarks) == set(raw_scan.landmarks)
+    for name, point in mesh.landmarks.items():
+        assert np.linalg.norm(point - raw_scan.landmarks[name]) < h
+        assert np.min(np.linalg.norm(mesh.V - point, axis=1)) == 0.0  # on a vertex
+
+
+def test_preprocess_logs_every_step(processed, raw_scan):
+    names = [step.name for step in processed.log]
+    assert names == ["clean", "repair_non_manifold", "keep_component", "close_holes", "remesh", "landmarks"]
+    assert processed.log[0].n_vertices_before == raw_scan.n_vertices
+    for before, after in zip(processed.log, processed.log[1:]):
+        assert after.n_vertices_before == before.n_vertices_after
+        assert after.n_faces_before == before.n_faces_after
+    clean, _, keep, holes, _, _ = processed.log
+    assert "merged 40 duplicate vertices" in clean.detail
+    assert keep.n_vertices_after < keep.n_vertices_before
+    assert "closed 3 of 3 holes" in holes.detail
+    text = processed.summary()
+    assert all(name in text for name in names)
+
+
+def test_preprocess_logs_on_its_logger(raw_scan, caplog):
+    with caplog.at_level(logging.INFO, logger="tprl.preprocess"):
+        result = preprocess(raw_scan, close_holes=20, remesh=False)
+    messages = [r.getMessage() for r in caplog.records if r.name == "tprl.preprocess"]
+    assert len(messages) == len(result.log)
+    assert any("close_holes" in m for m in messages)
+
+
+def test_preprocess_does_not_touch_the_caller_arrays(clean_disk):
+    V, F = clean_disk
+    V_in, F_in = V.copy(), F.copy()
+    F_in[:50] = F_in[:50, [0, 2, 1]]
+    marks = _landmarks(V, F)
+    marks_in = {k: v.copy() for k, v in marks.items()}
+    V_keep, F_keep = V_in.copy(), F_in.copy()
+    mesh = FaceMesh(V_in, F_in, marks_in)
+    mesh_V, mesh_F = mesh.V.copy(), mesh.F.copy()
+    result = preprocess(mesh, target_vertices=3000)
+    assert isinstance(result, PreprocessResult)
+    assert np.array_equal(V_in, V_keep) and np.array_equal(F_in, F_keep)
+    assert np.array_equal(mesh.V, mesh_V) and np.array_equal(mesh.F, mesh_F)
+    for name, point in marks.items():
+        assert np.array_equal(marks_in[name], point)
+        assert np.array_equal(mesh.landmarks[name], point)
+    assert result.mesh is not mesh
+
+
+@pytest.mark.parametrize("target", [3000, 12000])
+def test_target_vertex_count_is_met_within_five_percent(clean_disk, target):
+    V, F = clean_disk
+    result = preprocess(FaceMesh(V, F), target_vertices=target)
+    assert abs(result.mesh.n_vertices - target) <= 0.05 * target
+    assert f"target {target} vertices" in result.log[-2].detail
+
+
+def test_target_edge_length_sets_the_mean_edge_length(clean_disk):
+    V, F = clean_disk
+    result = preprocess(FaceMesh(V, F), target_edge_length=2.0)
+    assert mean_edge_length(result.mesh.V, result.mesh.F) == pytest.approx(2.0, rel=0.15)
+
+
+@pytest.mark.parametrize("size, open_sizes", [(12, [13, 14]), (13, [14]), (14, [])])
+def test_close_holes_fills_holes_up_to_the_size_and_never_the_border(raw_scan, size, open_sizes):
+    result = preprocess(raw_scan, close_holes=size, remesh=False)
+    sizes = _boundary_loop_sizes(result.mesh.F)
+    outer = sizes.pop()  # the longest loop: the outer border
+    assert outer > 100
+    assert sizes == open_sizes
+
+
+def test_close_holes_keeps_the_outer_border_whatever_the_size(raw_scan):
+    result = preprocess(raw_scan, close_holes=100_000, remesh=False)
+    loops = igl.boundary_loop_all(result.mesh.F)
+    assert len(loops) == 1
+    assert np.linalg.norm(result.mesh.V[loops[0], :2], axis=1).min() > 59.0
+
+
+def test_keep_component_landmarks_keeps_a_component_that_is_not_the_largest(clean_disk):
+    V, F = clean_disk
+    V_big, F_big = surfaces.bumpy_disk(100.0, n_vertices=3000, seed=3)
+    V_all = np.concatenate([V, V_big + (400.0, 0.0, 0.0)])
+    F_all = np.concatenate([F, F_big + len(V)])
+    mesh = FaceMesh(V_all, F_all, _landmarks(V, F))
+    kept = preprocess(mesh, remesh=False).mesh
+    assert kept.n_vertices == len(V)
+    assert np.abs(kept.V[:, 0]).max() <= 60.0 + 1e-9
+    largest = preprocess(FaceMesh(V_all, F_all), keep_component="landmarks", remesh=False).mesh
+    assert largest.n_vertices == len(V_big)  # no landmarks: the largest component
+    both = preprocess(mesh, keep_component="all", remesh=False).mesh
+    assert both.n_vertices == len(V_all)
+
+
+def test_keep_component_largest_loses_a_landmark_on_a_fragment(raw_scan):
+    fragment_point = raw_scan.V[raw_scan.F[-1]].mean(axis=0)
+    assert fragment_point[0] > 100.0
+    mesh = raw_scan.with_landmarks({"chin": fragment_point})
+    with pytest.raises(LandmarkError, match="'keep_component' removed the surface around landmark 'chin'"):
+        preprocess(mesh, keep_component="largest", remesh=False)
+
+
+def _crop_distances(result, metric):
+    mesh = result.mesh
+    nose = mesh.landmarks["nose_tip"]
+    if metric == "euclidean":
+        return np.linalg.norm(mesh.V - nose, axis=1)
+    from tprl.geodesics import geodesic_distances
+
+    source = int(np.argmin(np.linalg.norm(mesh.V - nose, axis=1)))
+    return geodesic_distances(mesh.V, mesh.F, [source], method="exact")[0]
+
+
+@pytest.mark.parametrize("metric", ["euclidean", "geodesic"])
+def test_crop_keeps_the_surface_within_the_radius(raw_scan, metric):
+    if metric == "geodesic":
+        pytest.importorskip("tprl.geodesics")
+    radius = 45.0
+    result = preprocess(raw_scan, close_holes=20, crop_radius=radius, crop_metric=metric,
+                        target_vertices=3000)
+    mesh = result.mesh
+    h = mean_edge_length(mesh.V, mesh.F)
+    assert _crop_distances(result, metric).max() <= radius + h
+    crop = next(step for step in result.log if step.name == "crop")
+    assert crop.n_faces_after < crop.n_faces_before
+    assert connected_components(mesh.F, mesh.n_vertices)[0] == 1
+    # the border left by the crop is at the radius, not further in
+    loop = igl.boundary_loop_all(mesh.F)[0]
+    assert np.linalg.norm(mesh.V[loop] - mesh.landmarks["nose_tip"], axis=1).max() > radius - 3 * h
+    assert abs(mesh.n_vertices - 3000) <= 150
+
+
+def test_geodesic_crop_is_inside_the_euclidean_one(raw_scan):
+    pytest.importorskip("tprl.geodesics")
+    kwargs = dict(close_holes=20, crop_radius=45.0, remesh=False)
+    geodesic = preprocess(raw_scan, crop_metric="geodesic", **kwargs).mesh
+    euclidean = preprocess(raw_scan, crop_metric="euclidean", **kwargs).mesh
+    assert igl.doublearea(geodesic.V, geodesic.F).sum() < igl.doublearea(euclidean.V, euclidean.F).sum()
+
+
+def test_crop_that_cuts_a_landmark_off_is_an_error(raw_scan):
+    with pytest.raises(LandmarkError, match="'crop' removed the surface around landmark"):
+        preprocess(raw_scan, crop_radius=15.0, crop_metric="euclidean", remesh=False)
+
+
+# -- bad input ----------------------------------------------------------------
+
+
+def test_landmark_far_from_the_surface_is_an_error(clean_disk):
+    V, F = clean_disk
+    marks = _landmarks(V, F)
+    marks["nose_tip"] = marks["nose_tip"] + (0.0, 0.0, 20.0)
+    distance = np.sqrt(igl.point_mesh_squared_distance(marks["nose_tip"][None], V, F)[0][0])
+    with pytest.raises(LandmarkError, match=rf"'nose_tip' is {distance:.3g} from the surface.*tolerance"):
+        preprocess(FaceMesh(V, F, marks), remesh=False)
+    # a larger tolerance accepts it
+    preprocess(FaceMesh(V, F, marks), landmark_tolerance=25.0, remesh=False, clean=False)
+
+
+def test_both_targets_is_an_error():
+    with pytest.raises(ValueError, match="at most one of target_vertices and target_edge_length"):
+        PreprocessConfig(target_vertices=6000, target_edge_length=1.0)
+
+
+@pytest.mark.parametrize("target", [10, 100_000_000])
+def test_absurd_target_is_an_error(clean_disk, target):
+    V, F = clean_disk
+    with pytest.raises(PreprocessError, match=rf"target_vertices={target} is absurd"):
+        preprocess(FaceMesh(V, F), target_vertices=target)
+
+
+def test_absurd_edge_length_is_an_error(clean_disk):
+    V, F = clean_disk
+    with pytest.raises(PreprocessError, match="target_edge_length=.* is absurd"):
+        preprocess(FaceMesh(V, F), target_edge_length=100.0)
+
+
+def test_crop_without_nose_tip_is_an_error(clean_disk):
+    V, F = clean_disk
+    marks = _landmarks(V, F)
+    del marks["nose_tip"]
+    with pytest.raises(LandmarkError, match="no 'nose_tip' landmark"):
+        preprocess(FaceMesh(V, F, marks), crop_radius=30.0, remesh=False)
+
+
+def test_landmarks_on_different_components_are_an_error(raw_scan):
+    fragment_point = raw_scan.V[raw_scan.F[-1]].mean(axis=0)
+    mesh = raw_scan.with_landmarks({"left_eye_outer": fragment_point})
+    with pytest.raises(LandmarkError, match="different connected components.*left_eye_outer"):
+        preprocess(mesh, remesh=False)
+
+
+def test_non_manifold_mesh_without_repair_fails_in_hole_filling(clean_disk):
+    V, F = clean_disk
+    edge = F[100, :2]
+    V_fin = np.concatenate([V, [V[edge].mean(axis=0) + (0.0, 0.0, 0.5)]])
+    F_fin = np.concatenate([F, [[edge[0], edge[1], len(V)]]])
+    with pytest.raises(PreprocessError, match="meshing_close_holes failed"):
+        preprocess(FaceMesh(V_fin, F_fin), repair_non_manifold=False, remesh=False)
+    repaired = preprocess(FaceMesh(V_fin, F_fin), remesh=False)
+    assert "removed 1 faces on non-manifold edges" in repaired.log[1].detail
+
+
+@pytest.mark.parametrize(
+    "options, message",
+    [
+        ({"keep_component": "biggest"}, "keep_component must be one of"),
+        ({"crop_metric": "manhattan"}, "crop_metric must be one of"),
+        ({"close_holes": 2}, "close_holes must be at least 3, got 2"),
+        ({"close_holes": 10.5}, "close_holes must be an integer, got 10.5"),
+        ({"crop_radius": -1.0}, "crop_radius must be a finite positive number, got -1.0"),
+        ({"target_edge_length": float("nan")}, "target_edge_length must be a finite positive"),
+        ({"target_vertices": 0}, "target_vertices must be at least 1, got 0"),
+        ({"remesh_iterations": 0}, "remesh_iterations must be at least 1"),
+        ({"landmark_tolerance": -0.1}, "landmark_tolerance must be a finite non-negative"),
+        ({"clean": "yes"}, "clean must be True or False, got 'yes'"),
+        ({"remesh": False, "target_vertices": 6000}, "target_vertices=6000 is set but remesh is False"),
+    ],
+)
+def test_bad_config_values_are_value_errors(options, message):
+    with pytest.raises(ValueError, match=message):
+        PreprocessConfig(**options)
+
+
+def test_bad_arguments_are_type_errors(raw_scan):
+    with pytest.raises(TypeError, match="unknown pre-processing option 'target_faces'"):
+        preprocess(raw_scan, target_faces=1000)
+    with pytest.raises(TypeError, match="mesh must be a FaceMesh"):
+        preprocess((raw_scan.V, raw_scan.F))
+    with pytest.raises(TypeError, match="config must be a PreprocessConfig"):
+        preprocess(raw_scan, {"remesh": False})
+
+
+def test_overrides_replace_config_fields(raw_scan):
+    config = PreprocessConfig(close_holes=20, remesh=False)
+    result = preprocess(raw_scan, config, keep_component="all")
+    assert result.config == PreprocessConfig(close_holes=20, remesh=False, keep_component="all")
+    assert connected_components(result.mesh.F, result.mesh.n_vertices)[0] == 2
+
+
+def test_a_vertex_count_that_cannot_be_met_is_an_error(clean_disk, monkeypatch):
+    import tprl.preprocess as module
+
+    monkeypatch.setattr(module, "MAX_REMESH_ROUNDS", 1)
+    monkeypatch.setattr(module, "VERTEX_COUNT_AIM", 0.0)
+    monkeypatch.setattr(module, "VERTEX_COUNT_TOLERANCE", 1e-6)
+    V, F = clean_disk
+    with pytest.raises(PreprocessError, match=r"could not reach 3000 vertices .*1 round gave \d+ vertices"):
+        preprocess(FaceMesh(V, F), target_vertices=3000)
+
+
+def test_a_step_that_empties_the_mesh_is_an_error(clean_disk):
+    V, F = clean_disk
+    nose = {"nose_tip": _landmarks(V, F)["nose_tip"]}
+    with pytest.raises(PreprocessError, match="step 'crop' left the mesh empty"):
+        preprocess(FaceMesh(V, F, nose), crop_radius=0.01, crop_metric="euclidean", remesh=False)

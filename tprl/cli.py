@@ -1,0 +1,186 @@
+"""The ``tprl`` command line: thin wrappers over the library.
+
+Every command turns bad input into one line on stderr, ``tprl: error: ...``,
+and exit status 2; it never leaves a half-written output file.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__
+from .errors import TprlError
+
+__all__ = ["main", "build_parser"]
+
+
+def _int_list(text: str):
+    try:
+        return [int(t) for t in text.replace(",", " ").split()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated vertex indices, got {text!r}") from None
+
+
+def _add_geodesics_check(sub):
+    from .geodesic_check import BUILTIN_SURFACES
+    from .geodesics import METHODS
+
+    p = sub.add_parser(
+        "geodesics-check",
+        help="compare the Dijkstra, heat and exact geodesics on a mesh",
+        description="Run every geodesic method from the same sources and print the mean and max "
+                    "relative error of each against libigl's exact geodesics (and against the "
+                    "analytic truth on a built-in surface), with the time of each.",
+    )
+    where = p.add_mutually_exclusive_group(required=True)
+    where.add_argument("mesh", nargs="?", type=Path, help="mesh file (.obj .ply .off .stl .wrl)")
+    where.add_argument("--builtin", choices=BUILTIN_SURFACES,
+                       help="a built-in surface with known geodesics instead of a file")
+    src = p.add_mutually_exclusive_group()
+    src.add_argument("--sources", type=_int_list, help="source vertex indices, e.g. 0,120,4000")
+    src.add_argument("--landmarks", type=Path,
+                     help="landmark file (rows 'x y z' or vertex indices); its points become the sources")
+    p.add_argument("--methods", default=",".join(METHODS),
+                   help=f"comma-separated methods to compare (default {','.join(METHODS)})")
+    p.add_argument("--heat-time-factor", type=float, default=1.0,
+                   help="heat method time step in units of the squared mean edge length (default 1)")
+    p.add_argument("--json", type=Path, help="also write the result as JSON to this file")
+    p.set_defaults(run=_run_geodesics_check)
+
+
+def _spread_vertices(V, k: int):
+    """k vertices spread over the mesh by farthest-point sampling from vertex 0 (deterministic)."""
+    chosen = [0]
+    d = np.linalg.norm(V - V[0], axis=1)
+    for _ in range(k - 1):
+        chosen.append(int(d.argmax()))
+        d = np.minimum(d, np.linalg.norm(V - V[chosen[-1]], axis=1))
+    return np.array(chosen, dtype=np.int64)
+
+
+def _run_geodesics_check(args):
+    from .geodesic_check import builtin_case, geodesics_check
+
+    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    truth = None
+    truth_name = "truth"
+    if args.builtin:
+        V, F, sources, truth, truth_name = builtin_case(args.builtin)
+        name = f"built-in {args.builtin}"
+        if args.sources or args.landmarks:
+            raise ValueError("--sources and --landmarks apply to a mesh file, not to --builtin")
+    else:
+        from .io import read_landmarks, read_mesh
+
+        mesh = read_mesh(args.mesh)
+        V, F, name = mesh.V, mesh.F, str(args.mesh)
+        if args.landmarks:
+            marks = read_landmarks(args.landmarks, mesh=mesh, names=None)
+            sources = mesh.with_landmarks(marks).landmark_vertices(list(marks))
+        elif args.sources:
+            sources = np.array(args.sources, dtype=np.int64)
+        else:
+            sources = _spread_vertices(V, 3)
+    result = geodesics_check(V, F, sources, methods=methods, truth=truth, truth_name=truth_name,
+                             heat_time_factor=args.heat_time_factor, name=name)
+    print(result.table())
+    if args.json:
+        from .io import write_text_atomic
+
+        write_text_atomic(args.json, json.dumps(result.to_dict(), indent=2) + "\n")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="tprl",
+        description="Three-polar radial-level (3PRL) description and comparison of 3D faces.",
+    )
+    parser.add_argument("--version", action="version", version=f"tprl {__version__}")
+    parser.add_argument("-v", "--verbose", action="count", default=0,
+                        help="log what each stage does (-vv for debug)")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    _add_geodesics_check(sub)
+    _add_preprocess(sub)
+    return parser
+
+
+def _add_preprocess(sub):
+    p = sub.add_parser(
+        "preprocess",
+        help="clean, fill holes and remesh a face scan",
+        description="Pre-process a face scan as the paper does: clean it, keep the face's "
+                    "component, close small holes and remesh it to a target vertex count.",
+    )
+    p.add_argument("mesh", type=Path, help="input mesh file")
+    p.add_argument("-o", "--output", type=Path, required=True, help="output mesh file")
+    p.add_argument("--landmarks", type=Path, help="landmark file (right eye outer, left eye outer, nose tip)")
+    p.add_argument("--landmarks-out", type=Path, help="write the carried-over landmarks here")
+    p.add_argument("--target-vertices", type=int, help="remesh to this many vertices (within 5%%)")
+    p.add_argument("--target-edge-length", type=float, help="remesh to this edge length")
+    p.add_argument("--close-holes", type=int, default=30,
+                   help="close holes of up to this many boundary edges (default 30; 0 keeps every hole)")
+    p.add_argument("--crop-radius", type=float, help="keep the surface within this radius of the nose tip")
+    p.add_argument("--crop-metric", choices=("geodesic", "euclidean"), default="geodesic")
+    p.set_defaults(run=_run_preprocess)
+
+
+def _run_preprocess(args):
+    from .io import read_landmarks, read_mesh, write_landmarks, write_mesh
+    from .preprocess import PreprocessConfig, preprocess
+
+    start = time.perf_counter()
+    mesh = read_mesh(args.mesh)
+    if args.landmarks:
+        mesh = mesh.with_landmarks(read_landmarks(args.landmarks, mesh=mesh))
+    remesh = args.target_vertices is not None or args.target_edge_length is not None
+    config = PreprocessConfig(
+        close_holes=args.close_holes or None, remesh=remesh, target_vertices=args.target_vertices,
+        target_edge_length=args.target_edge_length, crop_radius=args.crop_radius,
+        crop_metric=args.crop_metric,
+    )
+    result = preprocess(mesh, config)
+    write_mesh(args.output, result.mesh)
+    if args.landmarks_out:
+        write_landmarks(args.landmarks_out, result.mesh.landmarks)
+    print(result.summary())
+    print(f"wrote {args.output} ({result.mesh.n_vertices} vertices, {result.mesh.n_faces} faces) "
+          f"in {time.perf_counter() - start:.2f} s")
+    return 0
+
+
+#: Errors a user can act on: reported as one line. Anything else is a bug and keeps its traceback.
+_USER_ERRORS = (TprlError, ValueError, TypeError, KeyError, OSError)
+
+
+def _message(exc) -> str:
+    if isinstance(exc, KeyError) and exc.args:
+        return str(exc.args[0])
+    if isinstance(exc, OSError) and exc.filename and exc.strerror:
+        return f"{exc.filename}: {exc.strerror}"
+    return str(exc)
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    level = [logging.WARNING, logging.INFO, logging.DEBUG][min(args.verbose, 2)]
+    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
+    try:
+        return args.run(args)
+    except _USER_ERRORS as exc:
+        if args.verbose >= 2:  # -vv: the full traceback, for debugging
+            raise
+        print(f"tprl: error: {_message(exc)}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,137 @@
+"""Reading and writing meshes and landmark files: the first stage of the pipeline.
+
+One module per file format, behind two functions that dispatch on the file
+extension (case-insensitive):
+
+========================  ==========================================================
+``.obj``                  Wavefront OBJ (:mod:`tprl.io.obj`)
+``.ply``                  Stanford PLY, ascii or binary (:mod:`tprl.io.ply`)
+``.off``                  Object File Format (:mod:`tprl.io.off`)
+``.stl``                  STL, ascii or binary (:mod:`tprl.io.stl`)
+``.wrl``, ``.vrml``       VRML 2.0 IndexedFaceSet, as BU-3DFE (:mod:`tprl.io.vrml`)
+========================  ==========================================================
+
+Every reader returns a :class:`~tprl.mesh.FaceMesh` named after the file and
+raises :class:`~tprl.errors.MeshFormatError` (naming the file and, for text
+formats, the line) for anything it cannot read; a missing file is a
+``FileNotFoundError``.  Every writer validates the mesh and writes atomically:
+a failed write leaves no partial file behind.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from ..errors import MeshFormatError
+from ..mesh import FaceMesh
+from ._atomic import atomic_write, write_bytes_atomic, write_text_atomic
+from ._writing import writable_mesh
+from .landmarks import read_landmarks, write_landmarks
+from .obj import read_obj, write_obj
+from .off import read_off, write_off
+from .ply import read_ply, write_ply
+from .stl import read_stl, write_stl
+from .vrml import read_vrml, write_vrml
+
+__all__ = [
+    "MESH_EXTENSIONS",
+    "read_mesh",
+    "write_mesh",
+    "read_landmarks",
+    "write_landmarks",
+    "atomic_write",
+    "write_bytes_atomic",
+    "write_text_atomic",
+]
+
+_READERS = {
+    ".obj": read_obj,
+    ".ply": read_ply,
+    ".off": read_off,
+    ".stl": read_stl,
+    ".wrl": read_vrml,
+    ".vrml": read_vrml,
+}
+_WRITERS = {
+    ".obj": write_obj,
+    ".ply": write_ply,
+    ".off": write_off,
+    ".stl": write_stl,
+    ".wrl": write_vrml,
+    ".vrml": write_vrml,
+}
+
+#: File extensions :func:`read_mesh` and :func:`write_mesh` understand (lower case).
+MESH_EXTENSIONS = tuple(_READERS)
+
+
+def _extension(path) -> str:
+    if not isinstance(path, (str, Path)) and not hasattr(path, "__fspath__"):
+        raise TypeError(f"path must be a str or path-like, got {type(path).__name__}")
+    suffix = Path(path).suffix.lower()
+    if suffix not in _READERS:
+        known = ", ".join(MESH_EXTENSIONS)
+        what = f"extension {suffix!r}" if suffix else "no extension"
+        raise MeshFormatError(path, f"unknown mesh format ({what}); supported extensions: {known}")
+    return suffix
+
+
+def read_mesh(path) -> FaceMesh:
+    """Read a triangle mesh, choosing the reader by the file extension.
+
+    Parameters
+    ----------
+    path : str or path-like
+        A ``.obj``, ``.ply``, ``.off``, ``.stl``, ``.wrl`` or ``.vrml`` file
+        (extension case-insensitive).  Polygons are split into triangle fans.
+
+    Returns
+    -------
+    mesh : FaceMesh
+        ``V`` (n, 3) float64, ``F`` (m, 3) int64, no landmarks, ``name=str(path)``.
+
+    Raises
+    ------
+    MeshFormatError
+        On an unknown extension, or a file that is empty, unreadable, truncated
+        or malformed (the message says where and what).
+    FileNotFoundError
+        If ``path`` does not exist.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib, numpy as np
+    >>> path = pathlib.Path(tempfile.mkdtemp()) / "triangle.obj"
+    >>> write_mesh(path, np.eye(3), [[0, 1, 2]])
+    >>> mesh = read_mesh(path)
+    >>> mesh.V.shape, mesh.F.tolist()
+    ((3, 3), [[0, 1, 2]])
+    """
+    return _READERS[_extension(path)](path)
+
+
+def write_mesh(path, mesh, F=None) -> None:
+    """Write a triangle mesh atomically, choosing the format by the file extension.
+
+    Call as ``write_mesh(path, mesh)`` with a FaceMesh, or ``write_mesh(path, V, F)``.
+
+    Parameters
+    ----------
+    path : str or path-like
+        Target file; ``.obj``, ``.ply`` (binary little endian), ``.off``,
+        ``.stl`` (binary, float32), ``.wrl`` or ``.vrml``.  Its folder must exist.
+    mesh : FaceMesh or (n, 3) array_like of float
+        The mesh, or its vertices ``V`` when ``F`` is given.  Landmarks are not
+        stored in mesh files; write them with :func:`write_landmarks`.
+    F : (m, 3) array_like of int, optional
+        Triangles, when ``mesh`` is ``V``.
+
+    Raises
+    ------
+    MeshFormatError
+        On an unknown extension.
+    ValueError, TypeError
+        If the mesh is not valid.
+    """
+    writer = _WRITERS[_extension(path)]
+    writer(path, writable_mesh(path, mesh, F))

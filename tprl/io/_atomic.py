@@ -1,0 +1,121 @@
+"""Atomic file writing, so that no reader ever sees a half-written file.
+
+A writer fills a temporary file in the target's folder, flushes it to disk and
+then moves it onto the target with :func:`os.replace`, which is atomic on POSIX
+and Windows when both names are on the same file system.  If anything fails on
+the way, the temporary file is removed and the target is left as it was.
+"""
+
+from __future__ import annotations
+
+import errno
+import os
+import secrets
+from contextlib import contextmanager
+from pathlib import Path
+from typing import BinaryIO, Iterator
+
+__all__ = ["atomic_write", "write_bytes_atomic", "write_text_atomic"]
+
+_TEMP_SUFFIX = ".tmp"
+
+
+@contextmanager
+def atomic_write(path) -> Iterator[BinaryIO]:
+    """Open a binary file that replaces ``path`` only once the block succeeds.
+
+    Parameters
+    ----------
+    path : str or path-like
+        The file to create or replace.  Its folder must exist.
+
+    Yields
+    ------
+    file : binary file object
+        A temporary file beside ``path`` (named ``.<name>.<random>.tmp``).
+        When the ``with`` block ends normally it is flushed, ``fsync``-ed and
+        renamed onto ``path``; when the block raises, it is deleted and the
+        exception propagates, so ``path`` keeps its previous content (or does
+        not exist).
+
+    Raises
+    ------
+    FileNotFoundError
+        If the folder of ``path`` does not exist.
+    IsADirectoryError
+        If ``path`` is a folder.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> folder = pathlib.Path(tempfile.mkdtemp())
+    >>> with atomic_write(folder / "a.txt") as f:
+    ...     _ = f.write(b"hello")
+    >>> (folder / "a.txt").read_bytes()
+    b'hello'
+    """
+    path = Path(path)
+    if path.is_dir():
+        raise IsADirectoryError(errno.EISDIR, "cannot write over a folder", str(path))
+    fd, temp = _create_temp_beside(path)
+    try:
+        with os.fdopen(fd, "wb") as file:
+            yield file
+            file.flush()
+            os.fsync(file.fileno())
+        os.replace(temp, path)
+    except BaseException:
+        try:
+            os.unlink(temp)
+        except FileNotFoundError:
+            pass
+        raise
+    _fsync_folder(path.parent)
+
+
+def write_bytes_atomic(path, data: bytes) -> None:
+    """Write ``data`` to ``path`` atomically (see :func:`atomic_write`)."""
+    with atomic_write(path) as file:
+        file.write(data)
+
+
+def write_text_atomic(path, text: str, *, encoding: str = "utf-8") -> None:
+    """Write ``text`` to ``path`` atomically, encoded with ``encoding``."""
+    write_bytes_atomic(path, text.encode(encoding))
+
+
+def _create_temp_beside(path: Path):
+    """Create a new, empty temporary file in the folder of ``path``.
+
+    ``os.open`` with mode 0o666 lets the process umask decide the permissions,
+    so the final file gets the same permissions as one made by ``open(path, "w")``
+    (``tempfile.mkstemp`` would make it private to the owner).
+    """
+    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0)
+    for _ in range(100):
+        temp = path.parent / f".{path.name}.{secrets.token_hex(4)}{_TEMP_SUFFIX}"
+        try:
+            return os.open(temp, flags, 0o666), temp
+        except FileExistsError:
+            continue
+        except FileNotFoundError:
+            raise FileNotFoundError(
+                errno.ENOENT, "cannot write the file: its folder does not exist", str(path)
+            ) from None
+    raise FileExistsError(errno.EEXIST, "could not create a temporary file beside", str(path))
+
+
+def _fsync_folder(folder: Path) -> None:
+    """Flush the rename to disk too (POSIX only; a failure here loses nothing written)."""
+    if os.name != "posix":
+        return
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)

@@ -1,0 +1,241 @@
+"""Landmark files: one named point (or vertex index) per row.
+
+A row is ``x y z``, or a single integer -- the index of a mesh vertex --,
+either optionally preceded by a name (a first token that is not a number)::
+
+    # the paper's three reference points
+    right_eye_outer  -45.1  31.0  20.2
+    left_eye_outer    44.8  30.7  19.9
+    nose_tip          0.3  -2.1  61.5
+
+Values may be separated by spaces, tabs or commas; ``#`` starts a comment and
+blank lines are skipped.  Rows without names get the names passed by the
+caller, in order (by default :data:`tprl.mesh.REFERENCE_LANDMARKS`).
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+
+from ..errors import LandmarkError, MeshFormatError
+from ..mesh import REFERENCE_LANDMARKS, FaceMesh
+from ._atomic import atomic_write
+from ._reading import read_bytes
+
+__all__ = ["read_landmarks", "write_landmarks"]
+
+_TOKEN = re.compile(r"[^\s,]+")
+_GOOD_NAME = re.compile(r"[^\s,#]+")
+
+
+def read_landmarks(path, *, mesh=None, names: Sequence[str] | None = None) -> dict[str, np.ndarray]:
+    """Read named landmark points from a text file.
+
+    Parameters
+    ----------
+    path : str or path-like
+        The landmark file (format in the module docstring).
+    mesh : FaceMesh or (n, 3) array_like of float, optional
+        Needed when rows hold vertex indices: index ``i`` becomes ``mesh.V[i]``.
+    names : sequence of str, optional
+        Names of rows that carry none, in order; the file must then have
+        exactly ``len(names)`` rows.  Defaults to ``REFERENCE_LANDMARKS``
+        (right_eye_outer, left_eye_outer, nose_tip).  When the rows are named
+        and ``names`` is given, every one of ``names`` must be in the file.
+
+    Returns
+    -------
+    landmarks : dict of str to (3,) float64
+        In file order.
+
+    Raises
+    ------
+    MeshFormatError
+        On an empty file, a bad number, a row of the wrong length, a NaN or
+        infinite value, a duplicate name, rows of which only some are named,
+        or unnamed rows that do not match ``names`` in number.
+    LandmarkError
+        On a vertex index without ``mesh``, an index outside the mesh, or a
+        requested name missing from the file.
+    FileNotFoundError
+        If ``path`` does not exist.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> path = pathlib.Path(tempfile.mkdtemp()) / "marks.txt"
+    >>> _ = path.write_text("1 2 3\\n4, 5, 6\\n7\\t8\\t9\\n")
+    >>> marks = read_landmarks(path)
+    >>> list(marks), marks["nose_tip"].tolist()
+    (['right_eye_outer', 'left_eye_outer', 'nose_tip'], [7.0, 8.0, 9.0])
+    """
+    requested = _check_names(names)
+    rows = _parse_rows(path, _text(path))
+    if not rows:
+        raise MeshFormatError(path, "the file holds no landmark rows (only comments or blank lines)")
+    named = [r for r in rows if r[1] is not None]
+    if named and len(named) != len(rows):
+        plain = next(r for r in rows if r[1] is None)
+        raise MeshFormatError(
+            path,
+            f"line {named[0][0]} names its landmark but line {plain[0]} does not; name every row or none",
+            line=plain[0],
+        )
+    if named:
+        seen = {}
+        for lineno, name, _ in rows:
+            if name in seen:
+                raise MeshFormatError(
+                    path, f"landmark {name!r} appears twice (first on line {seen[name]})", line=lineno
+                )
+            seen[name] = lineno
+        keys = [name for _, name, _ in rows]
+        if names is not None:
+            absent = [n for n in requested if n not in seen]
+            if absent:
+                raise LandmarkError(f"{path}: no landmark {absent[0]!r} (the file has: {', '.join(keys)})")
+    else:
+        if len(rows) != len(requested):
+            raise MeshFormatError(
+                path,
+                f"found {len(rows)} landmark rows without names, expected {len(requested)} "
+                f"(one per name: {', '.join(requested)})",
+            )
+        keys = list(requested)
+    V = _mesh_vertices(mesh)
+    return {key: _resolve(path, lineno, value, V) for key, (lineno, _, value) in zip(keys, rows)}
+
+
+def _check_names(names):
+    if names is None:
+        return tuple(REFERENCE_LANDMARKS)
+    if isinstance(names, str) or not all(isinstance(n, str) for n in names):
+        raise TypeError(f"names must be a sequence of strings, got {names!r}")
+    names = tuple(names)
+    if len(set(names)) != len(names):
+        raise ValueError(f"names must be distinct, got {names!r}")
+    if not names:
+        raise ValueError("names must not be empty")
+    return names
+
+
+def _text(path) -> str:
+    data = read_bytes(path)
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        line = data.count(b"\n", 0, exc.start) + 1
+        raise MeshFormatError(path, "the file is not UTF-8 text", line=line) from exc
+
+
+def _parse_rows(path, text: str):
+    """(line, name or None, (3,) point or int index) of every row."""
+    rows = []
+    for lineno, raw in enumerate(text.splitlines(), 1):
+        tokens = _TOKEN.findall(raw.split("#", 1)[0])
+        if not tokens:
+            continue
+        name = None
+        if not _is_number(tokens[0]):
+            name, tokens = tokens[0], tokens[1:]
+        rows.append((lineno, name, _row_value(path, lineno, name, tokens)))
+    return rows
+
+
+def _row_value(path, lineno, name, tokens):
+    who = f"landmark {name!r}" if name else "the row"
+    if len(tokens) == 1:
+        try:
+            return int(tokens[0])
+        except ValueError:
+            raise MeshFormatError(
+                path, f"{who} holds one value, {tokens[0]!r}; a single value must be an integer vertex index",
+                line=lineno,
+            ) from None
+    if len(tokens) != 3:
+        raise MeshFormatError(
+            path, f"{who} holds {len(tokens)} values; expected x y z (3 numbers) or one vertex index",
+            line=lineno,
+        )
+    try:
+        point = np.array([float(t) for t in tokens], dtype=np.float64)
+    except ValueError:
+        bad = next(t for t in tokens if not _is_number(t))
+        raise MeshFormatError(path, f"{who}: {bad!r} is not a number", line=lineno) from None
+    if not np.isfinite(point).all():
+        raise MeshFormatError(path, f"{who} has a NaN or infinite coordinate {point.tolist()}", line=lineno)
+    return point
+
+
+def _is_number(token: str) -> bool:
+    try:
+        float(token)
+    except ValueError:
+        return False
+    return True
+
+
+def _mesh_vertices(mesh):
+    if mesh is None:
+        return None
+    if isinstance(mesh, FaceMesh):
+        return mesh.V
+    V = np.asarray(mesh, dtype=np.float64)
+    if V.ndim != 2 or V.shape[1] != 3:
+        raise ValueError(f"mesh must be a FaceMesh or an (n, 3) vertex array, got shape {V.shape}")
+    return V
+
+
+def _resolve(path, lineno, value, V) -> np.ndarray:
+    if not isinstance(value, int):
+        return value
+    if V is None:
+        raise LandmarkError(
+            f"{path}, line {lineno}: the row holds vertex index {value}; "
+            "pass mesh= to turn indices into points"
+        )
+    if not 0 <= value < len(V):
+        raise LandmarkError(
+            f"{path}, line {lineno}: vertex index {value} is out of range; the mesh has {len(V)} vertices "
+            f"(valid indices 0 to {len(V) - 1})"
+        )
+    return np.array(V[value], dtype=np.float64)
+
+
+def write_landmarks(path, landmarks: Mapping[str, np.ndarray]) -> None:
+    """Write ``name x y z`` rows, atomically, in a form :func:`read_landmarks` reads back.
+
+    Parameters
+    ----------
+    path : str or path-like
+    landmarks : mapping of str to (3,) array_like of float
+        Names must be non-empty, hold no white space, comma or ``#``, and not
+        read as a number.  Points are written with full precision.
+
+    Raises
+    ------
+    ValueError
+        On an empty mapping, a bad name, or a point that is not 3 finite numbers.
+    """
+    if not isinstance(landmarks, Mapping):
+        raise TypeError(f"landmarks must be a mapping of names to points, got {type(landmarks).__name__}")
+    if not landmarks:
+        raise ValueError("landmarks is empty; there is nothing to write")
+    lines = ["# tprl landmarks: name x y z\n"]
+    for name, point in landmarks.items():
+        if not isinstance(name, str) or not _GOOD_NAME.fullmatch(name) or _is_number(name):
+            raise ValueError(
+                f"landmark name {name!r} cannot be written: it must be a word without white space, "
+                "commas or '#' that does not read as a number"
+            )
+        p = np.asarray(point, dtype=np.float64).reshape(-1)
+        if p.shape != (3,) or not all(math.isfinite(c) for c in p.tolist()):
+            raise ValueError(f"landmark {name!r} must be 3 finite numbers, got {point!r}")
+        x, y, z = p.tolist()
+        lines.append(f"{name} {x!r} {y!r} {z!r}\n")
+    with atomic_write(path) as file:
+        file.write("".join(lines).encode("utf-8"))

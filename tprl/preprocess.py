@@ -1,0 +1,760 @@
+"""Pre-processing of a raw face scan: clean, keep the face, fill holes, crop, remesh.
+
+This is the first stage of the pipeline (mesh file -> *clean mesh* -> geodesic
+potentials -> ...).  As in the paper, a raw scan is cleaned with MeshLab
+(through pymeshlab), the parts not connected to the face are removed, small
+holes are filled, and the surface is remeshed isotropically so that every face
+of a study has the same number of points at a fine resolution.  Optionally the
+face is cropped to a (geodesic or Euclidean) disk around the nose tip.
+
+The steps run in this order, each one only if the configuration asks for it:
+
+1. ``clean`` -- merge duplicate vertices, remove duplicate faces, zero-area
+   faces and unreferenced vertices;
+2. ``repair_non_manifold`` -- remove the faces on non-manifold edges, split
+   non-manifold vertices;
+3. ``keep_component`` -- keep the connected component holding the landmarks
+   (or the largest one);
+4. ``close_holes`` -- fill the holes up to a given size, never the outer border;
+5. ``crop`` -- keep the surface within a radius of the nose tip;
+6. ``remesh`` -- isotropic explicit remeshing to a vertex count or edge length;
+7. ``landmarks`` -- carry every landmark over to a vertex of the new mesh.
+
+pymeshlab's ``MeshSet`` never leaves this module: :func:`preprocess` takes and
+returns a :class:`~tprl.mesh.FaceMesh`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+from dataclasses import dataclass
+
+import igl
+import numpy as np
+import pymeshlab
+import scipy.sparse as sp
+from scipy.sparse import csgraph
+
+from tprl.errors import LandmarkError, PreprocessError
+from tprl.mesh import (
+    REFERENCE_LANDMARKS,
+    FaceMesh,
+    boundary_edges,
+    connected_components,
+    mean_edge_length,
+)
+
+__all__ = ["PreprocessConfig", "PreprocessStep", "PreprocessResult", "preprocess"]
+
+logger = logging.getLogger(__name__)
+
+KEEP_COMPONENT_MODES = ("landmarks", "largest", "all")
+CROP_METRICS = ("geodesic", "euclidean")
+
+#: Fewest vertices a remeshing target may ask for.
+MIN_TARGET_VERTICES = 100
+#: Shortest remeshing edge length, as a fraction of the bounding-box diagonal.
+MIN_EDGE_FRACTION = 1e-3
+#: Relative error on the vertex count that remeshing aims at, and the most it accepts.
+VERTEX_COUNT_AIM = 0.02
+VERTEX_COUNT_TOLERANCE = 0.05
+#: Most remeshing rounds spent correcting the edge length towards a vertex count.
+MAX_REMESH_ROUNDS = 6
+#: Default landmark tolerance, as a fraction of the bounding-box diagonal.
+DEFAULT_LANDMARK_TOLERANCE = 0.02
+
+# pymeshlab renamed its absolute-value parameter type (AbsoluteValue -> PureValue in 2022.2).
+_ABSOLUTE_VALUE = getattr(pymeshlab, "PureValue", None) or getattr(pymeshlab, "AbsoluteValue")
+
+
+@dataclass(frozen=True)
+class PreprocessConfig:
+    """What :func:`preprocess` does to a scan.
+
+    Parameters
+    ----------
+    clean : bool
+        Merge duplicate vertices (identical coordinates), remove duplicate
+        faces, zero-area faces and unreferenced vertices.
+    repair_non_manifold : bool
+        Remove the faces that make an edge non-manifold, then split the
+        non-manifold vertices.  Hole filling needs an edge-manifold mesh.
+    keep_component : {"landmarks", "largest", "all"}
+        Which connected component to keep.  ``"landmarks"`` keeps the one that
+        holds the reference landmarks (the paper's three points, or every
+        landmark if the mesh has none of those); they must all lie on the same
+        component.  A mesh without landmarks falls back to ``"largest"``, the
+        component of largest area.  ``"all"`` keeps everything.
+    close_holes : int or None
+        Fill every hole whose boundary has at most this many edges (the size
+        unit of MeshLab's *Close Holes* filter: the number of boundary edges
+        around the hole).  The outer border of each component (its longest
+        boundary loop) is never closed, whatever the size.  None skips the step.
+    remesh : bool
+        Remesh with MeshLab's isotropic explicit remeshing.  Without a target
+        the edge length is the mean edge length of the mesh.
+    target_vertices : int or None
+        Vertex count of the remeshed mesh, met within 5 % (the edge length is
+        corrected over a few rounds, aiming at 2 %).
+    target_edge_length : float or None
+        Edge length of the remeshed mesh, in mesh units.  At most one of
+        ``target_vertices`` and ``target_edge_length`` may be given.
+    remesh_iterations : int
+        Iterations of each remeshing round.
+    crop_radius : float or None
+        Keep only the faces whose three vertices are within this distance of
+        the landmark ``"nose_tip"`` (then the component holding the nose tip).
+        None skips the step.
+    crop_metric : {"geodesic", "euclidean"}
+        How the crop distance is measured: geodesic distance on the surface
+        from the vertex nearest to the nose tip, by Dijkstra's algorithm on the
+        edges as in the paper (robust on a raw triangulation; it overestimates
+        true geodesics by a few percent, so the crop errs on the small side),
+        or straight-line distance from the nose tip.
+    landmark_tolerance : float or None
+        Largest distance allowed between a landmark and the surface, in mesh
+        units (mm for faces).  None means 2 % of the bounding-box diagonal of
+        the input mesh.
+
+    Raises
+    ------
+    ValueError
+        If a value has the wrong type or is out of range.
+    """
+
+    clean: bool = True
+    repair_non_manifold: bool = True
+    keep_component: str = "landmarks"
+    close_holes: int | None = 30
+    remesh: bool = True
+    target_vertices: int | None = None
+    target_edge_length: float | None = None
+    remesh_iterations: int = 10
+    crop_radius: float | None = None
+    crop_metric: str = "geodesic"
+    landmark_tolerance: float | None = None
+
+    def __post_init__(self):
+        for name in ("clean", "repair_non_manifold", "remesh"):
+            value = getattr(self, name)
+            if not isinstance(value, (bool, np.bool_)):
+                raise ValueError(f"{name} must be True or False, got {value!r}")
+            object.__setattr__(self, name, bool(value))
+        if self.keep_component not in KEEP_COMPONENT_MODES:
+            raise ValueError(
+                f"keep_component must be one of {KEEP_COMPONENT_MODES}, got {self.keep_component!r}"
+            )
+        if self.crop_metric not in CROP_METRICS:
+            raise ValueError(f"crop_metric must be one of {CROP_METRICS}, got {self.crop_metric!r}")
+        if self.close_holes is not None:
+            object.__setattr__(self, "close_holes", _integer("close_holes", self.close_holes, minimum=3))
+        if self.target_vertices is not None:
+            object.__setattr__(
+                self, "target_vertices", _integer("target_vertices", self.target_vertices, minimum=1)
+            )
+        object.__setattr__(
+            self, "remesh_iterations", _integer("remesh_iterations", self.remesh_iterations, minimum=1)
+        )
+        for name in ("target_edge_length", "crop_radius"):
+            if getattr(self, name) is not None:
+                object.__setattr__(self, name, _positive(name, getattr(self, name)))
+        if self.landmark_tolerance is not None:
+            object.__setattr__(
+                self,
+                "landmark_tolerance",
+                _positive("landmark_tolerance", self.landmark_tolerance, allow_zero=True),
+            )
+        if self.target_vertices is not None and self.target_edge_length is not None:
+            raise ValueError(
+                "give at most one of target_vertices and target_edge_length, got "
+                f"target_vertices={self.target_vertices!r} and "
+                f"target_edge_length={self.target_edge_length!r}"
+            )
+        if not self.remesh and (self.target_vertices is not None or self.target_edge_length is not None):
+            which = "target_vertices" if self.target_vertices is not None else "target_edge_length"
+            raise ValueError(f"{which}={getattr(self, which)!r} is set but remesh is False")
+
+
+def _integer(name, value, *, minimum):
+    """``value`` as an int >= ``minimum`` (integral floats are accepted)."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer, float, np.floating)):
+        raise ValueError(f"{name} must be an integer, got {value!r}")
+    if not float(value).is_integer():
+        raise ValueError(f"{name} must be an integer, got {value!r}")
+    if value < minimum:
+        raise ValueError(f"{name} must be at least {minimum}, got {value!r}")
+    return int(value)
+
+
+def _positive(name, value, *, allow_zero=False):
+    """``value`` as a finite float > 0 (or >= 0)."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer, float, np.floating)):
+        raise ValueError(f"{name} must be a number, got {value!r}")
+    value = float(value)
+    if not math.isfinite(value) or value < 0 or (value == 0 and not allow_zero):
+        kind = "non-negative" if allow_zero else "positive"
+        raise ValueError(f"{name} must be a finite {kind} number, got {value!r}")
+    return value
+
+
+@dataclass(frozen=True)
+class PreprocessStep:
+    """What one pre-processing step changed.
+
+    Attributes
+    ----------
+    name : str
+        The step: ``"clean"``, ``"repair_non_manifold"``, ``"keep_component"``,
+        ``"close_holes"``, ``"crop"``, ``"remesh"`` or ``"landmarks"``.
+    n_vertices_before, n_vertices_after, n_faces_before, n_faces_after : int
+        Mesh size around the step.
+    detail : str
+        A sentence on what the step did.
+    """
+
+    name: str
+    n_vertices_before: int
+    n_vertices_after: int
+    n_faces_before: int
+    n_faces_after: int
+    detail: str
+
+
+@dataclass(frozen=True, eq=False)
+class PreprocessResult:
+    """The pre-processed mesh and what each step did.
+
+    Attributes
+    ----------
+    mesh : FaceMesh
+        The new mesh, with the input's name and its landmarks moved to vertices.
+    log : tuple of PreprocessStep
+        One entry per step that ran, in order.
+    config : PreprocessConfig or None
+        The configuration that produced it.
+    """
+
+    mesh: FaceMesh
+    log: tuple[PreprocessStep, ...]
+    config: PreprocessConfig | None = None
+
+    def summary(self) -> str:
+        """A few lines for the CLI: one per step, with the sizes and what changed."""
+        if not self.log:
+            return f"{self.mesh.name}: nothing to do"
+        first, last = self.log[0], self.log[-1]
+        lines = [
+            f"{self.mesh.name}: {first.n_vertices_before} -> {last.n_vertices_after} vertices, "
+            f"{first.n_faces_before} -> {last.n_faces_after} faces"
+        ]
+        width = max(len(step.name) for step in self.log)
+        for step in self.log:
+            lines.append(
+                f"  {step.name:<{width}}  {step.n_vertices_before:>7} -> {step.n_vertices_after:<7} vertices"
+                f"  {step.n_faces_before:>7} -> {step.n_faces_after:<7} faces  {step.detail}"
+            )
+        return "\n".join(lines)
+
+
+def preprocess(mesh: FaceMesh, config: PreprocessConfig | None = None, **overrides) -> PreprocessResult:
+    """Clean, repair, select, fill, crop and remesh a face scan.
+
+    Parameters
+    ----------
+    mesh : FaceMesh
+        The raw scan.  Its arrays are not modified.
+    config : PreprocessConfig, optional
+        What to do; the defaults of :class:`PreprocessConfig` if omitted.
+    **overrides
+        Fields of :class:`PreprocessConfig` that replace those of ``config``,
+        e.g. ``preprocess(mesh, target_vertices=12000)``.
+
+    Returns
+    -------
+    PreprocessResult
+        The new mesh (same name; landmarks moved onto its vertices) and the log
+        of the steps.  Each step is also logged on the ``"tprl.preprocess"`` logger.
+
+    Raises
+    ------
+    TypeError
+        If ``mesh`` is not a FaceMesh, ``config`` not a PreprocessConfig, or an
+        override is not a configuration field.
+    ValueError
+        If an override has a bad value.
+    LandmarkError
+        If a landmark is farther from the surface than the tolerance (before
+        processing, or after a step removed the surface around it), if the
+        landmarks lie on different components with ``keep_component="landmarks"``,
+        or if a crop is asked of a mesh without a ``"nose_tip"``.
+    PreprocessError
+        If a step leaves the mesh empty, a pymeshlab filter fails, or the
+        remeshing target is absurd or cannot be met within 5 %.
+
+    Examples
+    --------
+    >>> from tprl.surfaces import bumpy_disk
+    >>> V, F = bumpy_disk(60.0, n_vertices=2000)
+    >>> result = preprocess(FaceMesh(V, F, name="disk"), target_vertices=3000)
+    >>> abs(result.mesh.n_vertices - 3000) <= 150
+    True
+    >>> [step.name for step in result.log]
+    ['clean', 'repair_non_manifold', 'keep_component', 'close_holes', 'remesh', 'landmarks']
+    """
+    if not isinstance(mesh, FaceMesh):
+        raise TypeError(f"mesh must be a FaceMesh, got {type(mesh).__name__}")
+    if config is None:
+        config = PreprocessConfig()
+    elif not isinstance(config, PreprocessConfig):
+        raise TypeError(f"config must be a PreprocessConfig, got {type(config).__name__}")
+    if overrides:
+        known = {f.name for f in dataclasses.fields(PreprocessConfig)}
+        unknown = sorted(set(overrides) - known)
+        if unknown:
+            raise TypeError(
+                f"unknown pre-processing option {unknown[0]!r} (known: {', '.join(sorted(known))})"
+            )
+        config = dataclasses.replace(config, **overrides)
+    return _Run(mesh, config).run()
+
+
+class _Run:
+    """One pre-processing run: the current (V, F), the original landmarks and the log."""
+
+    def __init__(self, mesh: FaceMesh, config: PreprocessConfig):
+        self.mesh = mesh
+        self.config = config
+        # The FaceMesh arrays are read-only; steps build new arrays, never write into these.
+        self.V, self.F = mesh.V, mesh.F
+        self.names = list(mesh.landmarks)
+        self.points = (
+            np.stack([mesh.landmarks[n] for n in self.names]) if self.names else np.zeros((0, 3))
+        )
+        self.log: list[PreprocessStep] = []
+        if config.landmark_tolerance is None:
+            used = np.unique(mesh.F)
+            self.tolerance = DEFAULT_LANDMARK_TOLERANCE * _diagonal(mesh.V[used])
+        else:
+            self.tolerance = config.landmark_tolerance
+
+    def run(self) -> PreprocessResult:
+        c = self.config
+        self._check_landmarks_on_surface()
+        if c.clean:
+            self._step("clean", _clean)
+        if c.repair_non_manifold:
+            self._step("repair_non_manifold", _repair_non_manifold)
+        self._step("keep_component", self._keep_component)
+        if c.close_holes is not None:
+            self._step("close_holes", lambda V, F: _close_holes(V, F, max_edges=c.close_holes))
+        if c.crop_radius is not None:
+            self._step("crop", self._crop)
+        if c.remesh:
+            self._step("remesh", self._remesh)
+        landmarks = self._carry_landmarks()
+        return PreprocessResult(FaceMesh(self.V, self.F, landmarks, self.mesh.name), tuple(self.log), c)
+
+    # -- bookkeeping -------------------------------------------------------
+
+    def _step(self, name, function):
+        """Run ``function(V, F) -> (V, F, detail)``, check the result and log it."""
+        V, F, detail = function(self.V, self.F)
+        if len(F) == 0:
+            raise PreprocessError(
+                f"{self.mesh.name}: step {name!r} left the mesh empty "
+                f"(it had {len(self.V)} vertices and {len(self.F)} faces before)"
+            )
+        self._record(name, V, F, detail)
+        edge_before = mean_edge_length(self.V, self.F) if self.names else 0.0
+        self.V, self.F = V, F
+        self._check_landmarks_kept(name, edge_before)
+
+    def _record(self, name, V, F, detail):
+        step = PreprocessStep(name, len(self.V), len(V), len(self.F), len(F), detail)
+        self.log.append(step)
+        logger.info(
+            "%s: %s: %s (%d -> %d vertices, %d -> %d faces)",
+            self.mesh.name, name, detail, step.n_vertices_before, step.n_vertices_after,
+            step.n_faces_before, step.n_faces_after,
+        )
+
+    # -- landmarks ---------------------------------------------------------
+
+    def _check_landmarks_on_surface(self):
+        if not self.names:
+            return
+        distances = np.sqrt(igl.point_mesh_squared_distance(self.points, self.V, self.F)[0])
+        for name, d in zip(self.names, distances):
+            if d > self.tolerance:
+                raise LandmarkError(
+                    f"{self.mesh.name}: landmark {name!r} is {d:.3g} from the surface, more than "
+                    f"the tolerance {self.tolerance:.3g} (mesh units, mm for a face)"
+                )
+
+    def _check_landmarks_kept(self, step, edge_before):
+        """After ``step``, every landmark must still be near the surface.
+
+        A landmark may end up to one mean edge length (the larger of the
+        meshes before and after the step) beyond the tolerance: removing a
+        face, or remeshing, moves the surface by about that much.
+        """
+        if not self.names:
+            return
+        edge = max(edge_before, mean_edge_length(self.V, self.F))
+        allowed = self.tolerance + edge
+        distances = np.sqrt(igl.point_mesh_squared_distance(self.points, self.V, self.F)[0])
+        for name, d in zip(self.names, distances):
+            if d > allowed:
+                raise LandmarkError(
+                    f"{self.mesh.name}: step {step!r} removed the surface around landmark {name!r}: "
+                    f"it is now {d:.3g} from the surface, more than the tolerance {self.tolerance:.3g} "
+                    f"plus one edge length {edge:.3g}"
+                )
+
+    def _carry_landmarks(self):
+        """Move each landmark to the nearest vertex of its nearest triangle on the final mesh."""
+        if not self.names:
+            self._record("landmarks", self.V, self.F, "no landmarks")
+            return {}
+        vertices = _nearest_vertices(self.points, self.V, self.F)
+        moved = np.linalg.norm(self.V[vertices] - self.points, axis=1)
+        for name, d in zip(self.names, moved):
+            if d > self.tolerance:
+                logger.warning(
+                    "%s: landmark %r moved %.3g to reach the processed surface, more than the "
+                    "tolerance %.3g (was its part of the surface cropped or removed?)",
+                    self.mesh.name, name, d, self.tolerance,
+                )
+        detail = ", ".join(f"{n} moved {d:.3g}" for n, d in zip(self.names, moved))
+        self._record("landmarks", self.V, self.F, detail)
+        return {n: self.V[v].copy() for n, v in zip(self.names, vertices)}
+
+    def _anchor_landmarks(self):
+        """Names and points of the landmarks that decide the component to keep."""
+        reference = [n for n in REFERENCE_LANDMARKS if n in self.mesh.landmarks]
+        names = reference or self.names
+        return names, np.stack([self.mesh.landmarks[n] for n in names])
+
+    # -- steps that need the run's landmarks or config ---------------------
+
+    def _keep_component(self, V, F):
+        n_components, labels = _face_components(F, len(V))
+        mode = self.config.keep_component
+        if n_components == 1:
+            V, F = _compact(V, F)
+            return V, F, "a single component"
+        if mode == "all":
+            V, F = _compact(V, F)
+            return V, F, f"kept all {n_components} components"
+        if mode == "landmarks" and self.names:
+            names, points = self._anchor_landmarks()
+            faces = igl.point_mesh_squared_distance(points, V, F)[1]
+            found = labels[faces]
+            if np.unique(found).size > 1:
+                parts = ", ".join(f"{n} on component {k}" for n, k in zip(names, found))
+                raise LandmarkError(
+                    f"{self.mesh.name}: the landmarks lie on different connected components "
+                    f"({parts}); keep_component='landmarks' needs them on one"
+                )
+            chosen = int(found[0])
+            how = f"the component holding {', '.join(names)}"
+        else:
+            area = np.bincount(labels, weights=igl.doublearea(V, F) / 2.0, minlength=n_components)
+            chosen = int(area.argmax())
+            how = "the largest component (by area)"
+        V, F = _compact(V, F[labels == chosen])
+        return V, F, f"kept {how} of {n_components}"
+
+    def _crop(self, V, F):
+        if "nose_tip" not in self.mesh.landmarks:
+            have = ", ".join(sorted(self.mesh.landmarks)) or "none"
+            raise LandmarkError(
+                f"{self.mesh.name}: crop_radius is set but the mesh has no 'nose_tip' landmark "
+                f"(has: {have})"
+            )
+        radius, metric = self.config.crop_radius, self.config.crop_metric
+        nose = self.mesh.landmarks["nose_tip"][None, :]
+        # Distances are measured on the component of the nose tip only, so that
+        # no vertex is unreachable from the source.
+        n_components, labels = _face_components(F, len(V))
+        if n_components > 1:
+            face = igl.point_mesh_squared_distance(nose, V, F)[1][0]
+            V, F = _compact(V, F[labels == labels[face]])
+        if metric == "euclidean":
+            distance = np.linalg.norm(V - nose, axis=1)
+        else:
+            # Imported here: geodesics is a later pipeline stage, and pre-processing
+            # without a geodesic crop must not depend on it.
+            from tprl.geodesics import geodesic_distances
+
+            source = _nearest_vertices(nose, V, F)
+            distance = geodesic_distances(V, F, source, method="dijkstra")[0]
+        inside = (distance[F] <= radius).all(axis=1)
+        V, F = _compact(V, F[inside])
+        if len(F) == 0:
+            return V, F, ""
+        n_components, labels = _face_components(F, len(V))
+        if n_components > 1:
+            face = igl.point_mesh_squared_distance(nose, V, F)[1][0]
+            V, F = _compact(V, F[labels == labels[face]])
+        return V, F, f"kept the surface within {metric} distance {radius:.4g} of the nose tip"
+
+    def _remesh(self, V, F):
+        c = self.config
+        diagonal = _diagonal(V)
+        area = float(igl.doublearea(V, F).sum()) / 2.0
+        if c.target_vertices is not None:
+            return _remesh_to_count(V, F, c.target_vertices, c.remesh_iterations, area, diagonal)
+        if c.target_edge_length is not None:
+            length = c.target_edge_length
+            _check_edge_length(length, area, diagonal)
+            how = f"edge length {length:.4g}"
+        else:
+            length = mean_edge_length(V, F)
+            how = f"edge length {length:.4g} (the mean edge length before)"
+        V, F = _isotropic_remesh(V, F, length, c.remesh_iterations)
+        return V, F, f"isotropic remeshing, {c.remesh_iterations} iterations, {how}"
+
+
+# -- pymeshlab ---------------------------------------------------------------
+
+
+def _meshset(V, F, *, face_flags=None):
+    """A MeshSet holding ``(V, F)``; ``face_flags`` (m,) bool become the face quality."""
+    kwargs = {}
+    if face_flags is not None:
+        kwargs["f_scalar_array"] = face_flags.astype(np.float64)
+    ms = pymeshlab.MeshSet()
+    ms.add_mesh(pymeshlab.Mesh(vertex_matrix=V, face_matrix=F.astype(np.int32), **kwargs))
+    return ms
+
+
+def _arrays(ms):
+    """The current mesh of ``ms`` as fresh, compact (V, F) arrays."""
+    m = ms.current_mesh()
+    if not m.is_compact():
+        m.compact()
+    V = np.ascontiguousarray(m.vertex_matrix(), dtype=np.float64)
+    F = np.ascontiguousarray(m.face_matrix(), dtype=np.int64)
+    return V, F
+
+
+def _apply(ms, filter_name, **parameters):
+    """Run a pymeshlab filter, turning its exception into a PreprocessError."""
+    try:
+        return getattr(ms, filter_name)(**parameters)
+    except pymeshlab.PyMeshLabException as error:
+        raise PreprocessError(f"pymeshlab filter {filter_name} failed: {error}") from error
+
+
+def _counts(ms):
+    m = ms.current_mesh()
+    return m.vertex_number(), m.face_number()
+
+
+def _clean(V, F):
+    """Merge duplicate vertices; remove duplicate faces, zero-area faces, unused vertices."""
+    ms = _meshset(V, F)
+    n_v, n_f = _counts(ms)
+    _apply(ms, "meshing_remove_duplicate_vertices")
+    merged = n_v - _counts(ms)[0]
+    _apply(ms, "meshing_remove_duplicate_faces")
+    duplicate_faces = n_f - _counts(ms)[1]
+    _apply(ms, "meshing_remove_null_faces")
+    null_faces = n_f - duplicate_faces - _counts(ms)[1]
+    n_v = _counts(ms)[0]
+    _apply(ms, "meshing_remove_unreferenced_vertices")
+    unreferenced = n_v - _counts(ms)[0]
+    V, F = _arrays(ms)
+    detail = (
+        f"merged {merged} duplicate vertices, removed {duplicate_faces} duplicate faces, "
+        f"{null_faces} zero-area faces and {unreferenced} unreferenced vertices"
+    )
+    return V, F, detail
+
+
+def _repair_non_manifold(V, F):
+    """Remove the faces on non-manifold edges, then split non-manifold vertices."""
+    ms = _meshset(V, F)
+    n_f = _counts(ms)[1]
+    _apply(ms, "meshing_repair_non_manifold_edges", method="Remove Faces")
+    removed = n_f - _counts(ms)[1]
+    n_v = _counts(ms)[0]
+    _apply(ms, "meshing_repair_non_manifold_vertices", vertdispratio=0)
+    split = _counts(ms)[0] - n_v
+    _apply(ms, "meshing_remove_unreferenced_vertices")
+    V, F = _arrays(ms)
+    detail = (
+        f"removed {removed} faces on non-manifold edges, "
+        f"added {split} vertices splitting non-manifold vertices"
+    )
+    return V, F, detail
+
+
+def _close_holes(V, F, *, max_edges):
+    """Fill the holes with at most ``max_edges`` boundary edges, never an outer border.
+
+    The holes are chosen here (every boundary loop but the longest of each
+    component); MeshLab's *Close Holes* fills those whose faces are selected.
+    """
+    loops = _boundary_loops(V, F)
+    holes = [loop for loop in loops if not loop.outer and loop.n_edges <= max_edges]
+    too_big = sum(1 for loop in loops if not loop.outer and loop.n_edges > max_edges)
+    if not holes:
+        return V, F, f"no hole of at most {max_edges} edges ({too_big} larger left open)"
+    on_hole = np.zeros(len(V), dtype=bool)
+    for loop in holes:
+        on_hole[loop.vertices] = True
+    selected = on_hole[F].any(axis=1)
+    ms = _meshset(V, F, face_flags=selected)
+    _apply(ms, "compute_selection_by_condition_per_face", condselect="fq > 0.5")
+    # MeshLab closes the holes with *fewer* than maxholesize boundary edges.
+    out = _apply(
+        ms, "meshing_close_holes", maxholesize=max(loop.n_edges for loop in holes) + 1,
+        selected=True, newfaceselected=False, selfintersection=True, refinehole=False,
+    )
+    V_new, F_new = _arrays(ms)
+    outer_before = sum(1 for loop in loops if loop.outer)
+    loops_after = _boundary_loops(V_new, F_new)
+    if sum(1 for loop in loops_after if loop.outer) < outer_before:
+        raise PreprocessError(
+            f"close_holes: MeshLab closed an outer border (close_holes={max_edges}); "
+            "use a smaller size"
+        )
+    closed = len(loops) - len(loops_after)
+    sizes = ", ".join(str(loop.n_edges) for loop in sorted(holes, key=lambda h: h.n_edges))
+    detail = f"closed {closed} of {len(holes)} holes of at most {max_edges} edges (sizes {sizes})"
+    if isinstance(out, dict) and "new_faces" in out:
+        detail += f" with {out['new_faces']} new faces"
+    if too_big:
+        detail += f"; {too_big} larger holes left open"
+    return V_new, F_new, detail
+
+
+def _isotropic_remesh(V, F, length, iterations):
+    ms = _meshset(V, F)
+    _apply(
+        ms, "meshing_isotropic_explicit_remeshing",
+        iterations=int(iterations), targetlen=_ABSOLUTE_VALUE(float(length)),
+    )
+    _apply(ms, "meshing_remove_unreferenced_vertices")
+    return _arrays(ms)
+
+
+def _remesh_to_count(V, F, target, iterations, area, diagonal):
+    """Remesh to ``target`` vertices, correcting the edge length round after round."""
+    if target < MIN_TARGET_VERTICES:
+        raise PreprocessError(
+            f"remesh: target_vertices={target} is absurd, at least {MIN_TARGET_VERTICES} are needed"
+        )
+    length = math.sqrt(2.0 * area / (math.sqrt(3.0) * target))
+    if length < MIN_EDGE_FRACTION * diagonal:
+        raise PreprocessError(
+            f"remesh: target_vertices={target} is absurd for this mesh: it needs edges of about "
+            f"{length:.3g}, below {MIN_EDGE_FRACTION:g} of the bounding-box diagonal {diagonal:.4g}"
+        )
+    reached = []
+    best = None
+    for _ in range(MAX_REMESH_ROUNDS):
+        V_new, F_new = _isotropic_remesh(V, F, length, iterations)
+        n = len(V_new)
+        reached.append(n)
+        error = abs(n - target) / target
+        if best is None or error < best[0]:
+            best = (error, V_new, F_new, length)
+        if error <= VERTEX_COUNT_AIM:
+            break
+        length *= math.sqrt(n / target)
+    error, V_new, F_new, length = best
+    counts = ", ".join(str(n) for n in reached)
+    rounds = f"{len(reached)} round" + ("s" if len(reached) > 1 else "")
+    if error > VERTEX_COUNT_TOLERANCE:
+        raise PreprocessError(
+            f"remesh: could not reach {target} vertices within {VERTEX_COUNT_TOLERANCE:.0%}; "
+            f"{rounds} gave {counts} vertices"
+        )
+    detail = (
+        f"isotropic remeshing, {iterations} iterations, edge length {length:.4g}, "
+        f"target {target} vertices ({rounds}: {counts})"
+    )
+    return V_new, F_new, detail
+
+
+def _check_edge_length(length, area, diagonal):
+    if length < MIN_EDGE_FRACTION * diagonal:
+        raise PreprocessError(
+            f"remesh: target_edge_length={length:.4g} is absurd for this mesh: below "
+            f"{MIN_EDGE_FRACTION:g} of the bounding-box diagonal {diagonal:.4g}"
+        )
+    estimate = 2.0 * area / (math.sqrt(3.0) * length**2)
+    if estimate < MIN_TARGET_VERTICES:
+        raise PreprocessError(
+            f"remesh: target_edge_length={length:.4g} is absurd for this mesh: it would leave "
+            f"about {estimate:.0f} vertices, fewer than {MIN_TARGET_VERTICES}"
+        )
+
+
+# -- numpy helpers -------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class _Loop:
+    vertices: np.ndarray
+    n_edges: int
+    length: float
+    outer: bool
+
+
+def _boundary_loops(V, F):
+    """The boundary loops of ``(V, F)``; the longest of each component is marked outer."""
+    E = boundary_edges(F)
+    if len(E) == 0:
+        return []
+    n = len(V)
+    graph = sp.coo_matrix((np.ones(len(E)), (E[:, 0], E[:, 1])), shape=(n, n))
+    _, loop_of_vertex = csgraph.connected_components(graph, directed=False)
+    _, component_of_vertex = connected_components(F, n)
+    edge_loop = loop_of_vertex[E[:, 0]]
+    lengths = np.linalg.norm(V[E[:, 1]] - V[E[:, 0]], axis=1)
+    loops = []
+    for label in np.unique(edge_loop):
+        in_loop = edge_loop == label
+        vertices = np.unique(E[in_loop])
+        loops.append((vertices, int(in_loop.sum()), float(lengths[in_loop].sum()),
+                      int(component_of_vertex[vertices[0]])))
+    outer = {}
+    for i, (_, _, length, component) in enumerate(loops):
+        if component not in outer or length > loops[outer[component]][2]:
+            outer[component] = i
+    outer_indices = set(outer.values())
+    return [_Loop(v, k, length, i in outer_indices) for i, (v, k, length, _) in enumerate(loops)]
+
+
+def _face_components(F, n_vertices):
+    """Connected components of the faces: (count, label of each face)."""
+    _, vertex_labels = connected_components(F, n_vertices)
+    face_labels = vertex_labels[F[:, 0]]
+    _, face_labels = np.unique(face_labels, return_inverse=True)
+    return int(face_labels.max()) + 1 if len(F) else 0, face_labels.reshape(-1)
+
+
+def _compact(V, F):
+    """``(V, F)`` without the vertices no face uses, as new arrays."""
+    used = np.zeros(len(V), dtype=bool)
+    used[F.ravel()] = True
+    new_index = np.cumsum(used) - 1
+    return np.ascontiguousarray(V[used]), np.ascontiguousarray(new_index[F])
+
+
+def _nearest_vertices(P, V, F):
+    """For each point, the vertex of its nearest triangle closest to its nearest surface point."""
+    _, faces, closest = igl.point_mesh_squared_distance(P, V, F)
+    corners = F[faces]
+    d2 = ((V[corners] - closest[:, None, :]) ** 2).sum(axis=2)
+    return corners[np.arange(len(P)), d2.argmin(axis=1)].astype(np.int64)
+
+
+def _diagonal(V):
+    return float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
