@@ -57,3 +57,20 @@ def sfm_dir():
     if path is None:
         pytest.skip("Surrey Face Model folder not found (set TPRL_SFM_DIR or put it at ../shared/data/sfm)")
     return path
+
+
+def _dome_face():
+    """A face-sized bumpy dome with three reference landmarks on vertices (no real anatomy)."""
+    from tprl.mesh import FaceMesh
+
+    V, F = surfaces.bumpy_disk(60.0, n_vertices=6000, seed=7)
+    marks = {}
+    for name, xy in (("right_eye_outer", (-30.0, 22.0)), ("left_eye_outer", (30.0, 22.0)), ("nose_tip", (0.0, -8.0))):
+        marks[name] = V[int(np.argmin(np.linalg.norm(V[:, :2] - xy, axis=1)))]
+    return FaceMesh(V, F, marks, name="dome")
+
+
+@pytest.fixture(scope="session")
+def dome_face():
+    """Bumpy dome of radius 60 mm (6,000 vertices) with right/left eye outer corners and nose tip."""
+    return _dome_face()

@@ -179,3 +179,14 @@ def test_relative_errors_known_values():
     mean, worst = relative_errors(D, ref, min_fraction=0.05)  # below 0.5: vertex 0 is left out
     assert mean == pytest.approx((0.1 + 0.0 + 0.1) / 3)
     assert worst == pytest.approx(0.1)
+
+
+def test_several_points_in_one_triangle_and_on_its_edges(disk):
+    """Later points are found again among the pieces of a triangle split by earlier ones."""
+    V, F = disk
+    tri = V[F[2000]]
+    bary = np.array([[0.2, 0.3, 0.5], [0.6, 0.2, 0.2], [0.5, 0.5, 0.0], [0.1, 0.1, 0.8], [0.0, 0.3, 0.7]])
+    P = bary @ tri
+    D = geodesic_distances(V, F, P, method="exact")
+    truth = np.linalg.norm(V[None] - P[:, None], axis=2)
+    np.testing.assert_allclose(D, truth, rtol=1e-9, atol=1e-9)

@@ -109,7 +109,88 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     _add_geodesics_check(sub)
     _add_preprocess(sub)
+    _add_describe(sub)
     return parser
+
+
+def _alpha(text: str):
+    if text in ("boundary", "max"):
+        return text
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected 'boundary', 'max' or a span in mm, got {text!r}") from None
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"an alpha span must be positive, got {text!r}")
+    return value
+
+
+def _add_describe(sub):
+    from .descriptor import EXTRACTIONS, REPRESENTATIONS
+    from .geodesics import METHODS
+
+    p = sub.add_parser(
+        "describe",
+        help="compute the 3PRL points of a face",
+        description="Pre-process a face (unless --no-preprocess), compute its three-polar potential, "
+                    "level curves and radial curves, and write their intersection points (3PRL) "
+                    "to an .npz file with arrays points (K, M, 3) and mask (K, M).",
+    )
+    p.add_argument("mesh", type=Path, help="face mesh file (.obj .ply .off .stl .wrl)")
+    p.add_argument("--landmarks", type=Path, required=True,
+                   help="landmark file: three rows 'x y z' (optionally preceded by a name): "
+                        "right eye outer corner, left eye outer corner, nose tip")
+    p.add_argument("-o", "--output", type=Path, required=True, help="output .npz")
+    p.add_argument("--levels", type=int, default=20, help="K, number of level curves (default 20)")
+    p.add_argument("--lines", type=int, default=36, help="M, number of radial curves (default 36)")
+    p.add_argument("--geodesic", choices=METHODS, default="heat", help="geodesic method (default heat)")
+    p.add_argument("--extract", choices=EXTRACTIONS, default="exact",
+                   help="exact curves, or the paper's vertex bands (default exact)")
+    p.add_argument("--alpha", type=_alpha, default="boundary",
+                   help="last level: 'boundary' (lowest potential on the border, default), "
+                        "'max' (the paper's), or a span in mm above the minimum")
+    p.add_argument("--representation", choices=REPRESENTATIONS, default="3prl",
+                   help="3prl (default), or a baseline: level curves alone, radial curves alone")
+    p.add_argument("--unipolar", action="store_true",
+                   help="levels of the nose-tip potential only (the unipolar baseline)")
+    p.add_argument("--eps", type=float, help="level band half-width (default 2 x mean edge length)")
+    p.add_argument("--eps-p", type=float, help="radial band half-width (default the mean edge length)")
+    p.add_argument("--no-preprocess", action="store_true", help="use the mesh as it is")
+    p.add_argument("--target-vertices", type=int, help="remesh to this many vertices first")
+    p.add_argument("--figure", type=Path, help="also draw the face, curves and points (.png or .svg)")
+    p.set_defaults(run=_run_describe)
+
+
+def _run_describe(args):
+    from .descriptor import DescriptorConfig, describe_stages
+    from .descriptor import _descriptor_from_stages as descriptor_from_stages
+    from .io import read_landmarks, read_mesh
+
+    start = time.perf_counter()
+    config = DescriptorConfig(
+        levels=args.levels, lines=args.lines, geodesic=args.geodesic, extract=args.extract,
+        alpha=args.alpha, representation=args.representation, eps=args.eps, eps_p=args.eps_p,
+        reference=("nose_tip",) if args.unipolar else DescriptorConfig().reference,
+    )
+    if args.figure is not None and args.figure.suffix.lower() not in (".png", ".svg", ".pdf"):
+        raise ValueError(f"{args.figure}: --figure must end in .png, .svg or .pdf")
+    mesh = read_mesh(args.mesh)
+    mesh = mesh.with_landmarks(read_landmarks(args.landmarks, mesh=mesh))
+    if not args.no_preprocess:
+        from .preprocess import preprocess
+
+        mesh = preprocess(mesh, target_vertices=args.target_vertices).mesh
+    stages = describe_stages(mesh, config)
+    descriptor = descriptor_from_stages(stages)
+    if args.figure is not None:
+        from .viz import plot_description, save_figure
+
+        fig = plot_description(stages, descriptor, title=f"{args.mesh.name}: K={config.levels}, M={config.lines}")
+        save_figure(fig, args.figure)
+    descriptor.save(args.output)
+    print(f"{args.output}: {descriptor.n_found} points found, {descriptor.n_missing} missing "
+          f"(K={config.levels} x M={config.lines}) in {time.perf_counter() - start:.2f} s")
+    return 0
 
 
 def _add_preprocess(sub):

@@ -118,8 +118,13 @@ def locate_on_surface(V, F, P, *, tolerance: float | None = None, name: str = "s
     return SurfacePoints(closest, faces, bary, offsets)
 
 
-def _barycentric(P, A, B, C):
-    """Barycentric coordinates of points P in triangles (A, B, C), rows matched."""
+def _barycentric(P, A, B, C, *, clip: bool = True):
+    """Barycentric coordinates of points P in triangles (A, B, C), rows matched.
+
+    With ``clip`` the coordinates are clipped to [0, 1] and renormalized (for
+    points known to lie in their triangle); without, a point outside its
+    triangle gets a negative coordinate.
+    """
     v0, v1, v2 = B - A, C - A, P - A
     d00 = np.einsum("ij,ij->i", v0, v0)
     d01 = np.einsum("ij,ij->i", v0, v1)
@@ -130,7 +135,10 @@ def _barycentric(P, A, B, C):
     denom = np.where(denom == 0, 1.0, denom)
     b = (d11 * d20 - d01 * d21) / denom
     c = (d00 * d21 - d01 * d20) / denom
-    bary = np.clip(np.stack([1 - b - c, b, c], axis=1), 0.0, 1.0)
+    bary = np.stack([1 - b - c, b, c], axis=1)
+    if not clip:
+        return bary
+    bary = np.clip(bary, 0.0, 1.0)
     return bary / bary.sum(axis=1, keepdims=True)
 
 
@@ -140,8 +148,9 @@ def _insert_points(V, F, located: SurfacePoints, snap: float = 1e-6):
     A point whose barycentric coordinate on some corner exceeds ``1 - snap``
     is that corner; one with a coordinate below ``snap`` lies on the opposite
     edge, and that edge (with both triangles beside it) is split; otherwise
-    its triangle is split in three.  Points are inserted one after the other,
-    each located again on the refined mesh.
+    its triangle is split in three.  A split triangle keeps its row and its
+    pieces are appended, so later points are found again among the pieces of
+    their original triangle, without searching the whole mesh.
 
     Returns
     -------
@@ -151,49 +160,49 @@ def _insert_points(V, F, located: SurfacePoints, snap: float = 1e-6):
     index : (k,) int64
         The vertex of each point in the refined mesh.
     """
-    V2, F2 = V, F
+    V2 = [V]
+    n = len(V)
+    F2 = F.copy()
+    origin = np.arange(len(F))  # the input triangle each current triangle comes from
     index = np.empty(len(located.points), dtype=np.int64)
-    for i, p in enumerate(located.points):
-        if i == 0:
-            face, bary = located.faces[0], located.barycentric[0]
-        else:
-            _, f, c = igl.point_mesh_squared_distance(p[None, :], V2, F2)
-            face = int(f[0])
-            tri = F2[face]
-            bary = _barycentric(c, V2[tri[0]][None], V2[tri[1]][None], V2[tri[2]][None])[0]
-        V2, F2, index[i] = _insert_point(V2, F2, int(face), bary, snap)
-    return V2, F2, index
-
-
-def _insert_point(V, F, face, bary, snap):
-    tri = F[face]
-    corner = int(np.argmax(bary))
-    if bary[corner] > 1.0 - snap:
-        return V, F, int(tri[corner])
-    p = bary @ V[tri]
-    new = len(V)
-    V = np.concatenate([V, p[None, :]])
-    low = int(np.argmin(bary))
-    if bary[low] >= snap:  # strictly inside: 1-to-3 split
-        a, b, c = tri
-        F = np.concatenate([np.delete(F, face, axis=0), [[a, b, new], [b, c, new], [c, a, new]]])
-        return V, F, new
-    # on the edge opposite corner `low`: split both triangles sharing it
-    a, b = tri[(low + 1) % 3], tri[(low + 2) % 3]
-    has_a = (F == a).any(axis=1)
-    has_b = (F == b).any(axis=1)
-    sharing = np.flatnonzero(has_a & has_b)
-    kept = np.delete(F, sharing, axis=0)
-    added = []
-    for s in sharing:
-        t = F[s]
-        # rotate so the edge is (t0, t1) in the triangle's own orientation
-        for r in range(3):
-            u, v, w = t[r], t[(r + 1) % 3], t[(r + 2) % 3]
-            if {u, v} == {a, b}:
-                break
-        added += [[u, new, w], [new, v, w]]
-    return V, np.concatenate([kept, np.array(added, dtype=np.int64)]), new
+    for i, (p, face, bary) in enumerate(zip(located.points, located.faces, located.barycentric)):
+        pieces = np.flatnonzero(origin == face)
+        if len(pieces) > 1:  # the triangle was split by an earlier point: find the piece holding p
+            P = np.concatenate(V2)
+            tri = P[F2[pieces]]
+            b = _barycentric(np.repeat(p[None], len(pieces), 0), tri[:, 0], tri[:, 1], tri[:, 2], clip=False)
+            best = int(np.argmax(b.min(axis=1)))
+            face, bary = int(pieces[best]), np.clip(b[best], 0.0, 1.0) / np.clip(b[best], 0.0, 1.0).sum()
+        tri = F2[face]
+        corner = int(np.argmax(bary))
+        if bary[corner] > 1.0 - snap:
+            index[i] = tri[corner]
+            continue
+        new = n
+        n += 1
+        V2.append((bary @ np.concatenate(V2)[tri])[None, :])
+        index[i] = new
+        low = int(np.argmin(bary))
+        if bary[low] >= snap:  # strictly inside: 1-to-3 split
+            a, b_, c = tri
+            F2[face] = [a, b_, new]
+            F2 = np.concatenate([F2, [[b_, c, new], [c, a, new]]])
+            origin = np.concatenate([origin, [origin[face]] * 2])
+            continue
+        # on the edge opposite corner `low`: split both triangles sharing it
+        a, b_ = tri[(low + 1) % 3], tri[(low + 2) % 3]
+        sharing = np.flatnonzero((F2 == a).any(axis=1) & (F2 == b_).any(axis=1))
+        added, added_origin = [], []
+        for s in sharing:
+            t = F2[s]
+            r = next(r for r in range(3) if {t[r], t[(r + 1) % 3]} == {a, b_})
+            u, v, w = t[r], t[(r + 1) % 3], t[(r + 2) % 3]  # the edge is (u, v) in t's own orientation
+            F2[s] = [u, new, w]
+            added.append([new, v, w])
+            added_origin.append(origin[s])
+        F2 = np.concatenate([F2, np.array(added, dtype=np.int64)])
+        origin = np.concatenate([origin, added_origin])
+    return np.concatenate(V2), F2, index
 
 
 class GeodesicSolver:

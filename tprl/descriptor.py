@@ -1,0 +1,509 @@
+"""3PRL points: where the level curves cross the radial curves (the paper's Section 5).
+
+:func:`describe` runs the representation stages on one face mesh with its
+reference points and returns a :class:`Descriptor`: the points indexed by
+(level k, angle j), with a mask for the pairs that do not exist on the mesh.
+
+Representations (``DescriptorConfig.representation``), all with the same output type:
+
+``"3prl"``
+    The paper's: the intersections of the level curves of the summed
+    potential with the radial curves.  With the three reference points this is
+    the three-polar representation; with ``reference=("nose_tip",)`` it is the
+    *unipolar* baseline (levels of the nose-tip potential, radial curves
+    around its minimum).
+``"levels"``
+    Level curves alone: each level curve sampled at M points evenly spaced by
+    arc length, starting where it crosses the reference half-plane.
+``"radial"``
+    Radial curves alone: each radial curve sampled at K points evenly spaced
+    by arc length, out to the median arc length at which the radial curves
+    reach the last level.
+
+Extraction (``DescriptorConfig.extract``):
+
+``"exact"``
+    Level curves and radial curves of the piecewise-linear mesh functions.
+    Each 3PRL point is the *first* crossing of level k along radial curve j,
+    walking out from C_e: it lies exactly on the half-plane, and the
+    interpolated potential there equals ``lambda_k``.
+``"band"``
+    The paper's approximation: the centroid of the vertices that are both in
+    the level band ``|U3 - lambda_k| <= eps`` and in the radial band (within
+    ``eps_p`` of the half-plane, on the ray's side).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__
+from .errors import TprlError
+from .geodesics import METHODS, GeodesicSolver
+from .levels import LevelValues, _check_count, level_curves, level_values, three_polar_potential
+from .mesh import REFERENCE_LANDMARKS, FaceMesh, boundary_edges, mean_edge_length
+from .radial import RadialCurves, RadialFrame, level_zero_center, radial_curves, radial_frame
+
+__all__ = [
+    "REPRESENTATIONS",
+    "EXTRACTIONS",
+    "DescriptorConfig",
+    "Descriptor",
+    "DescriptionStages",
+    "describe",
+    "describe_stages",
+    "load_descriptor",
+]
+
+REPRESENTATIONS = ("3prl", "levels", "radial")
+EXTRACTIONS = ("exact", "band")
+
+#: Default band half-widths, in units of the mean edge length h.
+EPS_LEVEL_EDGES = 2.0
+EPS_PLANE_EDGES = 1.0
+
+
+@dataclass(frozen=True)
+class DescriptorConfig:
+    """How a face is described.
+
+    Parameters
+    ----------
+    levels : int
+        K, the number of level curves (1 to 1000).
+    lines : int
+        M, the number of radial curves (1 to 3600), at angles ``2 pi j / M``.
+    geodesic : {"heat", "dijkstra", "exact"}
+        How the potentials are computed (see :mod:`tprl.geodesics`).
+    extract : {"exact", "band"}
+        Exact curves or the paper's vertex bands.
+    alpha : {"boundary", "max"} or float
+        The choice of the last level value ``alpha_K`` (see :mod:`tprl.levels`).
+    representation : {"3prl", "levels", "radial"}
+    reference : tuple of str
+        The landmarks whose potentials are summed: the paper's three by
+        default, ``("nose_tip",)`` for the unipolar baseline.  The radial
+        frame is always built from the three reference points.
+    eps : float, optional
+        Level band half-width, in potential units (mm); also the width of the
+        level-0 set that defines C_e.  Default ``2 h``, h the mean edge length.
+    eps_p : float, optional
+        Radial band half-width (distance to the plane).  Default ``h``.
+    heat_time_factor : float
+        Heat method time step, in units of ``h**2``.
+    """
+
+    levels: int = 20
+    lines: int = 36
+    geodesic: str = "heat"
+    extract: str = "exact"
+    alpha: str | float = "boundary"
+    representation: str = "3prl"
+    reference: tuple[str, ...] = REFERENCE_LANDMARKS
+    eps: float | None = None
+    eps_p: float | None = None
+    heat_time_factor: float = 1.0
+
+    def __post_init__(self):
+        _check_count("levels", self.levels, 1, 1000)
+        _check_count("lines", self.lines, 1, 3600)
+        for name, allowed in (("geodesic", METHODS), ("extract", EXTRACTIONS),
+                              ("representation", REPRESENTATIONS)):
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"{name} must be one of {', '.join(allowed)}; got {getattr(self, name)!r}")
+        if isinstance(self.alpha, str):
+            if self.alpha not in ("boundary", "max"):
+                raise ValueError(f"alpha must be 'boundary', 'max' or a span in mm, got {self.alpha!r}")
+        elif not (isinstance(self.alpha, (int, float)) and np.isfinite(self.alpha) and self.alpha > 0):
+            raise ValueError(f"an alpha span must be a positive number of mm, got {self.alpha!r}")
+        reference = tuple(self.reference) if not isinstance(self.reference, str) else (self.reference,)
+        if not reference or len(set(reference)) != len(reference):
+            raise ValueError(f"reference must name one or more distinct landmarks, got {self.reference!r}")
+        object.__setattr__(self, "reference", reference)
+        for name in ("eps", "eps_p"):
+            value = getattr(self, name)
+            if value is not None and not (np.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a positive number, got {value!r}")
+        if not (np.isfinite(self.heat_time_factor) and self.heat_time_factor > 0):
+            raise ValueError(f"heat_time_factor must be positive, got {self.heat_time_factor!r}")
+
+    def to_dict(self) -> dict:
+        d = dataclasses.asdict(self)
+        d["reference"] = list(self.reference)
+        return d
+
+    @classmethod
+    def from_dict(cls, d) -> "DescriptorConfig":
+        known = {f.name for f in dataclasses.fields(cls)}
+        d = {k: v for k, v in dict(d).items() if k in known}
+        if "reference" in d:
+            d["reference"] = tuple(d["reference"])
+        return cls(**d)
+
+
+@dataclass(frozen=True, eq=False)
+class Descriptor:
+    """A face described by points indexed by (level k, angle j).
+
+    Attributes
+    ----------
+    points : (K, M, 3) float64
+        ``points[k, j]`` is the point of level ``k + 1`` on radial curve ``j``;
+        NaN where ``mask`` is False.
+    mask : (K, M) bool
+        Which points exist (a radial curve can leave the mesh before a level).
+    level_values : (K,) float64
+        ``lambda_1 .. lambda_K``.
+    angles : (M,) float64
+        ``2 pi j / M``.
+    center : (3,) float64
+        C_e.
+    frame : (3, 3) float64
+        Rows: the up direction (angle 0), the side direction (angle pi/2), the axis.
+    reference_points : (3, 3) float64
+        Right eye outer corner, left eye outer corner, nose tip.
+    config : DescriptorConfig
+    version : str
+        The tprl version that made it.
+    meta : dict
+        Anything else worth keeping (mesh name, timings, the potential's minimum).
+    """
+
+    points: np.ndarray
+    mask: np.ndarray
+    level_values: np.ndarray
+    angles: np.ndarray
+    center: np.ndarray
+    frame: np.ndarray
+    reference_points: np.ndarray
+    config: DescriptorConfig
+    version: str = __version__
+    meta: dict = field(default_factory=dict)
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.mask.shape
+
+    @property
+    def n_found(self) -> int:
+        return int(self.mask.sum())
+
+    @property
+    def n_missing(self) -> int:
+        return int(self.mask.size - self.mask.sum())
+
+    def points_valid(self) -> np.ndarray:
+        """The points that exist, as an (n, 3) array in (k, j) order."""
+        return self.points[self.mask]
+
+    def save(self, path) -> None:
+        """Write to a ``.npz`` file (no pickle; metadata as JSON), atomically."""
+        from .io import atomic_write
+
+        meta = {"config": self.config.to_dict(), "version": self.version, "meta": self.meta}
+        with atomic_write(path) as handle:
+            np.savez(
+                handle, points=self.points, mask=self.mask, level_values=self.level_values,
+                angles=self.angles, center=self.center, frame=self.frame,
+                reference_points=self.reference_points, metadata=np.array(json.dumps(meta)),
+            )
+
+
+_ARRAYS = ("points", "mask", "level_values", "angles", "center", "frame", "reference_points")
+
+
+def load_descriptor(path) -> Descriptor:
+    """Read a :class:`Descriptor` written by :meth:`Descriptor.save`."""
+    path = Path(path)
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            missing = [k for k in (*_ARRAYS, "metadata") if k not in data]
+            if missing:
+                raise TprlError(f"{path}: not a tprl descriptor (no {missing[0]!r} array)")
+            arrays = {k: data[k] for k in _ARRAYS}
+            meta = json.loads(str(data["metadata"]))
+    except (OSError, ValueError, json.JSONDecodeError) as exc:
+        if isinstance(exc, TprlError) or isinstance(exc, FileNotFoundError):
+            raise
+        raise TprlError(f"{path}: cannot read a descriptor ({exc})") from exc
+    K, M = arrays["mask"].shape
+    if arrays["points"].shape != (K, M, 3):
+        raise TprlError(f"{path}: points have shape {arrays['points'].shape}, mask {arrays['mask'].shape}")
+    return Descriptor(config=DescriptorConfig.from_dict(meta["config"]), version=meta["version"],
+                      meta=meta.get("meta", {}), **arrays)
+
+
+@dataclass(frozen=True, eq=False)
+class DescriptionStages:
+    """Everything :func:`describe` computes on the way, for figures and notebooks.
+
+    Attributes
+    ----------
+    mesh : FaceMesh
+    potentials : (r, n) float64
+        One geodesic potential per reference landmark.
+    potential : (n,) float64
+        Their sum (U3 for the paper's three points).
+    levels : LevelValues
+    frame : RadialFrame
+    center_face : int
+        The triangle holding C_e.
+    radial : RadialCurves
+        The exact radial curves (also computed for the band extraction, for figures).
+    eps, eps_p : float
+        The band half-widths used.
+    """
+
+    mesh: FaceMesh
+    potentials: np.ndarray
+    potential: np.ndarray
+    levels: LevelValues
+    frame: RadialFrame
+    center_face: int
+    radial: RadialCurves
+    eps: float
+    eps_p: float
+    config: DescriptorConfig
+    seconds: dict
+
+    def level_curves(self):
+        """The exact level curves as polylines, a list per level (see :func:`tprl.levels.level_curves`)."""
+        return level_curves(self.mesh.V, self.mesh.F, self.potential, self.levels.values)
+
+
+def _config(config, overrides) -> DescriptorConfig:
+    if config is None:
+        config = DescriptorConfig()
+    elif not isinstance(config, DescriptorConfig):
+        raise TypeError(f"config must be a DescriptorConfig, got {type(config).__name__}")
+    if overrides:
+        known = {f.name for f in dataclasses.fields(DescriptorConfig)}
+        unknown = sorted(set(overrides) - known)
+        if unknown:
+            raise TypeError(f"unknown descriptor option {unknown[0]!r} (known: {', '.join(sorted(known))})")
+        config = dataclasses.replace(config, **overrides)
+    return config
+
+
+def describe_stages(mesh: FaceMesh, config: DescriptorConfig | None = None, **overrides) -> DescriptionStages:
+    """Run the representation stages up to the radial curves (see :func:`describe`)."""
+    config = _config(config, overrides)
+    if not isinstance(mesh, FaceMesh):
+        raise TypeError(f"mesh must be a FaceMesh, got {type(mesh).__name__}")
+    needed = list(dict.fromkeys([*REFERENCE_LANDMARKS, *config.reference]))
+    missing = [n for n in needed if n not in mesh.landmarks]
+    if missing:
+        have = ", ".join(sorted(mesh.landmarks)) or "none"
+        raise TprlError(f"{mesh.name}: no landmark {missing[0]!r} (has: {have}); describe needs {', '.join(needed)}")
+    V, F = mesh.V, mesh.F
+    h = mean_edge_length(V, F)
+    eps = config.eps if config.eps is not None else EPS_LEVEL_EDGES * h
+    eps_p = config.eps_p if config.eps_p is not None else EPS_PLANE_EDGES * h
+    seconds = {}
+
+    start = time.perf_counter()
+    solver = GeodesicSolver(V, F, method=config.geodesic, heat_time_factor=config.heat_time_factor)
+    U = solver.distances(mesh.landmark_points(config.reference))
+    seconds["geodesics"] = time.perf_counter() - start
+
+    start = time.perf_counter()
+    potential = three_polar_potential(U)
+    border = np.unique(boundary_edges(F))
+    levels = level_values(potential, F, levels=config.levels, alpha=config.alpha, boundary_vertices=border)
+    center, face, _ = level_zero_center(V, F, potential, eps, boundary_vertices=border)
+    frame = radial_frame(center, mesh.landmark_points(REFERENCE_LANDMARKS), name=f"{mesh.name}: reference points")
+    angles = 2 * np.pi * np.arange(config.lines) / config.lines
+    radial = radial_curves(V, F, potential, frame, angles, face)
+    seconds["radial"] = time.perf_counter() - start
+    return DescriptionStages(mesh, U, potential, levels, frame, face, radial, eps, eps_p, config, seconds)
+
+
+def describe(mesh: FaceMesh, config: DescriptorConfig | None = None, **overrides) -> Descriptor:
+    """Describe a face by its 3PRL points (or a baseline representation).
+
+    Parameters
+    ----------
+    mesh : FaceMesh
+        A pre-processed face with the landmarks ``right_eye_outer``,
+        ``left_eye_outer`` and ``nose_tip`` (and any in ``config.reference``).
+        Landmarks are used as points on the surface, not snapped to vertices.
+    config : DescriptorConfig, optional
+    **overrides
+        Fields of :class:`DescriptorConfig`, e.g. ``describe(mesh, levels=10)``.
+
+    Returns
+    -------
+    Descriptor
+
+    Raises
+    ------
+    TprlError
+        Missing landmarks, reference points that coincide or are collinear,
+        a level-0 set on the mesh boundary, a band ``eps`` that catches no vertex.
+    UnreachableVerticesError
+        If the mesh has parts that the reference points cannot reach.
+    """
+    stages = describe_stages(mesh, config, **overrides)
+    return _descriptor_from_stages(stages)
+
+
+def _descriptor_from_stages(stages: DescriptionStages) -> Descriptor:
+    config = stages.config
+    start = time.perf_counter()
+    if config.representation == "3prl":
+        if config.extract == "exact":
+            points, mask = _exact_intersections(stages.radial, stages.levels.values)
+        else:
+            points, mask = _band_intersections(stages)
+    elif config.representation == "levels":
+        points, mask = _sample_levels(stages)
+    else:
+        points, mask = _sample_radial(stages)
+    stages.seconds["intersections"] = time.perf_counter() - start
+    points = np.where(mask[..., None], points, np.nan)
+    meta = {
+        "mesh": stages.mesh.name,
+        "n_vertices": stages.mesh.n_vertices,
+        "potential_min": stages.levels.minimum,
+        "alpha": stages.levels.alpha,
+        "eps": stages.eps,
+        "eps_p": stages.eps_p,
+        "seconds": dict(stages.seconds),
+    }
+    return Descriptor(points, mask, stages.levels.values.copy(), stages.radial.angles.copy(),
+                      stages.frame.center.copy(), stages.frame.matrix,
+                      stages.mesh.landmark_points(REFERENCE_LANDMARKS).copy(), config, __version__, meta)
+
+
+def _exact_intersections(radial: RadialCurves, values):
+    """First crossing of each level along each radial polyline, vectorized over all pairs.
+
+    Returns
+    -------
+    points : (K, M, 3) float64
+    mask : (K, M) bool
+    """
+    K, M = len(values), len(radial.angles)
+    P = np.concatenate(radial.points)
+    U = np.concatenate(radial.values)
+    curve = np.repeat(np.arange(M), [len(p) for p in radial.points])
+    # consecutive points of the same curve form its segments
+    seg = np.flatnonzero(curve[1:] == curve[:-1])
+    a, b = seg, seg + 1
+    above_a = U[a][None, :] >= values[:, None]  # (K, S)
+    above_b = U[b][None, :] >= values[:, None]
+    k, s = np.nonzero(above_a != above_b)
+    first = np.full((K, M), np.iinfo(np.int64).max, dtype=np.int64)
+    np.minimum.at(first, (k, curve[a[s]]), s)
+    mask = first < np.iinfo(np.int64).max
+    kk, jj = np.nonzero(mask)
+    s = first[kk, jj]
+    ua, ub = U[a[s]], U[b[s]]
+    w = np.divide(values[kk] - ua, ub - ua, out=np.zeros_like(ua), where=ub != ua)
+    points = np.full((K, M, 3), np.nan)
+    points[kk, jj] = P[a[s]] + w[:, None] * (P[b[s]] - P[a[s]])
+    return points, mask
+
+
+def _band_intersections(stages: DescriptionStages):
+    """Centroid of the vertices in both the level band k and the radial band j (the paper's way)."""
+    V = stages.mesh.V
+    values, angles, frame = stages.levels.values, stages.radial.angles, stages.frame
+    level_in = (np.abs(stages.potential[None, :] - values[:, None]) <= stages.eps).astype(np.float64)  # (K, n)
+    X = V - frame.center
+    plane_in = ((np.abs(X @ frame.normals(angles).T) <= stages.eps_p)
+                & (X @ frame.directions(angles).T > 0)).astype(np.float64)  # (n, M)
+    name = stages.mesh.name
+    h = mean_edge_length(V, stages.mesh.F)
+    empty_level = np.flatnonzero(level_in.sum(axis=1) == 0)
+    if empty_level.size:
+        raise TprlError(
+            f"{name}: the level band eps={stages.eps:.3g} catches no vertex at level {int(empty_level[0]) + 1} "
+            f"(lambda={values[empty_level[0]]:.4g}); try eps of about {EPS_LEVEL_EDGES * h:.3g} "
+            f"({EPS_LEVEL_EDGES:g} x the mean edge length {h:.3g})"
+        )
+    empty_line = np.flatnonzero(plane_in.sum(axis=0) == 0)
+    if empty_line.size:
+        raise TprlError(
+            f"{name}: the radial band eps_p={stages.eps_p:.3g} catches no vertex on radial curve "
+            f"{int(empty_line[0])}; try eps_p of about {EPS_PLANE_EDGES * h:.3g} "
+            f"({EPS_PLANE_EDGES:g} x the mean edge length {h:.3g})"
+        )
+    counts = level_in @ plane_in  # (K, M)
+    sums = np.stack([level_in @ (plane_in * V[:, [c]]) for c in range(3)], axis=-1)  # (K, M, 3)
+    mask = counts > 0
+    points = np.divide(sums, counts[..., None], out=np.full(sums.shape, np.nan), where=mask[..., None])
+    return points, mask
+
+
+def _resample_polyline(P, t):
+    """Points at arc lengths ``t`` along polyline ``P`` (p, 3); NaN beyond its end."""
+    seg = np.linalg.norm(np.diff(P, axis=0), axis=1)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    out = np.full((len(t), 3), np.nan)
+    ok = t <= s[-1] + 1e-12
+    for c in range(3):
+        out[ok, c] = np.interp(t[ok], s, P[:, c])
+    return out, ok
+
+
+def _sample_radial(stages: DescriptionStages):
+    """Radial curves alone: K points per curve, evenly spaced by arc length."""
+    radial, values = stages.radial, stages.levels.values
+    K, M = len(values), len(radial.angles)
+    # arc length at which each radial curve first reaches the last level
+    reach = []
+    for u, s in zip(radial.values, radial.arc_length):
+        hit = np.flatnonzero(u >= values[-1])
+        if hit.size:
+            reach.append(s[hit[0]])
+    if not reach:
+        raise TprlError(f"{stages.mesh.name}: no radial curve reaches the last level; cannot sample radial curves")
+    length = float(np.median(reach))
+    t = length * np.arange(1, K + 1) / K
+    points = np.full((K, M, 3), np.nan)
+    mask = np.zeros((K, M), dtype=bool)
+    for j, P in enumerate(radial.points):
+        if len(P) > 1:
+            points[:, j], mask[:, j] = _resample_polyline(P, t)
+    return points, mask
+
+
+def _sample_levels(stages: DescriptionStages):
+    """Level curves alone: M points per level, evenly spaced by arc length around the curve.
+
+    The curve sampled is the longest piece of each level; samples start where
+    the piece is closest to the reference half-plane (angle 0) and go round in
+    the direction of increasing angle.
+    """
+    values, frame = stages.levels.values, stages.frame
+    K, M = len(values), len(stages.radial.angles)
+    points = np.full((K, M, 3), np.nan)
+    mask = np.zeros((K, M), dtype=bool)
+    for k, pieces in enumerate(stages.level_curves()):
+        if not pieces:
+            continue
+        P = max(pieces, key=lambda c: np.linalg.norm(np.diff(c, axis=0), axis=1).sum())
+        closed = np.allclose(P[0], P[-1])
+        X = P - frame.center
+        theta = np.mod(np.arctan2(X @ frame.side, X @ frame.up), 2 * np.pi)
+        if closed:
+            P, theta = P[:-1], theta[:-1]
+            start = int(np.argmin(theta))
+            P, theta = np.roll(P, -start, axis=0), np.roll(theta, -start)
+            if len(P) > 2 and np.mod(theta[1] - theta[0], 2 * np.pi) > np.pi:  # going clockwise
+                P = np.concatenate([P[:1], P[1:][::-1]])
+            P = np.concatenate([P, P[:1]])
+        elif theta[-1] < theta[0]:
+            P = P[::-1]
+        length = np.linalg.norm(np.diff(P, axis=0), axis=1).sum()
+        end = length if closed else length * (1 + 1e-12)
+        t = np.arange(M) / (M if closed else max(M - 1, 1)) * (end if not closed else length)
+        points[k], mask[k] = _resample_polyline(P, t)
+    return points, mask

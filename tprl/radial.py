@@ -1,0 +1,303 @@
+"""The centre C_e, the radial frame and the radial curves (the paper's Section 4).
+
+``C_e`` is the centroid of the level-0 set of the three-polar potential (the
+vertices within ``eps`` of its minimum), moved onto the surface.  The radial
+curves are the sections of the face by half-planes through ``C_e`` that turn
+around an axis normal to the face, at angles ``2 pi j / M``.
+
+The frame is built from the three reference points alone, so that the
+representation needs no pose normalization and is invariant under rigid
+motions (:func:`radial_frame`):
+
+- the **axis** is the normal of the reference-point triangle, oriented out of
+  the face: ``(r3 - r1) x (r2 - r1)`` with r1 the right eye outer corner, r2
+  the left one and r3 the nose tip (in right-handed coordinates this points
+  from the face towards the viewer);
+- the **up** direction, angle 0, points from ``C_e`` towards the midpoint of
+  the eye corners, projected onto the plane normal to the axis;
+- angles grow from up towards ``side = axis x up`` (the subject's right side
+  for an upright face in right-handed coordinates).
+
+A radial curve can be extracted two ways: the paper's *band* of vertices
+within ``eps_p`` of the half-plane (:func:`radial_band`), or the exact section
+of the mesh, a polyline from ``C_e`` outwards (:func:`radial_curves`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import igl
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse import csgraph
+
+from .errors import TprlError
+from .levels import zero_crossing_segments
+from .mesh import boundary_edges
+
+__all__ = [
+    "RadialFrame",
+    "radial_frame",
+    "level_zero_center",
+    "radial_band",
+    "RadialCurves",
+    "radial_curves",
+]
+
+
+@dataclass(frozen=True)
+class RadialFrame:
+    """An orthonormal frame around ``C_e``.
+
+    Attributes
+    ----------
+    center : (3,) float64
+        ``C_e``, on the surface.
+    axis : (3,) float64
+        Unit normal to the face, out of it; every cutting half-plane contains it.
+    up : (3,) float64
+        Unit direction of angle 0 (towards the eyes), orthogonal to ``axis``.
+    side : (3,) float64
+        ``axis x up``, the direction of angle ``pi / 2``.
+    """
+
+    center: np.ndarray
+    axis: np.ndarray
+    up: np.ndarray
+    side: np.ndarray
+
+    @property
+    def matrix(self) -> np.ndarray:
+        """(3, 3) rotation whose rows are ``up``, ``side``, ``axis``."""
+        return np.stack([self.up, self.side, self.axis])
+
+    def directions(self, angles):
+        """In-plane direction ``d(theta) = cos(theta) up + sin(theta) side`` of each half-plane, (M, 3)."""
+        angles = np.asarray(angles, dtype=np.float64)
+        return np.cos(angles)[:, None] * self.up + np.sin(angles)[:, None] * self.side
+
+    def normals(self, angles):
+        """Unit normal ``axis x d(theta)`` of each cutting plane, (M, 3)."""
+        angles = np.asarray(angles, dtype=np.float64)
+        return np.cos(angles)[:, None] * self.side - np.sin(angles)[:, None] * self.up
+
+
+def radial_frame(center, reference_points, *, name: str = "reference points"):
+    """The radial frame of a face from ``C_e`` and the three reference points.
+
+    Parameters
+    ----------
+    center : (3,) float64
+        ``C_e``.
+    reference_points : (3, 3) float64
+        Right eye outer corner, left eye outer corner, nose tip (rows).
+
+    Returns
+    -------
+    RadialFrame
+
+    Raises
+    ------
+    TprlError
+        If the reference points coincide or are collinear (no normal), or if
+        ``C_e`` lies on the axis through the eye-corner midpoint (no up direction).
+    """
+    R = np.asarray(reference_points, dtype=np.float64)
+    if R.shape != (3, 3) or not np.isfinite(R).all():
+        raise ValueError(f"{name} must be a finite (3, 3) array (right eye, left eye, nose tip), got {R.shape}")
+    c = np.asarray(center, dtype=np.float64)
+    r1, r2, r3 = R
+    scale = max(np.linalg.norm(r2 - r1), np.linalg.norm(r3 - r1), np.linalg.norm(r3 - r2))
+    sides = [np.linalg.norm(r2 - r1), np.linalg.norm(r3 - r1), np.linalg.norm(r3 - r2)]
+    if min(sides) <= 1e-9 * max(scale, 1e-300):
+        pair = ["right eye / left eye", "right eye / nose tip", "left eye / nose tip"][int(np.argmin(sides))]
+        raise TprlError(f"{name}: two reference points coincide ({pair}); no radial frame can be built")
+    normal = np.cross(r3 - r1, r2 - r1)
+    if np.linalg.norm(normal) <= 1e-6 * scale**2:
+        raise TprlError(f"{name}: the reference points are collinear; their triangle has no normal for the radial axis")
+    axis = normal / np.linalg.norm(normal)
+    up = 0.5 * (r1 + r2) - c
+    up = up - (up @ axis) * axis
+    if np.linalg.norm(up) <= 1e-9 * scale:
+        raise TprlError(f"{name}: C_e lies on the axis through the eye-corner midpoint; no 'up' direction")
+    up = up / np.linalg.norm(up)
+    return RadialFrame(c, axis, up, np.cross(axis, up))
+
+
+def level_zero_center(V, F, U3, eps: float, *, boundary_vertices=None):
+    """``C_e``: the centroid of the level-0 set ``{p : U3(p) <= min U3 + eps}``, moved onto the surface.
+
+    Returns
+    -------
+    center : (3,) float64
+        The closest surface point to the centroid.
+    face : int
+        The triangle holding it.
+    barycentric : (3,) float64
+        Its barycentric coordinates, kept at least 1e-6 from every edge so
+        that the centre lies strictly inside its triangle.
+
+    boundary_vertices : (b,) int64, optional
+        The mesh's boundary vertices, if already known.
+
+    Raises
+    ------
+    TprlError
+        If the level-0 set touches the mesh boundary (the minimum of the
+        potential lies on the border: wrong reference points, or a face cut
+        too tightly).
+    """
+    zero = np.flatnonzero(U3 <= U3.min() + eps)
+    if boundary_vertices is None:
+        boundary_vertices = np.unique(boundary_edges(F))
+    on_border = np.intersect1d(zero, boundary_vertices)
+    if on_border.size:
+        raise TprlError(
+            f"the level-0 set of the potential ({zero.size} vertices within eps={eps:.3g} of its minimum) "
+            f"touches the mesh boundary at vertex {int(on_border[0])}; check the reference points "
+            "(are they on this face?) or crop less"
+        )
+    centroid = V[zero].mean(axis=0)
+    # The closest surface point is searched among the triangles near the level-0 set
+    # (those with a vertex below min + 3 eps), not the whole mesh: same answer, no tree to build.
+    near = np.flatnonzero((U3[F] <= U3.min() + 3 * eps).any(axis=1))
+    _, faces, closest = igl.point_mesh_squared_distance(centroid[None, :], V, F[near])
+    face = int(near[faces[0]])
+    A, B, C = V[F[face]]
+    bary = _barycentric_one(closest[0], A, B, C)
+    bary = np.maximum(bary, 1e-6)
+    bary /= bary.sum()
+    return bary @ V[F[face]], face, bary
+
+
+def _barycentric_one(p, A, B, C):
+    T = np.stack([B - A, C - A], axis=1)
+    st, *_ = np.linalg.lstsq(T, p - A, rcond=None)
+    return np.clip(np.array([1 - st.sum(), st[0], st[1]]), 0.0, 1.0)
+
+
+def radial_band(V, frame: RadialFrame, angle: float, eps_p: float):
+    """The paper's radial curve on a mesh: vertices within ``eps_p`` of the half-plane at ``angle``.
+
+    The half-plane holds the axis and the direction ``d(angle)``; a vertex is
+    in the band if its distance to the plane is at most ``eps_p`` and it lies
+    on the ray's side (``d . (p - C_e) > 0``).
+    """
+    d = frame.directions([angle])[0]
+    n = frame.normals([angle])[0]
+    X = V - frame.center
+    return np.flatnonzero((np.abs(X @ n) <= eps_p) & (X @ d > 0))
+
+
+@dataclass(frozen=True)
+class RadialCurves:
+    """The exact radial curves of a face, as polylines from ``C_e`` outwards.
+
+    Attributes
+    ----------
+    angles : (M,) float64
+    points : tuple of M (p_j, 3) float64 arrays
+        Polyline ``j``, starting at ``C_e``, in order along the curve.
+    values : tuple of M (p_j,) float64 arrays
+        The potential interpolated at each polyline point.
+    arc_length : tuple of M (p_j,) float64 arrays
+        Distance along the curve from ``C_e``.
+    """
+
+    angles: np.ndarray
+    points: tuple
+    values: tuple
+    arc_length: tuple
+
+
+def radial_curves(V, F, U, frame: RadialFrame, angles, start_face: int):
+    """The exact sections of the mesh by the half-planes at ``angles``, traced from ``C_e``.
+
+    Every plane section is computed for all triangles at once
+    (:func:`zero_crossing_segments`); the piece that starts at ``C_e`` on the
+    ray's side is then ordered by arc length with one graph search
+    (scipy's Dijkstra from the M starts at once), so no Python loop runs over
+    triangles.  Other pieces of the section (the surface folding back across
+    the plane elsewhere) are not reachable from ``C_e`` and are left out.
+
+    Parameters
+    ----------
+    V : (n, 3) float64
+    F : (m, 3) int64
+    U : (n,) float64
+        A potential to interpolate along the curves (e.g. ``U3``).
+    frame : RadialFrame
+    angles : (M,) float64
+    start_face : int
+        The triangle holding ``C_e`` (from :func:`level_zero_center`).
+
+    Returns
+    -------
+    RadialCurves
+    """
+    angles = np.asarray(angles, dtype=np.float64)
+    M = len(angles)
+    normals = frame.normals(angles)
+    directions = frame.directions(angles)
+    S = normals @ (V - frame.center).T  # (M, n) signed distance to each plane
+    points, edges, plane, face, weights = zero_crossing_segments(V, F, S)
+
+    # The segment in C_e's triangle is replaced by C_e -> its end on the ray's side.
+    in_start = face == start_face
+    start_seg = np.full(M, -1, dtype=np.int64)
+    start_seg[plane[in_start]] = np.flatnonzero(in_start)
+    keep = ~in_start
+
+    # nodes: one per (plane, mesh edge) crossing point, then one start node per plane
+    n_edges_key = int(V.shape[0])
+    keys = (plane[:, None] * n_edges_key + edges[..., 0]) * n_edges_key + edges[..., 1]  # (s, 2)
+    uniq, node = np.unique(keys.reshape(-1), return_inverse=True)
+    node = node.reshape(-1, 2)
+    n_nodes = len(uniq)
+    node_point = np.empty((n_nodes, 3))
+    node_point[node.reshape(-1)] = points.reshape(-1, 3)
+    node_edge = np.empty((n_nodes, 2), dtype=np.int64)
+    node_edge[node.reshape(-1)] = edges.reshape(-1, 2)
+    node_weight = np.empty(n_nodes)
+    node_weight[node.reshape(-1)] = weights.reshape(-1)
+    node_plane = uniq // (n_edges_key * n_edges_key)
+
+    length = np.linalg.norm(points[:, 1] - points[:, 0], axis=1)
+    rows, cols, wts = [node[keep, 0]], [node[keep, 1]], [length[keep]]
+    has_start = start_seg >= 0
+    start_nodes = n_nodes + np.arange(M)
+    for_plane = np.flatnonzero(has_start)
+    segs = start_seg[for_plane]
+    ray_side = np.einsum("sej,sj->se", points[segs] - frame.center, directions[for_plane])
+    end = np.argmax(ray_side, axis=1)
+    first = node[segs, end]
+    rows.append(start_nodes[for_plane])
+    cols.append(first)
+    wts.append(np.linalg.norm(points[segs, end] - frame.center, axis=1))
+    total = n_nodes + M
+    # tiny floor: csgraph drops explicit zero weights (a section through a vertex has zero-length links)
+    w = np.maximum(np.concatenate(wts), 1e-300)
+    G = sp.csr_matrix((w, (np.concatenate(rows), np.concatenate(cols))), shape=(total, total))
+    dist = csgraph.dijkstra(G, directed=False, indices=start_nodes[for_plane], min_only=True)
+
+    node_value = (1.0 - node_weight) * U[node_edge[:, 0]] + node_weight * U[node_edge[:, 1]]
+    start_value = float(_value_at(frame.center, V, F, U, start_face))
+    out_points, out_values, out_arc = [], [], []
+    for j in range(M):
+        if not has_start[j]:
+            out_points.append(frame.center[None, :].copy())
+            out_values.append(np.array([start_value]))
+            out_arc.append(np.zeros(1))
+            continue
+        ids = np.flatnonzero((node_plane == j) & np.isfinite(dist[:n_nodes]))
+        ids = ids[np.argsort(dist[ids], kind="stable")]
+        out_points.append(np.concatenate([frame.center[None, :], node_point[ids]]))
+        out_values.append(np.concatenate([[start_value], node_value[ids]]))
+        out_arc.append(np.concatenate([[0.0], dist[ids]]))
+    return RadialCurves(angles, tuple(out_points), tuple(out_values), tuple(out_arc))
+
+
+def _value_at(p, V, F, U, face):
+    bary = _barycentric_one(p, *V[F[face]])
+    return bary @ U[F[face]]
