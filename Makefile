@@ -29,6 +29,7 @@ test-all: $(STAMP)
 ## Speed figures (not tests): prints a table.
 bench: $(STAMP)
 	$(PY) benchmarks/bench_foundation.py
+	$(PY) benchmarks/bench_describe.py
 
 clean:
 	rm -rf $(VENV) $(OUT) .pytest_cache

@@ -1,8 +1,55 @@
-"""tprl: three-polar radial-level (3PRL) description and comparison of 3D faces."""
+"""tprl: three-polar radial-level (3PRL) description and comparison of 3D faces.
 
+The pipeline, one module per stage::
+
+    tprl.io          mesh and landmark files
+    tprl.preprocess  clean, keep the face, fill holes, remesh
+    tprl.geodesics   geodesic potentials (dijkstra, heat, exact)
+    tprl.levels      three-polar potential and level curves
+    tprl.radial      C_e, the radial frame and the radial curves
+    tprl.descriptor  3PRL points, the Descriptor record
+    tprl.data        face populations and database readers
+
+The most used names are available here directly, e.g. ``tprl.describe``;
+they are imported on first use, so ``import tprl`` stays fast.
+"""
+
+from importlib import import_module
 from importlib.metadata import PackageNotFoundError, version as _version
 
 try:
     __version__ = _version("tprl")
 except PackageNotFoundError:  # running from a source tree that is not installed
     __version__ = "0.0.0+local"
+
+_PUBLIC = {
+    "FaceMesh": "mesh",
+    "read_mesh": "io",
+    "write_mesh": "io",
+    "read_landmarks": "io",
+    "write_landmarks": "io",
+    "preprocess": "preprocess",
+    "PreprocessConfig": "preprocess",
+    "geodesic_distances": "geodesics",
+    "GeodesicSolver": "geodesics",
+    "geodesics_check": "geodesic_check",
+    "describe": "descriptor",
+    "describe_stages": "descriptor",
+    "Descriptor": "descriptor",
+    "DescriptorConfig": "descriptor",
+    "load_descriptor": "descriptor",
+}
+
+__all__ = ["__version__", *_PUBLIC]
+
+
+def __getattr__(name):
+    if name in _PUBLIC:
+        value = getattr(import_module(f".{_PUBLIC[name]}", __name__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'tprl' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_PUBLIC))

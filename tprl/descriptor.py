@@ -36,6 +36,7 @@ Extraction (``DescriptorConfig.extract``):
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import time
 from dataclasses import dataclass, field
@@ -254,10 +255,14 @@ class DescriptionStages:
     frame : RadialFrame
     center_face : int
         The triangle holding C_e.
-    radial : RadialCurves
-        The exact radial curves (also computed for the band extraction, for figures).
+    angles : (M,) float64
+    edge_length : float
+        The mean edge length h of the mesh.
     eps, eps_p : float
         The band half-widths used.
+    config : DescriptorConfig
+    seconds : dict
+        Time spent in each stage.
     """
 
     mesh: FaceMesh
@@ -266,11 +271,20 @@ class DescriptionStages:
     levels: LevelValues
     frame: RadialFrame
     center_face: int
-    radial: RadialCurves
+    angles: np.ndarray
+    edge_length: float
     eps: float
     eps_p: float
     config: DescriptorConfig
     seconds: dict
+
+    @functools.cached_property
+    def radial(self) -> RadialCurves:
+        """The exact radial curves (computed on first use: the band extraction needs them only for figures)."""
+        start = time.perf_counter()
+        curves = radial_curves(self.mesh.V, self.mesh.F, self.potential, self.frame, self.angles, self.center_face)
+        self.seconds["radial_curves"] = time.perf_counter() - start
+        return curves
 
     def level_curves(self):
         """The exact level curves as polylines, a list per level (see :func:`tprl.levels.level_curves`)."""
@@ -319,9 +333,8 @@ def describe_stages(mesh: FaceMesh, config: DescriptorConfig | None = None, **ov
     center, face, _ = level_zero_center(V, F, potential, eps, boundary_vertices=border)
     frame = radial_frame(center, mesh.landmark_points(REFERENCE_LANDMARKS), name=f"{mesh.name}: reference points")
     angles = 2 * np.pi * np.arange(config.lines) / config.lines
-    radial = radial_curves(V, F, potential, frame, angles, face)
-    seconds["radial"] = time.perf_counter() - start
-    return DescriptionStages(mesh, U, potential, levels, frame, face, radial, eps, eps_p, config, seconds)
+    seconds["levels_and_frame"] = time.perf_counter() - start
+    return DescriptionStages(mesh, U, potential, levels, frame, face, angles, h, eps, eps_p, config, seconds)
 
 
 def describe(mesh: FaceMesh, config: DescriptorConfig | None = None, **overrides) -> Descriptor:
@@ -365,7 +378,7 @@ def _descriptor_from_stages(stages: DescriptionStages) -> Descriptor:
         points, mask = _sample_levels(stages)
     else:
         points, mask = _sample_radial(stages)
-    stages.seconds["intersections"] = time.perf_counter() - start
+    stages.seconds["intersections"] = time.perf_counter() - start - stages.seconds.get("radial_curves", 0.0)
     points = np.where(mask[..., None], points, np.nan)
     meta = {
         "mesh": stages.mesh.name,
@@ -376,7 +389,7 @@ def _descriptor_from_stages(stages: DescriptionStages) -> Descriptor:
         "eps_p": stages.eps_p,
         "seconds": dict(stages.seconds),
     }
-    return Descriptor(points, mask, stages.levels.values.copy(), stages.radial.angles.copy(),
+    return Descriptor(points, mask, stages.levels.values.copy(), stages.angles.copy(),
                       stages.frame.center.copy(), stages.frame.matrix,
                       stages.mesh.landmark_points(REFERENCE_LANDMARKS).copy(), config, __version__, meta)
 
@@ -414,13 +427,12 @@ def _exact_intersections(radial: RadialCurves, values):
 def _band_intersections(stages: DescriptionStages):
     """Centroid of the vertices in both the level band k and the radial band j (the paper's way)."""
     V = stages.mesh.V
-    values, angles, frame = stages.levels.values, stages.radial.angles, stages.frame
+    values, angles, frame = stages.levels.values, stages.angles, stages.frame
     level_in = (np.abs(stages.potential[None, :] - values[:, None]) <= stages.eps).astype(np.float64)  # (K, n)
     X = V - frame.center
     plane_in = ((np.abs(X @ frame.normals(angles).T) <= stages.eps_p)
                 & (X @ frame.directions(angles).T > 0)).astype(np.float64)  # (n, M)
-    name = stages.mesh.name
-    h = mean_edge_length(V, stages.mesh.F)
+    name, h = stages.mesh.name, stages.edge_length
     empty_level = np.flatnonzero(level_in.sum(axis=1) == 0)
     if empty_level.size:
         raise TprlError(
@@ -483,7 +495,7 @@ def _sample_levels(stages: DescriptionStages):
     the direction of increasing angle.
     """
     values, frame = stages.levels.values, stages.frame
-    K, M = len(values), len(stages.radial.angles)
+    K, M = len(values), len(stages.angles)
     points = np.full((K, M, 3), np.nan)
     mask = np.zeros((K, M), dtype=bool)
     for k, pieces in enumerate(stages.level_curves()):
