@@ -111,6 +111,18 @@ def test_unipolar_baseline_is_centred_on_the_nose_tip(dome_face):
     assert d.n_found > 0.9 * d.mask.size
 
 
+def test_surface_axis_is_the_local_normal_and_moves_with_the_face(flat_face, dome_face, rng):
+    d = describe(flat_face, axis="surface", geodesic="dijkstra", levels=5, lines=8)
+    np.testing.assert_allclose(np.abs(d.frame[2]), [0, 0, 1], atol=1e-9)  # the plane's normal
+    R, t = _rotation(rng), rng.normal(size=3) * 100
+    moved = FaceMesh(dome_face.V @ R.T + t, dome_face.F,
+                     {k: v @ R.T + t for k, v in dome_face.landmarks.items()})
+    a = describe(dome_face, reference=("nose_tip",), axis="surface")
+    b = describe(moved, reference=("nose_tip",), axis="surface")
+    np.testing.assert_array_equal(a.mask, b.mask)
+    np.testing.assert_allclose(b.points_valid(), a.points_valid() @ R.T + t, atol=1e-6 * 120)
+
+
 def test_level_and_radial_baselines(dome_face):
     stages = describe_stages(dome_face)
     levels = describe(dome_face, representation="levels")

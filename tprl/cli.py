@@ -153,6 +153,9 @@ def _add_describe(sub):
                    help="3prl (default), or a baseline: level curves alone, radial curves alone")
     p.add_argument("--unipolar", action="store_true",
                    help="levels of the nose-tip potential only (the unipolar baseline)")
+    p.add_argument("--axis", choices=("reference", "surface"), default="reference",
+                   help="axis of the radial half-planes: normal of the reference-point triangle (default) "
+                        "or the surface normal at C_e (better for --unipolar)")
     p.add_argument("--eps", type=float, help="level band half-width (default 2 x mean edge length)")
     p.add_argument("--eps-p", type=float, help="radial band half-width (default the mean edge length)")
     p.add_argument("--no-preprocess", action="store_true", help="use the mesh as it is")
@@ -169,7 +172,7 @@ def _run_describe(args):
     start = time.perf_counter()
     config = DescriptorConfig(
         levels=args.levels, lines=args.lines, geodesic=args.geodesic, extract=args.extract,
-        alpha=args.alpha, representation=args.representation, eps=args.eps, eps_p=args.eps_p,
+        alpha=args.alpha, representation=args.representation, eps=args.eps, eps_p=args.eps_p, axis=args.axis,
         reference=("nose_tip",) if args.unipolar else DescriptorConfig().reference,
     )
     if args.figure is not None and args.figure.suffix.lower() not in (".png", ".svg", ".pdf"):

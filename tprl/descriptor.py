@@ -49,7 +49,8 @@ from .errors import TprlError
 from .geodesics import METHODS, GeodesicSolver
 from .levels import LevelValues, _check_count, level_curves, level_values, three_polar_potential
 from .mesh import REFERENCE_LANDMARKS, FaceMesh, boundary_edges, mean_edge_length
-from .radial import RadialCurves, RadialFrame, level_zero_center, radial_curves, radial_frame
+from .radial import (RadialCurves, RadialFrame, level_zero_center, radial_curves, radial_frame,
+                     surface_normal)
 
 __all__ = [
     "REPRESENTATIONS",
@@ -64,6 +65,7 @@ __all__ = [
 
 REPRESENTATIONS = ("3prl", "levels", "radial")
 EXTRACTIONS = ("exact", "band")
+AXES = ("reference", "surface")
 
 #: Default band half-widths, in units of the mean edge length h.
 EPS_LEVEL_EDGES = 2.0
@@ -98,6 +100,16 @@ class DescriptorConfig:
         Radial band half-width (distance to the plane).  Default ``h``.
     heat_time_factor : float
         Heat method time step, in units of ``h**2``.
+    axis : {"reference", "surface"}
+        The axis the cutting half-planes turn around: the normal of the
+        reference-point triangle (the default, as the design asks), or the
+        surface normal at C_e (the least-variance direction of the vertices
+        within ``axis_radius``, oriented like the triangle normal).  Around the
+        nose tip (the unipolar baseline) the triangle normal is tilted some 45
+        degrees from the surface, so the sideways half-planes graze the nose
+        and their curves close on themselves; ``"surface"`` avoids that.
+    axis_radius : float
+        Radius (mm) of the patch for ``axis="surface"``.
     """
 
     levels: int = 20
@@ -110,12 +122,14 @@ class DescriptorConfig:
     eps: float | None = None
     eps_p: float | None = None
     heat_time_factor: float = 1.0
+    axis: str = "reference"
+    axis_radius: float = 10.0
 
     def __post_init__(self):
         _check_count("levels", self.levels, 1, 1000)
         _check_count("lines", self.lines, 1, 3600)
         for name, allowed in (("geodesic", METHODS), ("extract", EXTRACTIONS),
-                              ("representation", REPRESENTATIONS)):
+                              ("representation", REPRESENTATIONS), ("axis", AXES)):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{name} must be one of {', '.join(allowed)}; got {getattr(self, name)!r}")
         if isinstance(self.alpha, str):
@@ -127,7 +141,7 @@ class DescriptorConfig:
         if not reference or len(set(reference)) != len(reference):
             raise ValueError(f"reference must name one or more distinct landmarks, got {self.reference!r}")
         object.__setattr__(self, "reference", reference)
-        for name in ("eps", "eps_p"):
+        for name in ("eps", "eps_p", "axis_radius"):
             value = getattr(self, name)
             if value is not None and not (np.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be a positive number, got {value!r}")
@@ -331,7 +345,11 @@ def describe_stages(mesh: FaceMesh, config: DescriptorConfig | None = None, **ov
     border = np.unique(boundary_edges(F))
     levels = level_values(potential, F, levels=config.levels, alpha=config.alpha, boundary_vertices=border)
     center, face, _ = level_zero_center(V, F, potential, eps, boundary_vertices=border)
-    frame = radial_frame(center, mesh.landmark_points(REFERENCE_LANDMARKS), name=f"{mesh.name}: reference points")
+    references = mesh.landmark_points(REFERENCE_LANDMARKS)
+    frame = radial_frame(center, references, name=f"{mesh.name}: reference points")
+    if config.axis == "surface":
+        axis = surface_normal(V, center, frame.axis, config.axis_radius)
+        frame = radial_frame(center, references, axis=axis, name=f"{mesh.name}: reference points")
     angles = 2 * np.pi * np.arange(config.lines) / config.lines
     seconds["levels_and_frame"] = time.perf_counter() - start
     return DescriptionStages(mesh, U, potential, levels, frame, face, angles, h, eps, eps_p, config, seconds)

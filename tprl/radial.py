@@ -39,6 +39,7 @@ from .mesh import boundary_edges
 __all__ = [
     "RadialFrame",
     "radial_frame",
+    "surface_normal",
     "level_zero_center",
     "radial_band",
     "RadialCurves",
@@ -83,7 +84,21 @@ class RadialFrame:
         return np.cos(angles)[:, None] * self.side - np.sin(angles)[:, None] * self.up
 
 
-def radial_frame(center, reference_points, *, name: str = "reference points"):
+def surface_normal(V, center, reference_normal, radius: float):
+    """Normal of the surface around ``center``: the least-variance direction of the vertices within ``radius``.
+
+    Found by principal component analysis, so it does not depend on how the
+    triangles are oriented; its sign is chosen to agree with ``reference_normal``.
+    """
+    near = V[np.linalg.norm(V - center, axis=1) <= radius]
+    if len(near) < 3:
+        raise TprlError(f"fewer than 3 vertices within {radius:.3g} of C_e: cannot estimate the surface normal")
+    X = near - near.mean(axis=0)
+    normal = np.linalg.eigh(X.T @ X)[1][:, 0]
+    return normal if normal @ reference_normal >= 0 else -normal
+
+
+def radial_frame(center, reference_points, *, axis=None, name: str = "reference points"):
     """The radial frame of a face from ``C_e`` and the three reference points.
 
     Parameters
@@ -92,6 +107,10 @@ def radial_frame(center, reference_points, *, name: str = "reference points"):
         ``C_e``.
     reference_points : (3, 3) float64
         Right eye outer corner, left eye outer corner, nose tip (rows).
+    axis : (3,) float64, optional
+        Use this axis instead of the normal of the reference-point triangle
+        (e.g. :func:`surface_normal` at ``C_e``); it is normalized, and must
+        not be parallel to the direction of the eye-corner midpoint.
 
     Returns
     -------
@@ -116,7 +135,13 @@ def radial_frame(center, reference_points, *, name: str = "reference points"):
     normal = np.cross(r3 - r1, r2 - r1)
     if np.linalg.norm(normal) <= 1e-6 * scale**2:
         raise TprlError(f"{name}: the reference points are collinear; their triangle has no normal for the radial axis")
-    axis = normal / np.linalg.norm(normal)
+    if axis is None:
+        axis = normal / np.linalg.norm(normal)
+    else:
+        given = np.asarray(axis, dtype=np.float64)
+        if given.shape != (3,) or not np.isfinite(given).all() or np.linalg.norm(given) == 0:
+            raise ValueError(f"axis must be a finite non-zero (3,) vector, got {axis!r}")
+        axis = given / np.linalg.norm(given)
     up = 0.5 * (r1 + r2) - c
     up = up - (up @ axis) * axis
     if np.linalg.norm(up) <= 1e-9 * scale:
