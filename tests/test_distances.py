@@ -1,0 +1,105 @@
+"""Distances between descriptors: Hausdorff against brute force, invariance, matrices."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from tprl.descriptor import describe
+from tprl.distances import (DistanceMatrix, descriptor_distance, distance_matrix, hausdorff_distance,
+                            hausdorff_icp, kabsch, load_distance_matrix)
+from tprl.errors import TprlError
+from tprl.mesh import FaceMesh
+
+
+def _rotation(rng):
+    q, r = np.linalg.qr(rng.normal(size=(3, 3)))
+    q *= np.sign(np.diag(r))
+    return q if np.linalg.det(q) > 0 else -q
+
+
+def test_hausdorff_equals_brute_force(rng):
+    for _ in range(20):
+        A = rng.normal(size=(int(rng.integers(1, 40)), 3))
+        B = rng.normal(size=(int(rng.integers(1, 40)), 3)) + rng.normal(size=3)
+        d = np.linalg.norm(A[:, None] - B[None], axis=2)
+        assert hausdorff_distance(A, B) == pytest.approx(max(d.min(axis=1).max(), d.min(axis=0).max()))
+
+
+def test_kabsch_recovers_a_rigid_motion(rng):
+    P = rng.normal(size=(30, 3))
+    R, t = _rotation(rng), rng.normal(size=3)
+    R2, t2 = kabsch(P, P @ R.T + t)
+    np.testing.assert_allclose(R2, R, atol=1e-10)
+    np.testing.assert_allclose(t2, t, atol=1e-10)
+
+
+def test_icp_undoes_a_small_motion(rng):
+    A = rng.uniform(-50, 50, size=(500, 3)) * [1, 1, 0.3]
+    angle = np.radians(3)
+    R = np.array([[np.cos(angle), -np.sin(angle), 0], [np.sin(angle), np.cos(angle), 0], [0, 0, 1]])
+    B = A @ R.T + [1.0, -0.5, 0.3]
+    assert hausdorff_distance(A, B) > 2.0
+    assert hausdorff_icp(A, B) < 1e-4
+
+
+@pytest.fixture(scope="module")
+def dome_descriptors(dome_face):
+    rng = np.random.default_rng(5)
+    q, r = np.linalg.qr(rng.normal(size=(3, 3)))
+    R = q * np.sign(np.diag(r))
+    R = R if np.linalg.det(R) > 0 else -R
+    t = rng.normal(size=3) * 80
+    moved = FaceMesh(dome_face.V @ R.T + t, dome_face.F, {k: v @ R.T + t for k, v in dome_face.landmarks.items()})
+    V = dome_face.V.copy()
+    V[:, 2] += 3.0 * np.exp(-((V[:, 0] - 15) ** 2 + (V[:, 1] + 25) ** 2) / 200.0)  # a bump: another "face"
+    other = FaceMesh(V, dome_face.F, dome_face.landmarks)
+    return describe(dome_face), describe(moved), describe(other)
+
+
+@pytest.mark.parametrize("metric", ["hausdorff", "hausdorff_normalized", "indexed"])
+def test_identical_and_moved_descriptors_are_at_zero(dome_descriptors, metric):
+    a, moved, other = dome_descriptors
+    assert descriptor_distance(a, a, metric) < 1e-9
+    assert descriptor_distance(a, moved, metric) < 1e-5
+    assert descriptor_distance(a, other, metric) > 100 * max(descriptor_distance(a, moved, metric), 1e-9)
+
+
+def test_normalized_hausdorff_is_in_the_unit_interval(dome_descriptors):
+    a, _, other = dome_descriptors
+    h = descriptor_distance(a, other, "hausdorff")
+    n = descriptor_distance(a, other, "hausdorff_normalized")
+    assert 0 < n < 1 and n < h
+
+
+def test_matrix_is_symmetric_and_saved(dome_descriptors, tmp_path):
+    items = list(dome_descriptors)
+    M = distance_matrix(items, "indexed", labels=["a", "moved", "other"])
+    np.testing.assert_array_equal(M.values, M.values.T)
+    assert np.all(np.diag(M.values) == 0)
+    M.save_npz(tmp_path / "m.npz")
+    M.save_csv(tmp_path / "m.csv")
+    back = load_distance_matrix(tmp_path / "m.npz")
+    np.testing.assert_array_equal(back.values, M.values)
+    assert back.labels == ("a", "moved", "other") and back.metric == "indexed"
+    rows = (tmp_path / "m.csv").read_text().splitlines()
+    assert rows[0] == ",a,moved,other" and rows[3].startswith("other,")
+    assert float(rows[3].split(",")[1]) == pytest.approx(M.values[2, 0], rel=1e-8)
+
+
+def test_bad_metric_and_mismatched_shapes(dome_descriptors, dome_face):
+    a = dome_descriptors[0]
+    with pytest.raises(ValueError, match="unknown metric 'cosine'"):
+        descriptor_distance(a, a, "cosine")
+    small = describe(dome_face, levels=5, lines=8)
+    with pytest.raises(ValueError, match=r"same \(K, M\)"):
+        descriptor_distance(a, small, "indexed")
+    with pytest.raises(ValueError, match="2 labels for 3 items"):
+        distance_matrix(list(dome_descriptors), "indexed", labels=["a", "b"])
+
+
+
+def test_load_refuses_other_npz(tmp_path):
+    np.savez(tmp_path / "bad.npz", x=np.zeros(2))
+    with pytest.raises(TprlError, match="not a tprl distance matrix"):
+        load_distance_matrix(tmp_path / "bad.npz")

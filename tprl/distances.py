@@ -1,0 +1,285 @@
+"""Distances between face descriptions (the paper's Section 6), and matrices of them.
+
+Metrics, each a function of two :class:`~tprl.descriptor.Descriptor`:
+
+``hausdorff``
+    The paper's: align the two point sets with ICP (open3d, point to point),
+    starting from the alignment the two descriptors' own radial frames give,
+    then take the symmetric Hausdorff distance, in mm.
+``hausdorff_normalized``
+    The same distance divided by the diagonal of the bounding box of the two
+    aligned sets together.  Every distance between a point of one set and a
+    point of the other is at most that diagonal, so the value lies in [0, 1]:
+    0 for identical sets, 1 only for two single points at opposite corners.
+``indexed``
+    Beyond the paper: 3PRL points are indexed by (level k, angle j), so two
+    descriptors have known correspondences.  The closed-form rigid alignment
+    (Kabsch) over the points present in both, then the RMS distance, in mm.
+
+ICP from open3d stays in this module: the rest of tprl sees numpy arrays.
+"""
+
+from __future__ import annotations
+
+import csv
+import io as _io
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Sequence
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .errors import TprlError
+
+__all__ = [
+    "METRICS",
+    "kabsch",
+    "hausdorff_distance",
+    "icp_align",
+    "canonical_points",
+    "hausdorff_icp",
+    "descriptor_distance",
+    "DistanceMatrix",
+    "distance_matrix",
+    "load_distance_matrix",
+]
+
+#: Default ICP settings: correspondences farther than this (mm) are ignored.
+ICP_MAX_DISTANCE = 20.0
+ICP_MAX_ITERATIONS = 50
+
+
+def kabsch(P, Q):
+    """The rigid motion ``x -> R x + t`` that best maps points ``P`` onto ``Q`` (least squares).
+
+    Parameters
+    ----------
+    P, Q : (n, 3) float64
+        Corresponding points, n >= 3 and not all collinear for a unique answer.
+
+    Returns
+    -------
+    R : (3, 3) float64
+        A proper rotation (det +1).
+    t : (3,) float64
+
+    Examples
+    --------
+    >>> P = np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]])
+    >>> R, t = kabsch(P, P + [1.0, 2.0, 3.0])
+    >>> bool(np.allclose(R, np.eye(3))), t.round(12).tolist()
+    (True, [1.0, 2.0, 3.0])
+    """
+    P = np.asarray(P, dtype=np.float64)
+    Q = np.asarray(Q, dtype=np.float64)
+    cp, cq = P.mean(axis=0), Q.mean(axis=0)
+    H = (P - cp).T @ (Q - cq)
+    U, _, Vt = np.linalg.svd(H)
+    d = np.sign(np.linalg.det(Vt.T @ U.T)) or 1.0
+    R = Vt.T @ np.diag([1.0, 1.0, d]) @ U.T
+    return R, cq - R @ cp
+
+
+def hausdorff_distance(A, B) -> float:
+    """Symmetric Hausdorff distance ``max(max_a min_b |a - b|, max_b min_a |a - b|)``.
+
+    Parameters
+    ----------
+    A : (n, 3) float64
+    B : (m, 3) float64
+        Non-empty point sets.
+
+    Examples
+    --------
+    >>> hausdorff_distance(np.array([[0., 0, 0]]), np.array([[0., 0, 0], [3, 4, 0]]))
+    5.0
+    """
+    A = np.asarray(A, dtype=np.float64)
+    B = np.asarray(B, dtype=np.float64)
+    if len(A) == 0 or len(B) == 0:
+        raise ValueError(f"Hausdorff distance of an empty set (sizes {len(A)} and {len(B)})")
+    ab = cKDTree(B).query(A)[0].max()
+    ba = cKDTree(A).query(B)[0].max()
+    return float(max(ab, ba))
+
+
+def icp_align(source, target, *, max_distance: float = ICP_MAX_DISTANCE,
+              max_iterations: int = ICP_MAX_ITERATIONS):
+    """Rigidly align ``source`` onto ``target`` with point-to-point ICP (open3d).
+
+    Parameters
+    ----------
+    source : (n, 3) float64
+    target : (m, 3) float64
+        Already roughly aligned (ICP refines, it does not search).
+    max_distance : float
+        Correspondences farther apart than this are ignored.
+
+    Returns
+    -------
+    R : (3, 3) float64
+    t : (3,) float64
+        ``source @ R.T + t`` is aligned with ``target``.
+    """
+    import open3d as o3d
+
+    o3d.utility.set_verbosity_level(o3d.utility.VerbosityLevel.Error)
+    src = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.ascontiguousarray(source, dtype=np.float64)))
+    dst = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.ascontiguousarray(target, dtype=np.float64)))
+    reg = o3d.pipelines.registration
+    result = reg.registration_icp(
+        src, dst, float(max_distance), np.eye(4), reg.TransformationEstimationPointToPoint(),
+        reg.ICPConvergenceCriteria(relative_fitness=1e-7, relative_rmse=1e-7, max_iteration=int(max_iterations)),
+    )
+    T = np.asarray(result.transformation)
+    return T[:3, :3].copy(), T[:3, 3].copy()
+
+
+def canonical_points(points, center, frame):
+    """Points expressed in a face's own radial frame: ``(p - C_e) @ frame.T``.
+
+    Two faces put in their canonical frames are aligned as far as their
+    reference points allow; ICP starts from there.
+    """
+    return (np.asarray(points) - center) @ np.asarray(frame).T
+
+
+def hausdorff_icp(A, B, *, normalized: bool = False, max_distance: float = ICP_MAX_DISTANCE) -> float:
+    """ICP-align ``A`` onto ``B``, then their Hausdorff distance (optionally normalized to [0, 1]).
+
+    ``A`` and ``B`` should already be roughly aligned (e.g. each in its
+    canonical frame, :func:`canonical_points`).
+    """
+    R, t = icp_align(A, B, max_distance=max_distance)
+    A = A @ R.T + t
+    h = hausdorff_distance(A, B)
+    if not normalized:
+        return h
+    both = np.concatenate([A, B])
+    diagonal = float(np.linalg.norm(both.max(axis=0) - both.min(axis=0)))
+    return h / diagonal if diagonal > 0 else 0.0
+
+
+def _hausdorff(a, b, *, normalized=False):
+    A = canonical_points(a.points_valid(), a.center, a.frame)
+    B = canonical_points(b.points_valid(), b.center, b.frame)
+    if len(A) == 0 or len(B) == 0:
+        raise TprlError(f"a descriptor has no point ({len(A)} and {len(B)} points found)")
+    return hausdorff_icp(A, B, normalized=normalized)
+
+
+def _indexed(a, b):
+    if a.mask.shape != b.mask.shape:
+        raise ValueError(f"indexed distance needs descriptors of the same (K, M): {a.mask.shape} vs {b.mask.shape}")
+    both = a.mask & b.mask
+    if both.sum() < 3:
+        raise TprlError(f"indexed distance needs at least 3 points present in both descriptors, got {int(both.sum())}")
+    P, Q = a.points[both], b.points[both]
+    R, t = kabsch(P, Q)
+    return float(np.sqrt(np.mean(np.sum((P @ R.T + t - Q) ** 2, axis=1))))
+
+
+#: The named metrics between two descriptors.
+METRICS: dict[str, Callable] = {
+    "hausdorff": _hausdorff,
+    "hausdorff_normalized": lambda a, b: _hausdorff(a, b, normalized=True),
+    "indexed": _indexed,
+}
+
+
+def descriptor_distance(a, b, metric: str = "hausdorff") -> float:
+    """The distance between two descriptors under a named metric (see :data:`METRICS`)."""
+    if metric not in METRICS:
+        raise ValueError(f"unknown metric {metric!r}; choose from {', '.join(METRICS)}")
+    return METRICS[metric](a, b)
+
+
+@dataclass(frozen=True, eq=False)
+class DistanceMatrix:
+    """A symmetric matrix of distances between labelled items.
+
+    Attributes
+    ----------
+    values : (n, n) float64
+        Symmetric, zero on the diagonal.
+    labels : tuple of str
+        One per row, e.g. ``"F0001_HA04"``.
+    metric : str
+    meta : dict
+    """
+
+    values: np.ndarray
+    labels: tuple
+    metric: str
+    meta: dict = field(default_factory=dict)
+
+    def save_npz(self, path) -> None:
+        from .io import atomic_write
+
+        with atomic_write(path) as handle:
+            np.savez(handle, values=self.values, labels=np.array(self.labels, dtype=str),
+                     metric=np.array(self.metric))
+
+    def save_csv(self, path) -> None:
+        from .io import write_text_atomic
+
+        out = _io.StringIO()
+        writer = csv.writer(out)
+        writer.writerow(["", *self.labels])
+        for label, row in zip(self.labels, self.values):
+            writer.writerow([label, *(f"{v:.9g}" for v in row)])
+        write_text_atomic(path, out.getvalue())
+
+
+def load_distance_matrix(path) -> DistanceMatrix:
+    """Read a matrix written by :meth:`DistanceMatrix.save_npz`."""
+    path = Path(path)
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            return DistanceMatrix(data["values"], tuple(str(s) for s in data["labels"]), str(data["metric"]))
+    except (KeyError, ValueError, OSError) as exc:
+        if isinstance(exc, FileNotFoundError):
+            raise
+        raise TprlError(f"{path}: not a tprl distance matrix ({exc})") from exc
+
+
+def distance_matrix(items: Sequence, metric: str | Callable = "hausdorff", *, labels=None,
+                    progress: Callable | None = None) -> DistanceMatrix:
+    """All pairwise distances between ``items``.
+
+    Parameters
+    ----------
+    items : sequence
+        Descriptors (for a named metric) or whatever ``metric`` takes.
+    metric : str or callable (a, b) -> float
+        A name from :data:`METRICS`, or a function.
+    labels : sequence of str, optional
+        Row labels; default ``"0", "1", ...``.
+    progress : callable, optional
+        Called with the number of pairs done after each pair (for progress bars).
+
+    Returns
+    -------
+    DistanceMatrix
+        Each pair is computed once, for ``i < j``, and mirrored, so the matrix
+        is symmetric even where the metric (ICP) is not exactly.
+    """
+    name = metric if isinstance(metric, str) else getattr(metric, "__name__", "custom")
+    if isinstance(metric, str):
+        if metric not in METRICS:
+            raise ValueError(f"unknown metric {metric!r}; choose from {', '.join(METRICS)}")
+        metric = METRICS[metric]
+    n = len(items)
+    labels = tuple(str(i) for i in range(n)) if labels is None else tuple(labels)
+    if len(labels) != n:
+        raise ValueError(f"{len(labels)} labels for {n} items")
+    D = np.zeros((n, n))
+    for i in range(n):
+        for j in range(i + 1, n):
+            D[i, j] = D[j, i] = metric(items[i], items[j])
+            if progress is not None:
+                progress(1)
+    if not np.isfinite(D).all():
+        raise TprlError(f"the {name} distance matrix has non-finite values")
+    return DistanceMatrix(D, labels, name)
