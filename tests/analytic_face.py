@@ -18,24 +18,25 @@ from tprl.data.rangegrid import grid_mesh
 from tprl.mesh import FaceMesh
 
 
-def height(x, y):
-    """z of the face surface at (x, y), arrays of any shape."""
+def height(x, y, *, nose=20.0, nose_y=-5.0, nose_width=7.0):
+    """z of the face surface at (x, y), arrays of any shape; the nose tip Gaussian has height
+    ``nose``, centre ``(0, nose_y)`` and width ``nose_width`` (mm)."""
     x = np.asarray(x, dtype=np.float64)
     y = np.asarray(y, dtype=np.float64)
     cap = 60.0 * np.sqrt(np.clip(1 - (x / 80) ** 2 - (y / 100) ** 2, 0, None)) - 60.0
-    tip = 20.0 * np.exp(-(x**2 / (2 * 7.0**2) + (y + 5) ** 2 / (2 * 8.0**2)))
+    tip = nose * np.exp(-(x**2 / (2 * nose_width**2) + (y - nose_y) ** 2 / (2 * 8.0**2)))
     bridge = 9.0 * np.exp(-(x**2 / (2 * 6.0**2) + (y - 15) ** 2 / (2 * 14.0**2)))
     sockets = sum(-10.0 * np.exp(-((x - s) ** 2 / (2 * 12.0**2) + (y - 30) ** 2 / (2 * 8.0**2))) for s in (-32, 32))
     lips = 4.0 * np.exp(-(x**2 / (2 * 15.0**2) + (y + 42) ** 2 / (2 * 5.0**2)))
     return cap + tip + bridge + sockets + lips
 
 
-def nose_tip() -> np.ndarray:
+def nose_tip(**shape) -> np.ndarray:
     """The surface's highest point in z, (3,)."""
-    res = minimize(lambda p: -height(p[0], p[1]), x0=[0.0, -4.0], method="Nelder-Mead",
-                   options={"xatol": 1e-9, "fatol": 1e-12})
+    res = minimize(lambda p: -height(p[0], p[1], **shape), x0=[0.0, shape.get("nose_y", -5.0)],
+                   method="Nelder-Mead", options={"xatol": 1e-9, "fatol": 1e-12})
     x, y = res.x
-    return np.array([x, y, float(height(x, y))])
+    return np.array([x, y, float(height(x, y, **shape))])
 
 
 def annotation_xy() -> np.ndarray:
@@ -58,17 +59,17 @@ def annotation_xy() -> np.ndarray:
     return np.array(rows, dtype=np.float64)
 
 
-def annotation() -> np.ndarray:
+def annotation(**shape) -> np.ndarray:
     """(83, 3) points on the surface."""
     xy = annotation_xy()
-    return np.column_stack([xy, height(xy[:, 0], xy[:, 1])])
+    return np.column_stack([xy, height(xy[:, 0], xy[:, 1], **shape)])
 
 
-def face_mesh(spacing: float = 1.0) -> FaceMesh:
+def face_mesh(spacing: float = 1.0, **shape) -> FaceMesh:
     """The surface sampled on a grid of ``spacing`` mm, cropped to an ellipse."""
     x = np.arange(-75.0, 75.0 + 1e-9, spacing)
     y = np.arange(-90.0, 70.0 + 1e-9, spacing)
     X, Y = np.meshgrid(x, y)
-    P = np.stack([X, Y, height(X, Y)], axis=-1)
+    P = np.stack([X, Y, height(X, Y, **shape)], axis=-1)
     valid = (X / 80) ** 2 + (Y / 100) ** 2 < 0.95
     return grid_mesh(P, valid, name=f"analytic face ({spacing} mm)")

@@ -110,6 +110,9 @@ def build_parser() -> argparse.ArgumentParser:
     _add_geodesics_check(sub)
     _add_preprocess(sub)
     _add_describe(sub)
+    from .data.commands import add_data_commands
+
+    add_data_commands(sub)
     return parser
 
 

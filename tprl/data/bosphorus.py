@@ -1,0 +1,378 @@
+"""Bosphorus: range images (``.bnt``) and their named landmarks (``.lm3``).
+
+The ``.bnt`` file
+-----------------
+Binary, little-endian::
+
+    uint16 rows, uint16 cols, float64 zmin,
+    uint16 n, n bytes: the name of the texture image,
+    uint32 count (= 5 * rows * cols),
+    float64 x[rows*cols], y[rows*cols], z[rows*cols], u[rows*cols], v[rows*cols]
+
+``x y z`` are in millimetres; ``u v`` (the normalised image coordinates) are
+not used.  A point is invalid where ``z == zmin`` (the background).  Point
+``k`` is taken as grid row ``k // cols``, column ``k % cols`` (row-major);
+whether the rows run top-down or bottom-up (Bosphorus' own Matlab reader
+flips them for display) changes nothing here, since the triangulation only
+needs the neighbours and is then oriented towards ``+z``, the sensor (see
+:mod:`tprl.data.rangegrid`, which also drops triangles across depth jumps).
+
+The ``.lm3`` file
+-----------------
+Text: a header line, then ``N landmarks:``, then ``N`` pairs of lines, a name
+(``Outer left eye corner``, ``Nose tip``, ...) and ``x y z``.  Blank lines
+and CRLF line ends are fine; a scan where some landmarks were occluded lists
+fewer of them.  :func:`read_lm3` maps the names to tprl's:
+
+=========================  ==================
+``Outer right eye corner``  ``right_eye_outer``
+``Outer left eye corner``   ``left_eye_outer``
+``Inner right eye corner``  ``right_eye_inner``
+``Inner left eye corner``   ``left_eye_inner``
+``Nose tip``                ``nose_tip``
+=========================  ==================
+
+and every other name to lower case with ``_`` for spaces
+(``Left mouth corner`` -> ``left_mouth_corner``).  :func:`read_lm3` keeps
+the file's sides; :func:`read_bosphorus_scan` then checks them by position,
+with the BU-3DFE rule of :mod:`tprl.data.faceframe` (``lateral`` between the
+outer eye corners, ``up`` from the nose tip to the eye corners' mean,
+``forward`` = ``+z``, the sensor, which the listed frontal scans face), and
+swaps the two ``right_/left_eye_*`` pairs (logging it) if the file's names
+disagree.
+
+File names and expressions
+--------------------------
+``bs000_N_N_0.bnt`` is subject ``bs000``, neutral, take 0;
+``bs001_E_HAPPY_0.bnt`` an emotion.  The six emotions map to BU-3DFE's codes
+(``ANGER`` AN, ``DISGUST`` DI, ``FEAR`` FE, ``HAPPY`` HA, ``SADNESS`` SA,
+``SURPRISE`` SU); Bosphorus has no intensity levels and its emotions are
+posed at full strength, so they get intensity 4 (neutral 0).  The other
+scans (action units ``LFAU``/``UFAU``/``CAU``, poses ``YR``/``PR``/``CR``,
+occlusions ``O``, ignored ``IGN``) have no BU-3DFE expression code: the
+dataset does not list them and reports them in ``dataset.excluded``.
+Several neutral takes of one subject are all listed (``meta["take"]``).
+"""
+
+from __future__ import annotations
+
+import logging
+import re
+import struct
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import MeshFormatError
+from ..io._reading import read_bytes
+from ..mesh import FaceMesh
+from ._folders import Excluded, FolderDataset, database_files, list_folder
+from .faceframe import face_frame, is_subject_right
+from .rangegrid import grid_mesh
+from .scan import EXPRESSIONS, FaceScan, ScanInfo
+
+__all__ = [
+    "BOSPHORUS_LANDMARKS",
+    "BOSPHORUS_EMOTIONS",
+    "read_bnt",
+    "read_lm3",
+    "parse_bosphorus_name",
+    "read_bosphorus_scan",
+    "bosphorus_dataset",
+]
+
+logger = logging.getLogger("tprl.data")
+
+#: Bosphorus landmark names that have a tprl name.
+BOSPHORUS_LANDMARKS = {
+    "Outer right eye corner": "right_eye_outer",
+    "Outer left eye corner": "left_eye_outer",
+    "Inner right eye corner": "right_eye_inner",
+    "Inner left eye corner": "left_eye_inner",
+    "Nose tip": "nose_tip",
+}
+
+#: Bosphorus emotion names and their BU-3DFE codes.
+BOSPHORUS_EMOTIONS = {
+    "ANGER": "AN", "DISGUST": "DI", "FEAR": "FE", "HAPPY": "HA", "SADNESS": "SA", "SURPRISE": "SU",
+}
+
+_HEADER = struct.Struct("<HHdH")
+_COUNT = struct.Struct("<I")
+_NAME = re.compile(r"(?P<subject>bs\d{3})_(?P<group>[A-Za-z]+)_(?P<code>[A-Za-z0-9_]+?)_(?P<take>\d+)")
+_COUNT_LINE = re.compile(r"(\d+)\s+landmarks?\s*:?", re.IGNORECASE)
+_GROUPS = {
+    "LFAU": "a lower-face action unit", "UFAU": "an upper-face action unit",
+    "CAU": "a combined action unit", "YR": "a yaw rotation", "PR": "a pitch rotation",
+    "CR": "a cross rotation", "O": "an occlusion", "IGN": "an ignored scan",
+}
+
+
+def read_bnt(path, *, max_edge_ratio: float | None = 5.0) -> FaceMesh:
+    """Read a Bosphorus ``.bnt`` range image as a triangle mesh.
+
+    Parameters
+    ----------
+    path : str or path-like
+    max_edge_ratio : float or None
+        Triangles with an edge longer than this many grid spacings are
+        dropped (see :func:`tprl.data.rangegrid.grid_mesh`).
+
+    Returns
+    -------
+    mesh : FaceMesh
+        ``V`` (n, 3) float64 the valid points that a triangle uses, in mm;
+        ``F`` (m, 3) int64 oriented towards ``+z``; no landmarks.
+
+    Raises
+    ------
+    MeshFormatError
+        On a file shorter than its header says (the message gives the bytes
+        expected and found), a count that is not ``5 * rows * cols``, or no
+        valid triangle.
+    FileNotFoundError
+        If ``path`` does not exist.
+    """
+    data = read_bytes(path)
+    rows, cols, zmin, name_length = _unpack(path, data, _HEADER, 0, "header")
+    at = _HEADER.size + name_length
+    (count,) = _unpack(path, data, _COUNT, at, f"header (with its {name_length}-byte image name)")
+    at += _COUNT.size
+    if count != 5 * rows * cols:
+        raise MeshFormatError(
+            path, f"the header says {rows} x {cols} points but holds a value count of {count}, "
+                  f"not 5 x {rows} x {cols} = {5 * rows * cols}"
+        )
+    expected = at + 8 * count
+    if len(data) < expected:
+        raise MeshFormatError(
+            path, f"the file is truncated: a {rows} x {cols} grid needs {expected} bytes, "
+                  f"the file has {len(data)}"
+        )
+    if len(data) > expected:
+        logger.warning("%s: %d bytes after the data are ignored", path, len(data) - expected)
+    values = np.frombuffer(data, dtype="<f8", count=count, offset=at).reshape(5, rows, cols)
+    P = np.ascontiguousarray(np.moveaxis(values[:3], 0, -1), dtype=np.float64)
+    valid = values[2] != zmin
+    return grid_mesh(P, valid, max_edge_ratio=max_edge_ratio, name=str(path))
+
+
+def _unpack(path, data: bytes, layout: struct.Struct, at: int, what: str):
+    if len(data) < at + layout.size:
+        raise MeshFormatError(
+            path, f"the file is truncated: its {what} needs {at + layout.size} bytes, the file has {len(data)}"
+        )
+    return layout.unpack_from(data, at)
+
+
+def read_lm3(path) -> dict[str, np.ndarray]:
+    """Read a Bosphorus ``.lm3`` landmark file.
+
+    Parameters
+    ----------
+    path : str or path-like
+
+    Returns
+    -------
+    landmarks : dict of str to (3,) float64
+        In file order, named as in the module docstring (the file's sides).
+
+    Raises
+    ------
+    MeshFormatError
+        On a missing ``N landmarks:`` line, a coordinate line that is not
+        three numbers, a number of pairs other than ``N``, or a name given twice.
+    FileNotFoundError
+        If ``path`` does not exist.
+    """
+    text = read_bytes(path).decode("latin-1")
+    lines = [(n, line.strip()) for n, line in enumerate(text.splitlines(), 1) if line.strip()]
+    start = next((k for k, (_, line) in enumerate(lines[:5]) if _COUNT_LINE.fullmatch(line)), None)
+    if start is None:
+        raise MeshFormatError(path, "no 'N landmarks:' line near the top; not a Bosphorus .lm3 file")
+    expected = int(_COUNT_LINE.fullmatch(lines[start][1]).group(1))
+    body = lines[start + 1:]
+    if len(body) % 2:
+        raise MeshFormatError(
+            path, "the landmarks must come as pairs of lines, a name then 'x y z'; the last name "
+                  "has no coordinates", line=body[-1][0],
+        )
+    marks: dict[str, np.ndarray] = {}
+    for (_, label), (lineno, coords) in zip(body[0::2], body[1::2]):
+        tokens = coords.split()
+        try:
+            point = np.array([float(t) for t in tokens], dtype=np.float64)
+        except ValueError:
+            point = None
+        if point is None or point.shape != (3,) or not np.isfinite(point).all():
+            raise MeshFormatError(
+                path, f"landmark {label!r}: expected 'x y z' (three finite numbers), got {coords!r}", line=lineno
+            )
+        key = BOSPHORUS_LANDMARKS.get(label, re.sub(r"\W+", "_", label).strip("_").lower())
+        if key in marks:
+            raise MeshFormatError(path, f"landmark {label!r} appears twice", line=lineno - 1)
+        marks[key] = point
+    if len(marks) != expected:
+        raise MeshFormatError(path, f"the file announces {expected} landmarks but holds {len(marks)}")
+    return marks
+
+
+def parse_bosphorus_name(name) -> dict:
+    """Parse a Bosphorus file name such as ``bs001_E_HAPPY_0.bnt``.
+
+    Parameters
+    ----------
+    name : str or path-like
+        A file name or path; the extension is dropped.
+
+    Returns
+    -------
+    labels : dict
+        ``subject`` (``"bs001"``), ``group`` (``"E"``), ``code``
+        (``"HAPPY"``), ``take`` (int), and ``expression`` / ``intensity``:
+        the BU-3DFE code and 4 for an emotion, ``"NE"`` and 0 for ``N_N``,
+        None and None for the other scans.
+
+    Raises
+    ------
+    MeshFormatError
+        If the name is not ``bs<3 digits>_<group>_<code>_<take>``.
+
+    Examples
+    --------
+    >>> labels = parse_bosphorus_name("bs001_E_HAPPY_0.bnt")
+    >>> labels["subject"], labels["expression"], labels["intensity"]
+    ('bs001', 'HA', 4)
+    """
+    stem = Path(name).stem
+    match = _NAME.fullmatch(stem)
+    if match is None:
+        raise MeshFormatError(
+            name, f"not a Bosphorus file name: {stem!r} is not bs<3 digits>_<group>_<code>_<take>, "
+                  "e.g. bs000_N_N_0 or bs001_E_HAPPY_0"
+        )
+    labels = match.groupdict()
+    labels["subject"] = labels["subject"].lower()
+    labels["group"], labels["code"] = labels["group"].upper(), labels["code"].upper()
+    labels["take"] = int(labels["take"])
+    labels["expression"] = labels["intensity"] = None
+    if labels["group"] == "N" and labels["code"] == "N":
+        labels["expression"], labels["intensity"] = "NE", 0
+    elif labels["group"] == "E" and labels["code"] in BOSPHORUS_EMOTIONS:
+        labels["expression"], labels["intensity"] = BOSPHORUS_EMOTIONS[labels["code"]], 4
+    return labels
+
+
+def _info(path: Path) -> ScanInfo:
+    labels = parse_bosphorus_name(path)
+    if labels["expression"] is None:
+        what = _GROUPS.get(labels["group"], f"a {labels['group']}_{labels['code']} scan")
+        raise Excluded(f"{what}, not one of BU-3DFE's expressions ({', '.join(EXPRESSIONS)})")
+    meta = {"database": "Bosphorus", "code": f"{labels['group']}_{labels['code']}", "take": str(labels["take"])}
+    return ScanInfo(labels["subject"], labels["expression"], labels["intensity"], str(path), meta)
+
+
+def read_bosphorus_scan(path, *, lm3=None, max_edge_ratio: float | None = 5.0) -> FaceScan:
+    """Read one Bosphorus scan: the ``.bnt`` mesh, its ``.lm3`` landmarks and the labels of its name.
+
+    Parameters
+    ----------
+    path : str or path-like
+        The ``.bnt`` file, named like ``bs001_E_HAPPY_0.bnt`` (a neutral or
+        emotion scan).
+    lm3 : str or path-like, optional
+        The landmark file; by default ``path`` with the extension ``.lm3``.
+    max_edge_ratio : float or None
+        See :func:`read_bnt`.
+
+    Returns
+    -------
+    scan : FaceScan
+        The mesh with the landmarks of the ``.lm3`` file (eye-corner sides
+        checked by position, see the module docstring); ``annotation`` None.
+
+    Raises
+    ------
+    MeshFormatError
+        On a bad name (including an action-unit, pose or occlusion scan,
+        which has no BU-3DFE expression code), ``.bnt`` or ``.lm3``.
+    FileNotFoundError
+        If a file does not exist.
+    """
+    path = Path(path)
+    try:
+        info = _info(path)
+    except Excluded as why:
+        raise MeshFormatError(path, f"cannot be a FaceScan: it is {why}") from None
+    lm3 = Path(lm3) if lm3 is not None else path.with_suffix(".lm3")
+    mesh = read_bnt(path, max_edge_ratio=max_edge_ratio)
+    marks = _checked_sides(read_lm3(lm3), str(lm3))
+    return FaceScan(info, mesh.with_landmarks(marks))
+
+
+def _checked_sides(marks: dict, name: str) -> dict:
+    """Swap the eye corners' sides when their positions contradict the file's names."""
+    need = ("right_eye_outer", "left_eye_outer", "nose_tip")
+    if not all(k in marks for k in need):
+        return marks
+    right, left, nose = (marks[k] for k in need)
+    eyes = [marks[k] for k in ("right_eye_outer", "left_eye_outer", "right_eye_inner", "left_eye_inner") if k in marks]
+    frame = face_frame(lateral=left - right, up=np.mean(eyes, axis=0) - nose, forward=[0.0, 0.0, 1.0], name=name)
+    if is_subject_right(right, left, frame):
+        return marks
+    logger.info("%s: the eye corners named right lie on the subject's left; swapping the sides", name)
+    swapped = dict(marks)
+    for kind in ("outer", "inner"):
+        r, l = f"right_eye_{kind}", f"left_eye_{kind}"
+        if r in marks and l in marks:
+            swapped[r], swapped[l] = marks[l], marks[r]
+    return swapped
+
+
+def _describe(path: Path) -> ScanInfo:
+    info = _info(path)
+    lm3 = path.with_suffix(".lm3")
+    if not lm3.is_file():
+        raise MeshFormatError(path, f"has no landmark file {lm3.name} beside it")
+    read_lm3(lm3)
+    return info
+
+
+def _load(info: ScanInfo) -> FaceScan:
+    return read_bosphorus_scan(info.source)
+
+
+def _order(info: ScanInfo):
+    return info.subject, EXPRESSIONS.index(info.expression), info.source
+
+
+def bosphorus_dataset(root, *, skip_bad: bool = False, check: bool = False) -> FolderDataset:
+    """List a Bosphorus folder (``ROOT/bs000/bs000_N_N_0.bnt`` ...); scans are read when used.
+
+    Parameters
+    ----------
+    root : str or path-like
+        Searched at any depth for ``.bnt`` files.
+    skip_bad : bool
+        If True, bad files (an unparsable name, a missing or malformed
+        ``.lm3``) are logged, listed in ``dataset.skipped`` and left out; if
+        False the first one raises.
+    check : bool
+        Also read every mesh now, so that bad ``.bnt`` files are found while listing.
+
+    Returns
+    -------
+    dataset : FolderDataset
+        The neutral and emotion scans, by subject and expression;
+        ``dataset.excluded`` holds the action-unit, pose and occlusion scans.
+
+    Raises
+    ------
+    MeshFormatError
+        On the first bad file, without ``skip_bad``.
+    FileNotFoundError, NotADirectoryError
+        If ``root`` is not a folder.
+    """
+    paths = database_files(root, (".bnt",))
+    return list_folder(root, paths, _describe, _load, name=f"Bosphorus {root}",
+                       skip_bad=skip_bad, check=check, sort_key=_order)
