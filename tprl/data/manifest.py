@@ -1,0 +1,107 @@
+"""A manifest: any collection of scans, listed in a CSV file.
+
+Columns (a header row is required; extra columns are kept in ``meta``)::
+
+    mesh,landmarks,subject,expression[,intensity]
+
+``mesh`` and ``landmarks`` are file paths, relative to the CSV's folder
+unless absolute; the landmark file holds three rows ``x y z`` (optionally
+named) in the order right eye outer corner, left eye outer corner, nose tip,
+or vertex indices.  ``expression`` is a BU-3DFE code (``NE AN DI FE HA SA
+SU``); ``intensity`` defaults to 0 for ``NE`` and 4 otherwise.
+"""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+from ..errors import MeshFormatError
+from ..io import read_landmarks, read_mesh
+from ._folders import FolderDataset, list_folder
+from .scan import EXPRESSIONS, FaceScan, ScanInfo
+
+__all__ = ["MANIFEST_COLUMNS", "manifest_dataset"]
+
+MANIFEST_COLUMNS = ("mesh", "landmarks", "subject", "expression")
+
+
+def _rows(path: Path):
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise MeshFormatError(path, f"not a UTF-8 text file ({exc})") from exc
+    reader = csv.DictReader(text.splitlines())
+    header = [h.strip() for h in (reader.fieldnames or [])]
+    missing = [c for c in MANIFEST_COLUMNS if c not in header]
+    if missing:
+        raise MeshFormatError(path, f"the header must name the columns {', '.join(MANIFEST_COLUMNS)}; "
+                                    f"missing {', '.join(missing)} (header: {header})", line=1)
+    rows = []
+    for number, row in enumerate(reader, start=2):
+        row = {(k or "").strip(): (v or "").strip() for k, v in row.items()}
+        if any(row.values()):
+            rows.append((number, row))
+    if not rows:
+        raise MeshFormatError(path, "the manifest lists no scan")
+    return rows
+
+
+def manifest_dataset(path, *, skip_bad: bool = False, check: bool = False) -> FolderDataset:
+    """The scans a manifest CSV lists, loaded lazily.
+
+    Parameters
+    ----------
+    path : path-like
+        The CSV file.
+    skip_bad : bool
+        Report and skip rows whose files are missing or whose labels are bad
+        (see ``.skipped``) instead of raising on the first one.
+    check : bool
+        Also read every mesh and landmark file now.
+
+    Returns
+    -------
+    FolderDataset
+        With ``.skipped`` listing ``(path, reason)`` for each bad row.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(2, "no such manifest file", str(path))
+    base = path.parent
+
+    def resolve(value: str) -> Path:
+        p = Path(value).expanduser()
+        return p if p.is_absolute() else base / p
+
+    def describe(item) -> ScanInfo:
+        number, row = item
+        where = f"{path}, line {number}"
+        for column in ("mesh", "landmarks"):
+            if not row[column]:
+                raise MeshFormatError(path, f"the {column} column is empty", line=number)
+            if not resolve(row[column]).is_file():
+                raise MeshFormatError(path, f"{column} file {resolve(row[column])} does not exist", line=number)
+        if not row["subject"]:
+            raise MeshFormatError(path, "the subject column is empty", line=number)
+        expression = row["expression"].upper()
+        if expression not in EXPRESSIONS:
+            raise MeshFormatError(path, f"expression {row['expression']!r} is not one of {', '.join(EXPRESSIONS)}",
+                                  line=number)
+        intensity = row.get("intensity") or ("0" if expression == "NE" else "4")
+        try:
+            intensity = int(intensity)
+            meta = {k: v for k, v in row.items() if k not in (*MANIFEST_COLUMNS, "intensity")}
+            meta["landmarks"] = str(resolve(row["landmarks"]))
+            meta["manifest_line"] = where
+            return ScanInfo(row["subject"], expression, intensity, str(resolve(row["mesh"])), meta)
+        except ValueError as exc:
+            raise MeshFormatError(path, f"bad intensity {row.get('intensity')!r}: {exc}", line=number) from None
+
+    def load(info: ScanInfo) -> FaceScan:
+        mesh = read_mesh(info.source)
+        mesh = mesh.with_landmarks(read_landmarks(info.meta["landmarks"], mesh=mesh))
+        return FaceScan(info, mesh)
+
+    return list_folder(path, _rows(path), describe, load, name=f"manifest {path.name}",
+                       skip_bad=skip_bad, check=check)
