@@ -31,8 +31,8 @@ if [ "$(uname -s)" = Linux ] && ! have_libusb; then
     have_libusb || { echo "setup: libusb-1.0-0 is still not found after installing it" >&2; exit 1; }
 fi
 
-if ! "$PYTHON" -c 'import sys; sys.exit(sys.version_info < (3, 10))' 2>/dev/null; then
-    echo "setup: tprl needs Python 3.10 or newer; set PYTHON=/path/to/python3.x" >&2
+if ! "$PYTHON" -c 'import sys; sys.exit(sys.version_info < (3, 11))' 2>/dev/null; then
+    echo "setup: tprl needs Python 3.11 or newer; set PYTHON=/path/to/python3.11" >&2
     exit 1
 fi
 if [ ! -x "$VENV/bin/python" ]; then

@@ -113,7 +113,83 @@ def build_parser() -> argparse.ArgumentParser:
     from .data.commands import add_data_commands
 
     add_data_commands(sub)
+    _add_study(sub)
     return parser
+
+
+def _add_study(sub):
+    from .descriptor import EXTRACTIONS
+    from .geodesics import METHODS
+    from .study import SOURCES
+
+    p = sub.add_parser(
+        "study",
+        help="the paper's study: describe faces, distance matrices, retrieval",
+        description="Describe a set of faces, compute the distance matrix of every metric and baseline, "
+                    "and the retrieval with the neutral faces as queries (the paper's Fig. 3 and Fig. 4). "
+                    "Options given here override those of --config, which override the defaults.",
+    )
+    p.add_argument("--config", type=Path, help="a TOML file of study options (see experiments/configs/)")
+    p.add_argument("--source", choices=SOURCES, help="where the faces come from (default synthetic)")
+    p.add_argument("--data-dir", help="the SFM folder (else TPRL_SFM_DIR) or the BU-3DFE root")
+    p.add_argument("--manifest", help="a CSV with columns mesh,landmarks,subject,expression")
+    p.add_argument("--subjects", type=int, help="the first N subjects (default 6)")
+    p.add_argument("--expressions", help="comma-separated BU-3DFE codes (default NE,HA,SU,AN,DI)")
+    p.add_argument("--intensity", type=int, help="intensity of the expressive scans, 1-4 (default 4)")
+    p.add_argument("--seed", type=int, help="seed of the generated populations (default 0)")
+    p.add_argument("--geodesic", choices=METHODS, help="geodesic method (default heat)")
+    p.add_argument("--levels", type=int, help="K (default 20)")
+    p.add_argument("--lines", type=int, help="M (default 36)")
+    p.add_argument("--extract", choices=EXTRACTIONS, help="exact (default) or band")
+    p.add_argument("--alpha", type=_alpha, help="boundary (default), max, or a span in mm")
+    p.add_argument("--target-vertices", type=int, help="remesh every face to this many vertices (default 8000)")
+    p.add_argument("--no-baselines", dest="baselines", action="store_false", default=None,
+                   help="only the 3PRL metrics")
+    p.add_argument("--skip-bad", action="store_true", default=None,
+                   help="report and skip scans that cannot be read or described")
+    p.add_argument("--out", type=Path, required=True, help="output folder")
+    p.set_defaults(run=_run_study)
+
+
+def _study_config(args):
+    from .study import StudyConfig
+
+    options = {}
+    if args.config is not None:
+        import tomllib
+
+        try:
+            options = tomllib.loads(args.config.read_text())
+        except tomllib.TOMLDecodeError as exc:
+            raise ValueError(f"{args.config}: not valid TOML ({exc})") from None
+        options = options.get("study", options)
+    for name in ("source", "data_dir", "manifest", "subjects", "expressions", "intensity", "seed", "geodesic",
+                 "levels", "lines", "extract", "alpha", "target_vertices", "baselines", "skip_bad"):
+        value = getattr(args, name)
+        if value is not None:
+            options[name] = value
+    return StudyConfig.from_dict(options)
+
+
+def _run_study(args):
+    from tqdm import tqdm
+
+    from .study import run_study, write_study
+
+    config = _study_config(args)
+    start = time.perf_counter()
+    result = run_study(config, progress=lambda description, total: tqdm(
+        total=total, desc=description, unit="", leave=False, file=sys.stderr, dynamic_ncols=True))
+    written = write_study(result, args.out)
+    print(f"{len(result.infos)} scans of {len(set(i.subject for i in result.infos))} subjects "
+          f"({config.source}), {time.perf_counter() - start:.1f} s; wrote {len(written)} files to {args.out}")
+    print(f"{'metric':<20} {'wrong/retrieved':>15} {'rank-1':>7} {'mAP':>6} {'EER':>6}")
+    for name, m in result.measures.items():
+        print(f"{name:<20} {m['retrieval_errors']:>7d}/{m['retrieval_queries']:<7d} {m['rank1']:7.3f} "
+              f"{m['map']:6.3f} {m['eer']:6.3f}")
+    if result.skipped:
+        print(f"skipped {len(result.skipped)}: see report.md")
+    return 0
 
 
 def _alpha(text: str):

@@ -145,13 +145,21 @@ def canonical_points(points, center, frame):
     return (np.asarray(points) - center) @ np.asarray(frame).T
 
 
-def hausdorff_icp(A, B, *, normalized: bool = False, max_distance: float = ICP_MAX_DISTANCE) -> float:
+def hausdorff_icp(A, B, *, normalized: bool = False, max_distance: float = ICP_MAX_DISTANCE,
+                  icp_points: int | None = None) -> float:
     """ICP-align ``A`` onto ``B``, then their Hausdorff distance (optionally normalized to [0, 1]).
 
     ``A`` and ``B`` should already be roughly aligned (e.g. each in its
-    canonical frame, :func:`canonical_points`).
+    canonical frame, :func:`canonical_points`).  With ``icp_points``, ICP
+    uses an evenly strided subset of at most that many points of each set
+    (deterministic), and the Hausdorff distance still uses every point.
     """
-    R, t = icp_align(A, B, max_distance=max_distance)
+    A = np.asarray(A, dtype=np.float64)
+    B = np.asarray(B, dtype=np.float64)
+    if icp_points is not None and max(len(A), len(B)) > icp_points:
+        R, t = icp_align(_strided(A, icp_points), _strided(B, icp_points), max_distance=max_distance)
+    else:
+        R, t = icp_align(A, B, max_distance=max_distance)
     A = A @ R.T + t
     h = hausdorff_distance(A, B)
     if not normalized:
@@ -159,6 +167,11 @@ def hausdorff_icp(A, B, *, normalized: bool = False, max_distance: float = ICP_M
     both = np.concatenate([A, B])
     diagonal = float(np.linalg.norm(both.max(axis=0) - both.min(axis=0)))
     return h / diagonal if diagonal > 0 else 0.0
+
+
+def _strided(P, n):
+    step = max(1, int(np.ceil(len(P) / n)))
+    return P[::step]
 
 
 def _hausdorff(a, b, *, normalized=False):

@@ -58,7 +58,7 @@ MIN_TARGET_VERTICES = 100
 #: Shortest remeshing edge length, as a fraction of the bounding-box diagonal.
 MIN_EDGE_FRACTION = 1e-3
 #: Relative error on the vertex count that remeshing aims at, and the most it accepts.
-VERTEX_COUNT_AIM = 0.02
+VERTEX_COUNT_AIM = 0.03
 VERTEX_COUNT_TOLERANCE = 0.05
 #: Most remeshing rounds spent correcting the edge length towards a vertex count.
 MAX_REMESH_ROUNDS = 6
@@ -97,7 +97,7 @@ class PreprocessConfig:
         the edge length is the mean edge length of the mesh.
     target_vertices : int or None
         Vertex count of the remeshed mesh, met within 5 % (the edge length is
-        corrected over a few rounds, aiming at 2 %).
+        corrected over a few rounds, aiming at 3 %).
     target_edge_length : float or None
         Edge length of the remeshed mesh, in mesh units.  At most one of
         ``target_vertices`` and ``target_edge_length`` may be given.

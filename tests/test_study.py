@@ -1,0 +1,122 @@
+"""The study: a small run end to end, manifests, bad input, and no half-written report."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from tprl.cli import main
+from tprl.errors import TprlError
+from tprl.io import write_landmarks, write_mesh
+from tprl.study import StudyConfig, run_study, write_study
+
+SMALL = dict(subjects=2, expressions=("NE", "HA", "SU"), target_vertices=3000, levels=8, lines=12)
+
+
+@pytest.fixture(scope="module")
+def small_result():
+    return run_study(StudyConfig(**SMALL))
+
+
+def test_small_study_measures_every_metric(small_result):
+    r = small_result
+    assert len(r.infos) == 6 and [i.subject for i in r.infos][:3] == [r.infos[0].subject] * 3
+    assert set(r.measures) == {"hausdorff", "indexed", "baseline_mesh_icp", "baseline_unipolar",
+                               "baseline_levels", "baseline_radial"}
+    for name, m in r.measures.items():
+        assert m["retrieval_queries"] == 4  # 2 neutral queries x 2 other scans
+        assert 0 <= m["retrieval_errors"] <= 4 and 0 <= m["rank1"] <= 1 and 0 <= m["eer"] <= 1
+        D = r.matrices[name].values
+        np.testing.assert_array_equal(D, D.T)
+        assert np.all(np.diag(D) == 0) and np.all(D[~np.eye(len(D), dtype=bool)] > 0)
+
+
+def test_write_study_files(small_result, tmp_path):
+    written = write_study(small_result, tmp_path / "out")
+    names = {p.name for p in written}
+    assert {"config.json", "report.json", "report.md", "fig3_distance_matrix.png", "fig4_retrieval.png",
+            "distances_hausdorff.npz", "distances_hausdorff.csv", "distances_baseline_mesh_icp.csv"} <= names
+    report = json.loads((tmp_path / "out" / "report.json").read_text())
+    assert report["metrics"]["hausdorff"].keys() >= {"retrieval_errors", "retrieval_queries", "rank1", "map", "eer"}
+    assert report["config"]["subjects"] == 2
+    assert len(report["retrieval"]["hausdorff"]) == 2
+    assert not list((tmp_path / "out").glob(".partial*"))
+    from PIL import Image
+
+    for fig in ("fig3_distance_matrix.png", "fig4_retrieval.png"):
+        image = np.asarray(Image.open(tmp_path / "out" / fig).convert("L"), dtype=float)
+        assert min(image.shape) > 300 and image.std() > 10
+
+
+def test_same_config_same_numbers(small_result):
+    again = run_study(StudyConfig(**SMALL, baselines=False))
+    np.testing.assert_array_equal(again.matrices["indexed"].values, small_result.matrices["indexed"].values)
+
+
+def test_interrupted_write_leaves_no_report(small_result, tmp_path, monkeypatch):
+    import tprl.viz
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("disk on fire")
+
+    monkeypatch.setattr(tprl.viz, "plot_retrieval_table", broken)
+    with pytest.raises(RuntimeError):
+        write_study(small_result, tmp_path / "out")
+    assert not (tmp_path / "out" / "report.json").exists()
+    assert list((tmp_path / "out").iterdir()) == []
+
+
+def _manifest(tmp_path, small_result, extra_rows=()):
+    rows = ["mesh,landmarks,subject,expression"]
+    for k, (info, mesh) in enumerate(zip(small_result.infos, small_result.meshes)):
+        write_mesh(tmp_path / f"s{k}.ply", mesh)
+        write_landmarks(tmp_path / f"s{k}.lmk", {n: mesh.landmarks[n] for n in
+                                                 ("right_eye_outer", "left_eye_outer", "nose_tip")})
+        rows.append(f"s{k}.ply,s{k}.lmk,{info.subject},{info.expression}")
+    rows += list(extra_rows)
+    (tmp_path / "scans.csv").write_text("\n".join(rows) + "\n")
+    return tmp_path / "scans.csv"
+
+
+def test_manifest_study_and_bad_rows(small_result, tmp_path):
+    path = _manifest(tmp_path, small_result, ["missing.ply,s0.lmk,X9,NE"])
+    with pytest.raises(TprlError, match=r"scans.csv, line 8: mesh file .*missing.ply does not exist"):
+        run_study(StudyConfig(source="manifest", manifest=str(path), **SMALL))
+    r = run_study(StudyConfig(source="manifest", manifest=str(path), skip_bad=True, baselines=False, **SMALL))
+    assert len(r.infos) == 6
+    assert len(r.skipped) == 1 and "missing.ply" in r.skipped[0][1]
+
+
+def test_empty_selection_and_no_match(tmp_path, small_result):
+    with pytest.raises(TprlError, match="holds no scan"):
+        path = _manifest(tmp_path, small_result)
+        run_study(StudyConfig(source="manifest", manifest=str(path), **{**SMALL, "expressions": ("FE",)}))
+    with pytest.raises(TprlError, match="no query has another scan"):
+        run_study(StudyConfig(**{**SMALL, "expressions": ("NE",)}))
+
+
+@pytest.mark.parametrize("options, message", [
+    ({"source": "kinect"}, "source must be one of"),
+    ({"source": "manifest"}, "needs a manifest CSV"),
+    ({"expressions": "NE,XX"}, "expressions must be BU-3DFE codes"),
+    ({"intensity": 7}, "intensity must be 1, 2, 3 or 4"),
+    ({"levels": 0}, "levels must be an integer"),
+])
+def test_bad_config(options, message):
+    with pytest.raises(ValueError, match=message):
+        StudyConfig(**options)
+
+
+def test_cli_study_with_toml_config(tmp_path, capsys):
+    cfg = tmp_path / "small.toml"
+    cfg.write_text('[study]\nsubjects = 2\nexpressions = ["NE", "HA", "SU"]\ntarget_vertices = 3000\n'
+                   'levels = 8\nlines = 12\n')
+    out = tmp_path / "out"
+    assert main(["study", "--config", str(cfg), "--no-baselines", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "hausdorff" in printed and "6 scans of 2 subjects" in printed
+    config = json.loads((out / "config.json").read_text())
+    assert config["levels"] == 8 and config["baselines"] is False
+    assert main(["study", "--config", str(cfg), "--intensity", "9", "--out", str(out)]) == 2

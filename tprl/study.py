@@ -1,0 +1,428 @@
+"""The paper's study: describe a set of faces, compare every pair, measure retrieval.
+
+:func:`run_study` takes a :class:`StudyConfig` (which faces, how to describe
+them), pre-processes and describes every scan, computes one distance matrix
+per metric and baseline, and the retrieval and recognition measures of each
+(:mod:`tprl.retrieval`).  :func:`write_study` writes the results to a folder.
+
+Metrics and baselines, each a key of ``report.json``'s ``"metrics"``:
+
+``hausdorff``
+    The paper's: 3PRL points, ICP + Hausdorff (mm).
+``indexed``
+    3PRL points, closed-form alignment of corresponding (k, j) points + RMS (mm).
+``baseline_mesh_icp``
+    What one would do without 3PRL: ICP + Hausdorff on the whole pre-processed
+    surface (every vertex), starting from the same radial frames.
+``baseline_unipolar``
+    The unipolar representation (levels of the nose-tip potential, radial
+    curves around the nose tip with the surface-normal axis), ICP + Hausdorff.
+``baseline_levels`` / ``baseline_radial``
+    The level curves alone / the radial curves alone, sampled as point sets, ICP + Hausdorff.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import json
+import logging
+import os
+import shutil
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from . import __version__
+from .descriptor import Descriptor, DescriptorConfig, describe_stages, _descriptor_from_stages
+from .distances import DistanceMatrix, canonical_points, distance_matrix, hausdorff_icp
+from .errors import TprlError
+from .preprocess import preprocess
+from .retrieval import RetrievalResult, paper_retrieval, retrieval_measures
+from .data.scan import EXPRESSIONS, FaceDataset, ScanInfo
+
+__all__ = ["SOURCES", "METRIC_NAMES", "StudyConfig", "StudyResult", "load_source", "run_study", "write_study"]
+
+log = logging.getLogger("tprl.study")
+
+SOURCES = ("synthetic", "sfm", "bu3dfe", "manifest")
+METRIC_NAMES = ("hausdorff", "indexed", "baseline_mesh_icp", "baseline_unipolar", "baseline_levels",
+                "baseline_radial")
+_BASELINES = METRIC_NAMES[2:]
+
+
+@dataclass(frozen=True)
+class StudyConfig:
+    """What the study runs on and how.
+
+    Parameters
+    ----------
+    source : {"synthetic", "sfm", "bu3dfe", "manifest"}
+        The built-in faces (default), the Surrey Face Model population, a
+        BU-3DFE folder, or a manifest CSV.
+    data_dir : str, optional
+        The SFM folder (else ``TPRL_SFM_DIR``) or the BU-3DFE root.
+    manifest : str, optional
+        The manifest CSV (``mesh,landmarks,subject,expression``).
+    subjects : int
+        The first N subjects.
+    expressions : tuple of str
+        BU-3DFE codes; the paper: neutral, happiness, surprise, anger, disgust.
+    intensity : int
+        Intensity of the non-neutral scans (1-4).
+    seed : int
+        Seeds the generated populations.
+    geodesic, levels, lines, extract, alpha
+        How faces are described (see :class:`~tprl.descriptor.DescriptorConfig`).
+    target_vertices : int or None
+        Pre-processing remeshes every face to this many vertices (the paper:
+        the same number of points on every face); None keeps each mesh's resolution.
+    remesh_iterations : int
+        Iterations of the isotropic remeshing (5: half the library default, for speed).
+    mesh_icp_points : int
+        The whole-surface baseline runs ICP on an evenly strided subset of this
+        many vertices per face (the Hausdorff distance then uses every vertex).
+    baselines : bool
+        Also compute the baselines.
+    skip_bad : bool
+        Report and skip scans that cannot be read or described, instead of stopping.
+    """
+
+    source: str = "synthetic"
+    data_dir: str | None = None
+    manifest: str | None = None
+    subjects: int = 6
+    expressions: tuple = ("NE", "HA", "SU", "AN", "DI")
+    intensity: int = 4
+    seed: int = 0
+    geodesic: str = "heat"
+    levels: int = 20
+    lines: int = 36
+    extract: str = "exact"
+    alpha: str | float = "boundary"
+    target_vertices: int | None = 8000
+    remesh_iterations: int = 5
+    mesh_icp_points: int = 2000
+    baselines: bool = True
+    skip_bad: bool = False
+
+    def __post_init__(self):
+        if self.source not in SOURCES:
+            raise ValueError(f"source must be one of {', '.join(SOURCES)}; got {self.source!r}")
+        if self.source == "manifest" and not self.manifest:
+            raise ValueError("source 'manifest' needs a manifest CSV (--manifest FILE.csv)")
+        if self.source == "bu3dfe" and not self.data_dir:
+            raise ValueError("source 'bu3dfe' needs the database folder (--data-dir DIR)")
+        if isinstance(self.subjects, bool) or not isinstance(self.subjects, (int, np.integer)) or self.subjects < 1:
+            raise ValueError(f"subjects must be a positive integer, got {self.subjects!r}")
+        expressions = tuple(e.strip().upper() for e in (self.expressions.split(",") if isinstance(self.expressions, str)
+                                                        else self.expressions))
+        bad = [e for e in expressions if e not in EXPRESSIONS]
+        if bad or not expressions:
+            raise ValueError(f"expressions must be BU-3DFE codes from {', '.join(EXPRESSIONS)}, got {self.expressions!r}")
+        object.__setattr__(self, "expressions", expressions)
+        if self.intensity not in (1, 2, 3, 4):
+            raise ValueError(f"intensity must be 1, 2, 3 or 4, got {self.intensity!r}")
+        if self.target_vertices is not None and self.target_vertices < 100:
+            raise ValueError(f"target_vertices must be at least 100 (or None), got {self.target_vertices!r}")
+        self.descriptor_config()  # validates levels, lines, geodesic, extract, alpha
+
+    def descriptor_config(self, **overrides) -> DescriptorConfig:
+        return DescriptorConfig(levels=self.levels, lines=self.lines, geodesic=self.geodesic, extract=self.extract,
+                                alpha=self.alpha, **overrides)
+
+    def to_dict(self) -> dict:
+        d = dataclasses.asdict(self)
+        d["expressions"] = list(self.expressions)
+        return d
+
+    @classmethod
+    def from_dict(cls, d) -> "StudyConfig":
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise ValueError(f"unknown study option {unknown[0]!r} (known: {', '.join(sorted(known))})")
+        d = dict(d)
+        if "expressions" in d and not isinstance(d["expressions"], str):
+            d["expressions"] = tuple(d["expressions"])
+        return cls(**d)
+
+
+def load_source(config: StudyConfig) -> FaceDataset:
+    """The dataset the config names, with its selection applied."""
+    if config.source == "synthetic":
+        from .data.synthetic import synthetic_population
+
+        data = synthetic_population(config.subjects, seed=config.seed)
+    elif config.source == "sfm":
+        from .data.sfm import sfm_population
+
+        data = sfm_population(config.subjects, sfm_dir=config.data_dir, seed=config.seed)
+    elif config.source == "bu3dfe":
+        from .data.bu3dfe import bu3dfe_dataset
+
+        data = bu3dfe_dataset(config.data_dir, skip_bad=config.skip_bad)
+    else:
+        from .data.manifest import manifest_dataset
+
+        data = manifest_dataset(config.manifest, skip_bad=config.skip_bad)
+    skipped = [(str(s.path), s.reason) for s in getattr(data, "skipped", ())]
+    data = data.select(subjects=min(config.subjects, len(data.subjects)) if data.subjects else None,
+                       expressions=config.expressions, intensities=[config.intensity])
+    if len(data) == 0:
+        raise TprlError(f"{data.name}: the selection (subjects={config.subjects}, expressions="
+                        f"{','.join(config.expressions)}, intensity={config.intensity}) holds no scan")
+    data.skipped = skipped
+    return data
+
+
+@dataclass(frozen=True, eq=False)
+class StudyResult:
+    """What :func:`run_study` measured.
+
+    Attributes
+    ----------
+    config : StudyConfig
+    infos : tuple of ScanInfo
+        The scans compared, in matrix order (grouped by subject).
+    matrices : dict of str to DistanceMatrix
+    measures : dict of str to dict
+        Per metric: ``retrieval_errors``, ``retrieval_queries``, ``precision``,
+        ``rank1``, ``map``, ``eer``.
+    retrieval : dict of str to RetrievalResult
+    skipped : list of (str, str)
+        Scans (or files) left out, and why.
+    meshes : list of FaceMesh
+        The pre-processed faces (for thumbnails).
+    descriptors : list of Descriptor
+        The 3PRL descriptors.
+    seconds : dict
+    """
+
+    config: StudyConfig
+    infos: tuple
+    matrices: dict
+    measures: dict
+    retrieval: dict
+    skipped: list
+    meshes: list
+    descriptors: list
+    seconds: dict
+
+    @property
+    def labels(self) -> tuple:
+        return tuple(i.key for i in self.infos)
+
+    def report(self) -> dict:
+        """The content of ``report.json``."""
+        return {
+            "tprl_version": __version__,
+            "config": self.config.to_dict(),
+            "n_scans": len(self.infos),
+            "subjects": list(dict.fromkeys(i.subject for i in self.infos)),
+            "scans": list(self.labels),
+            "metrics": self.measures,
+            "retrieval": {
+                name: [{"query": self.labels[q.query], "retrieved": [self.labels[r] for r in q.retrieved],
+                        "wrong": [self.labels[r] for r in q.wrong]} for q in result.queries]
+                for name, result in self.retrieval.items()
+            },
+            "skipped": [{"item": item, "reason": reason} for item, reason in self.skipped],
+            "seconds": self.seconds,
+        }
+
+
+class _NoProgress:
+    def update(self, n=1):
+        pass
+
+    def close(self):
+        pass
+
+
+def _no_progress(description, total):
+    return _NoProgress()
+
+
+def _describe_scan(scan, config: StudyConfig):
+    """Pre-process one scan and describe it every way the study needs."""
+    mesh = scan.mesh
+    mesh = preprocess(mesh, target_vertices=config.target_vertices, remesh=config.target_vertices is not None,
+                      remesh_iterations=config.remesh_iterations).mesh
+    stages = describe_stages(mesh, config.descriptor_config())
+    out = {"3prl": _descriptor_from_stages(stages)}
+    if config.baselines:
+        for name, kind in (("baseline_levels", "levels"), ("baseline_radial", "radial")):
+            out[name] = _descriptor_from_stages(dataclasses.replace(stages, config=dataclasses.replace(
+                stages.config, representation=kind)))
+        unipolar = describe_stages(mesh, config.descriptor_config(reference=("nose_tip",), axis="surface"))
+        out["baseline_unipolar"] = _descriptor_from_stages(unipolar)
+    return mesh, out
+
+
+def run_study(config: StudyConfig | None = None, *, dataset: FaceDataset | None = None,
+              progress: Callable = _no_progress) -> StudyResult:
+    """Run the study.
+
+    Parameters
+    ----------
+    config : StudyConfig, optional
+        The defaults: the paper's protocol on the built-in synthetic faces.
+    dataset : FaceDataset, optional
+        Use these scans instead of ``config``'s source (its selection is not applied).
+    progress : callable (description, total) -> object with update(n) and close()
+        A progress-bar factory (e.g. tqdm's); nothing by default.
+
+    Returns
+    -------
+    StudyResult
+
+    Raises
+    ------
+    TprlError
+        An empty selection, no query with a same-subject match, or (without
+        ``skip_bad``) a scan that cannot be read or described.
+    """
+    config = config or StudyConfig()
+    seconds = {}
+    start = time.perf_counter()
+    data = dataset if dataset is not None else load_source(config)
+    skipped = list(getattr(data, "skipped", []))
+    infos, meshes, described = [], [], []
+    bar = progress("describing faces", len(data))
+    try:
+        for i, info in enumerate(data.infos):
+            try:
+                mesh, descriptors = _describe_scan(data[i], config)
+            except (TprlError, OSError, ValueError) as exc:
+                if not config.skip_bad:
+                    raise TprlError(f"{info.key} ({info.source}): {exc}") from exc
+                log.warning("skipping %s: %s", info.key, exc)
+                skipped.append((info.key, str(exc)))
+                continue
+            finally:
+                bar.update(1)
+            infos.append(info)
+            meshes.append(mesh)
+            described.append(descriptors)
+    finally:
+        bar.close()
+    seconds["describe"] = time.perf_counter() - start
+    if len(infos) < 2:
+        raise TprlError(f"only {len(infos)} scan(s) could be described: nothing to compare")
+
+    # group by subject, in order of first appearance (Table 1's organization)
+    first = {s: k for k, s in reversed(list(enumerate(i.subject for i in infos)))}
+    order = sorted(range(len(infos)), key=lambda k: (first[infos[k].subject], EXPRESSIONS.index(infos[k].expression), k))
+    infos = tuple(infos[k] for k in order)
+    meshes = [meshes[k] for k in order]
+    described = [described[k] for k in order]
+    labels = [i.key for i in infos]
+    subjects = np.array([i.subject for i in infos])
+    is_query = np.array([i.expression == "NE" for i in infos])
+
+    jobs = {"hausdorff": ("3prl", "hausdorff"), "indexed": ("3prl", "indexed")}
+    if config.baselines:
+        jobs.update({name: (name, "hausdorff") for name in _BASELINES if name != "baseline_mesh_icp"})
+    n_pairs = len(infos) * (len(infos) - 1) // 2
+    matrices = {}
+    for name, (representation, metric) in jobs.items():
+        start = time.perf_counter()
+        bar = progress(f"distances: {name}", n_pairs)
+        try:
+            matrices[name] = distance_matrix([d[representation] for d in described], metric, labels=labels,
+                                             progress=bar.update)
+        finally:
+            bar.close()
+        seconds[f"distances_{name}"] = time.perf_counter() - start
+    if config.baselines:
+        start = time.perf_counter()
+        surfaces = [canonical_points(m.V, d["3prl"].center, d["3prl"].frame) for m, d in zip(meshes, described)]
+        bar = progress("distances: baseline_mesh_icp", n_pairs)
+        try:
+            matrix = distance_matrix(surfaces, functools.partial(hausdorff_icp, icp_points=config.mesh_icp_points),
+                                     labels=labels, progress=bar.update)
+        finally:
+            bar.close()
+        matrices["baseline_mesh_icp"] = DistanceMatrix(matrix.values, matrix.labels, "baseline_mesh_icp")
+        seconds["distances_baseline_mesh_icp"] = time.perf_counter() - start
+
+    measures, retrieval = {}, {}
+    for name in METRIC_NAMES:
+        if name in matrices:
+            retrieval[name] = paper_retrieval(matrices[name].values, subjects, is_query)
+            measures[name] = retrieval_measures(matrices[name].values, subjects, is_query)
+    return StudyResult(config, infos, matrices, measures, retrieval, skipped, meshes,
+                       [d["3prl"] for d in described], seconds)
+
+
+def _report_markdown(result: StudyResult) -> str:
+    c = result.config
+    lines = [
+        "# tprl study report", "",
+        f"Source: `{c.source}`, {len(result.infos)} scans of {len(set(i.subject for i in result.infos))} subjects "
+        f"(expressions {', '.join(c.expressions)}, intensity {c.intensity}, seed {c.seed}); "
+        f"K={c.levels} levels, M={c.lines} radial curves, {c.geodesic} geodesics, {c.extract} extraction, "
+        f"alpha={c.alpha}; tprl {__version__}.", "",
+        "| metric | wrong retrievals | retrievals | precision | rank-1 | mAP | EER |",
+        "| --- | ---: | ---: | ---: | ---: | ---: | ---: |",
+    ]
+    for name, m in result.measures.items():
+        lines.append(f"| {name} | {m['retrieval_errors']} | {m['retrieval_queries']} | {m['precision']:.3f} | "
+                     f"{m['rank1']:.3f} | {m['map']:.3f} | {m['eer']:.3f} |")
+    labels = result.labels
+    lines += ["", "## Retrieval with the neutral faces as queries (hausdorff)", "",
+              "| query | retrieved (wrong in **bold**) |", "| --- | --- |"]
+    for q in result.retrieval.get("hausdorff", RetrievalResult(())).queries:
+        shown = [f"**{labels[r]}**" if r in q.wrong else labels[r] for r in q.retrieved]
+        lines.append(f"| {labels[q.query]} | {', '.join(shown)} |")
+    if result.skipped:
+        lines += ["", "## Skipped", ""] + [f"- {item}: {reason}" for item, reason in result.skipped]
+    return "\n".join(lines) + "\n"
+
+
+def write_study(result: StudyResult, out_dir, *, figures: bool = True) -> list:
+    """Write a study's results to ``out_dir``.
+
+    Files: ``config.json``; ``distances_<metric>.npz`` and ``.csv`` for each
+    metric; ``fig3_distance_matrix.png`` and ``fig4_retrieval.png``;
+    ``report.md``; ``report.json`` (written last).  Everything is written into
+    a hidden staging folder first and moved into place at the end, so an
+    interrupted run leaves no half-written report.
+
+    Returns
+    -------
+    list of Path
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    stage = out / f".partial-{os.getpid()}"
+    shutil.rmtree(stage, ignore_errors=True)
+    stage.mkdir()
+    try:
+        names = []
+        (stage / "config.json").write_text(json.dumps(result.config.to_dict(), indent=2) + "\n")
+        names.append("config.json")
+        for name, matrix in result.matrices.items():
+            matrix.save_npz(stage / f"distances_{name}.npz")
+            matrix.save_csv(stage / f"distances_{name}.csv")
+            names += [f"distances_{name}.npz", f"distances_{name}.csv"]
+        if figures:
+            from .viz import plot_distance_matrix, plot_retrieval_table, save_figure
+
+            save_figure(plot_distance_matrix(result.matrices["hausdorff"], result.infos),
+                        stage / "fig3_distance_matrix.png")
+            save_figure(plot_retrieval_table(result.retrieval["hausdorff"], result.infos, result.meshes,
+                                             result.descriptors), stage / "fig4_retrieval.png")
+            names += ["fig3_distance_matrix.png", "fig4_retrieval.png"]
+        (stage / "report.md").write_text(_report_markdown(result))
+        (stage / "report.json").write_text(json.dumps(result.report(), indent=2) + "\n")
+        names += ["report.md", "report.json"]
+        for name in names:  # report.json last: its presence means the run finished
+            os.replace(stage / name, out / name)
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
+    return [out / n for n in names]
