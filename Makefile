@@ -4,7 +4,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.tprl-installed
 OUT    ?= out
 
-.PHONY: study test test-all bench setup clean
+.PHONY: study geodesics-check test test-all bench setup clean
 
 $(STAMP): pyproject.toml tools/setup.sh
 	bash tools/setup.sh
@@ -12,8 +12,12 @@ $(STAMP): pyproject.toml tools/setup.sh
 
 setup: $(STAMP)
 
-## The main job (until the study exists): the geodesics cross-check on the built-in surfaces.
+## The main job: the paper's 30-face study on the built-in synthetic faces (Fig. 3, Fig. 4, report).
 study: $(STAMP)
+	$(VENV)/bin/tprl study --config experiments/configs/paper_synthetic.toml --out $(OUT)/paper
+
+## The geodesics cross-check on the built-in surfaces with known geodesics.
+geodesics-check: $(STAMP)
 	@mkdir -p $(OUT)
 	$(VENV)/bin/tprl geodesics-check --builtin sphere --json $(OUT)/geodesics_sphere.json
 	$(VENV)/bin/tprl geodesics-check --builtin disk --json $(OUT)/geodesics_disk.json

@@ -48,7 +48,7 @@ __all__ = ["SOURCES", "METRIC_NAMES", "StudyConfig", "StudyResult", "load_source
 
 log = logging.getLogger("tprl.study")
 
-SOURCES = ("synthetic", "sfm", "bu3dfe", "manifest")
+SOURCES = ("synthetic", "sfm", "bu3dfe", "bosphorus", "manifest")
 METRIC_NAMES = ("hausdorff", "indexed", "baseline_mesh_icp", "baseline_unipolar", "baseline_levels",
                 "baseline_radial")
 _BASELINES = METRIC_NAMES[2:]
@@ -60,9 +60,10 @@ class StudyConfig:
 
     Parameters
     ----------
-    source : {"synthetic", "sfm", "bu3dfe", "manifest"}
+    source : {"synthetic", "sfm", "bu3dfe", "bosphorus", "manifest"}
         The built-in faces (default), the Surrey Face Model population, a
-        BU-3DFE folder, or a manifest CSV.
+        BU-3DFE or Bosphorus folder, or a manifest CSV (any scans, e.g. FRGC's
+        with landmarks of one's own).
     data_dir : str, optional
         The SFM folder (else ``TPRL_SFM_DIR``) or the BU-3DFE root.
     manifest : str, optional
@@ -114,8 +115,8 @@ class StudyConfig:
             raise ValueError(f"source must be one of {', '.join(SOURCES)}; got {self.source!r}")
         if self.source == "manifest" and not self.manifest:
             raise ValueError("source 'manifest' needs a manifest CSV (--manifest FILE.csv)")
-        if self.source == "bu3dfe" and not self.data_dir:
-            raise ValueError("source 'bu3dfe' needs the database folder (--data-dir DIR)")
+        if self.source in ("bu3dfe", "bosphorus") and not self.data_dir:
+            raise ValueError(f"source {self.source!r} needs the database folder (--data-dir DIR)")
         if isinstance(self.subjects, bool) or not isinstance(self.subjects, (int, np.integer)) or self.subjects < 1:
             raise ValueError(f"subjects must be a positive integer, got {self.subjects!r}")
         expressions = tuple(e.strip().upper() for e in (self.expressions.split(",") if isinstance(self.expressions, str)
@@ -165,6 +166,10 @@ def load_source(config: StudyConfig) -> FaceDataset:
         from .data.bu3dfe import bu3dfe_dataset
 
         data = bu3dfe_dataset(config.data_dir, skip_bad=config.skip_bad)
+    elif config.source == "bosphorus":
+        from .data.bosphorus import bosphorus_dataset
+
+        data = bosphorus_dataset(config.data_dir, skip_bad=config.skip_bad)
     else:
         from .data.manifest import manifest_dataset
 
