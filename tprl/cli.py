@@ -114,24 +114,19 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_data_commands(sub)
     _add_study(sub)
+    _add_ablate(sub)
     return parser
 
 
-def _add_study(sub):
+def _add_study_options(p):
+    """The options that choose the faces and the base description (shared by study and ablate)."""
     from .descriptor import EXTRACTIONS
     from .geodesics import METHODS
     from .study import SOURCES
 
-    p = sub.add_parser(
-        "study",
-        help="the paper's study: describe faces, distance matrices, retrieval",
-        description="Describe a set of faces, compute the distance matrix of every metric and baseline, "
-                    "and the retrieval with the neutral faces as queries (the paper's Fig. 3 and Fig. 4). "
-                    "Options given here override those of --config, which override the defaults.",
-    )
-    p.add_argument("--config", type=Path, help="a TOML file of study options (see experiments/configs/)")
+    p.add_argument("--config", type=Path, help="a TOML file of options (see experiments/configs/)")
     p.add_argument("--source", choices=SOURCES, help="where the faces come from (default synthetic)")
-    p.add_argument("--data-dir", help="the SFM folder (else TPRL_SFM_DIR) or the BU-3DFE root")
+    p.add_argument("--data-dir", help="the SFM folder (else TPRL_SFM_DIR), or the BU-3DFE / Bosphorus root")
     p.add_argument("--manifest", help="a CSV with columns mesh,landmarks,subject,expression")
     p.add_argument("--subjects", type=int, help="the first N subjects (default 6)")
     p.add_argument("--expressions", help="comma-separated BU-3DFE codes (default NE,HA,SU,AN,DI)")
@@ -143,43 +138,114 @@ def _add_study(sub):
     p.add_argument("--extract", choices=EXTRACTIONS, help="exact (default) or band")
     p.add_argument("--alpha", type=_alpha, help="boundary (default), max, or a span in mm")
     p.add_argument("--target-vertices", type=int, help="remesh every face to this many vertices (default 8000)")
-    p.add_argument("--no-baselines", dest="baselines", action="store_false", default=None,
-                   help="only the 3PRL metrics")
     p.add_argument("--skip-bad", action="store_true", default=None,
                    help="report and skip scans that cannot be read or described")
     p.add_argument("--out", type=Path, required=True, help="output folder")
+
+
+_STUDY_FLAGS = ("source", "data_dir", "manifest", "subjects", "expressions", "intensity", "seed", "geodesic",
+                "levels", "lines", "extract", "alpha", "target_vertices", "baselines", "skip_bad")
+
+
+def _toml(path, table: str) -> dict:
+    """The ``[table]`` of a TOML file (or the whole file if it has no such table)."""
+    import tomllib
+
+    if path is None:
+        return {}
+    try:
+        data = tomllib.loads(Path(path).read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"{path}: not valid TOML ({exc})") from None
+    return dict(data.get(table, data))
+
+
+def _study_options(args, options: dict) -> dict:
+    """``options`` (from a config file) with the study flags given on the command line laid over."""
+    options = dict(options)
+    for name in _STUDY_FLAGS:
+        value = getattr(args, name, None)
+        if value is not None:
+            options[name] = value
+    return options
+
+
+def _progress_bars(description, total):
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=description, unit="", leave=False, file=sys.stderr, dynamic_ncols=True)
+
+
+def _add_study(sub):
+    p = sub.add_parser(
+        "study",
+        help="the paper's study: describe faces, distance matrices, retrieval",
+        description="Describe a set of faces, compute the distance matrix of every metric and baseline, "
+                    "and the retrieval with the neutral faces as queries (the paper's Fig. 3 and Fig. 4). "
+                    "Options given here override those of --config, which override the defaults.",
+    )
+    _add_study_options(p)
+    p.add_argument("--no-baselines", dest="baselines", action="store_false", default=None,
+                   help="only the 3PRL metrics")
     p.set_defaults(run=_run_study)
 
 
 def _study_config(args):
     from .study import StudyConfig
 
-    options = {}
-    if args.config is not None:
-        import tomllib
+    return StudyConfig.from_dict(_study_options(args, _toml(args.config, "study")))
 
-        try:
-            options = tomllib.loads(args.config.read_text())
-        except tomllib.TOMLDecodeError as exc:
-            raise ValueError(f"{args.config}: not valid TOML ({exc})") from None
-        options = options.get("study", options)
-    for name in ("source", "data_dir", "manifest", "subjects", "expressions", "intensity", "seed", "geodesic",
-                 "levels", "lines", "extract", "alpha", "target_vertices", "baselines", "skip_bad"):
-        value = getattr(args, name)
-        if value is not None:
-            options[name] = value
-    return StudyConfig.from_dict(options)
+
+def _add_ablate(sub):
+    p = sub.add_parser(
+        "ablate",
+        help="retrieval over a K x M grid and over the reference points, geodesics, extraction and alpha",
+        description="Run the study's faces through a grid of levels K x radial curves M, and one factor at a "
+                    "time around the base setting: reference-point set, geodesic method, extraction, alpha. "
+                    "Writes a heatmap of retrieval accuracy over K x M and a table for the rest.",
+    )
+    _add_study_options(p)
+    p.add_argument("--levels-grid", help="comma-separated K values (default 5,10,20,30,40)")
+    p.add_argument("--lines-grid", help="comma-separated M values (default 8,18,36,54,72)")
+    p.add_argument("--reference-sets", help="comma-separated from nose,eyes,three,five (default all)")
+    p.add_argument("--geodesics", help="comma-separated geodesic methods to compare (default heat,dijkstra)")
+    p.add_argument("--metric", help="distance for retrieval (default hausdorff)")
+    p.set_defaults(run=_run_ablate)
+
+
+def _run_ablate(args):
+    from .ablation import AblationConfig, run_ablation, write_ablation
+
+    options = _toml(args.config, "ablation")
+    options["study"] = _study_options(args, {**_toml(args.config, "study"), **options.get("study", {})})
+    for name in ("levels_grid", "lines_grid"):
+        if getattr(args, name):
+            options[name] = tuple(_int_list(getattr(args, name)))
+    for name in ("reference_sets", "geodesics"):
+        if getattr(args, name):
+            options[name] = tuple(v.strip() for v in getattr(args, name).split(",") if v.strip())
+    if args.metric:
+        options["metric"] = args.metric
+    config = AblationConfig.from_dict(options)
+    result = run_ablation(config, progress=_progress_bars)
+    written = write_ablation(result, args.out)
+    print(f"ablation over {len(config.levels_grid)}x{len(config.lines_grid)} K x M and {len(result.factors)} "
+          f"factor values, {result.seconds:.1f} s; wrote {len(written)} files to {args.out}")
+    print("accuracy over K (rows) x M (columns): M = " + " ".join(f"{m:>5}" for m in config.lines_grid))
+    for K, row in zip(config.levels_grid, result.grid):
+        print(f"  K = {K:<3} " + " ".join(f"{v:5.2f}" for v in row))
+    print(result.table())
+    for note in result.notes:
+        print(f"note: {note}")
+    return 0
 
 
 def _run_study(args):
-    from tqdm import tqdm
-
     from .study import run_study, write_study
 
     config = _study_config(args)
     start = time.perf_counter()
-    result = run_study(config, progress=lambda description, total: tqdm(
-        total=total, desc=description, unit="", leave=False, file=sys.stderr, dynamic_ncols=True))
+    result = run_study(config, progress=_progress_bars)
     written = write_study(result, args.out)
     print(f"{len(result.infos)} scans of {len(set(i.subject for i in result.infos))} subjects "
           f"({config.source}), {time.perf_counter() - start:.1f} s; wrote {len(written)} files to {args.out}")

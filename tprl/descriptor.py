@@ -319,8 +319,15 @@ def _config(config, overrides) -> DescriptorConfig:
     return config
 
 
-def describe_stages(mesh: FaceMesh, config: DescriptorConfig | None = None, **overrides) -> DescriptionStages:
-    """Run the representation stages up to the radial curves (see :func:`describe`)."""
+def describe_stages(mesh: FaceMesh, config: DescriptorConfig | None = None, *, potentials=None,
+                    **overrides) -> DescriptionStages:
+    """Run the representation stages up to the radial curves (see :func:`describe`).
+
+    ``potentials`` (r, n), if given, are the geodesic potentials of the
+    landmarks in ``config.reference`` (in that order), computed beforehand with
+    ``config.geodesic``; they are used instead of computing them again (an
+    ablation over K and M reuses them).
+    """
     config = _config(config, overrides)
     if not isinstance(mesh, FaceMesh):
         raise TypeError(f"mesh must be a FaceMesh, got {type(mesh).__name__}")
@@ -336,8 +343,14 @@ def describe_stages(mesh: FaceMesh, config: DescriptorConfig | None = None, **ov
     seconds = {}
 
     start = time.perf_counter()
-    solver = GeodesicSolver(V, F, method=config.geodesic, heat_time_factor=config.heat_time_factor)
-    U = solver.distances(mesh.landmark_points(config.reference))
+    if potentials is None:
+        solver = GeodesicSolver(V, F, method=config.geodesic, heat_time_factor=config.heat_time_factor)
+        U = solver.distances(mesh.landmark_points(config.reference))
+    else:
+        U = np.asarray(potentials, dtype=np.float64)
+        if U.shape != (len(config.reference), mesh.n_vertices):
+            raise ValueError(f"potentials must have shape {(len(config.reference), mesh.n_vertices)} "
+                             f"(one row per reference landmark), got {U.shape}")
     seconds["geodesics"] = time.perf_counter() - start
 
     start = time.perf_counter()

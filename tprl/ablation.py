@@ -1,0 +1,334 @@
+"""Ablations the paper lists as future work: how the choices of 3PRL change retrieval.
+
+:func:`run_ablation` runs the study's faces (see :class:`~tprl.study.StudyConfig`)
+through many description settings and measures retrieval for each:
+
+- a grid of the number of levels K by the number of radial curves M;
+- one factor at a time around the paper's setting (K=20, M=36, the three
+  reference points, heat geodesics, exact extraction, ``alpha="boundary"``):
+  the reference-point set (the nose tip alone, the two outer eye corners, the
+  paper's three, five points with the inner eye corners where the data has
+  them), the geodesic method, the extraction (exact or band) and the choice
+  of ``alpha_K``.
+
+Each face is pre-processed once and its geodesic potentials are computed once
+per geodesic method, for every landmark any setting needs; every setting then
+reuses them.  The retrieval accuracy of a setting is the precision of the
+paper's retrieval (1 - wrong / retrieved) under the chosen metric.
+
+The nose tip alone turns its radial half-planes around the surface normal
+(``axis="surface"``): around the nose tip the reference-triangle normal
+grazes the surface (see :class:`~tprl.descriptor.DescriptorConfig`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import shutil
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from . import __version__
+from .descriptor import _descriptor_from_stages, describe_stages
+from .distances import METRICS, distance_matrix
+from .geodesics import METHODS, GeodesicSolver
+from .mesh import REFERENCE_LANDMARKS
+from .preprocess import preprocess
+from .retrieval import retrieval_measures
+from .study import StudyConfig, _no_progress, load_source
+
+__all__ = ["REFERENCE_SETS", "AblationConfig", "AblationResult", "run_ablation", "write_ablation"]
+
+#: The reference-point sets, by name.
+REFERENCE_SETS = {
+    "nose": ("nose_tip",),
+    "eyes": ("right_eye_outer", "left_eye_outer"),
+    "three": REFERENCE_LANDMARKS,
+    "five": (*REFERENCE_LANDMARKS, "right_eye_inner", "left_eye_inner"),
+}
+_ALPHA_NAMES = ("boundary", "max")
+
+
+@dataclass(frozen=True)
+class AblationConfig:
+    """What the ablation varies.
+
+    Parameters
+    ----------
+    study : StudyConfig
+        The faces and the base setting (its levels, lines, geodesic, extract
+        and alpha are the point every factor is varied around).
+    levels_grid, lines_grid : tuple of int
+        The K x M grid.
+    reference_sets : tuple of str
+        Names from :data:`REFERENCE_SETS`.
+    geodesics : tuple of str
+        Geodesic methods to compare (``"exact"`` costs seconds per source and face).
+    extractions : tuple of str
+    alphas : tuple of str or float
+    metric : str
+        The distance under which retrieval is measured (a name of
+        :data:`tprl.distances.METRICS`).
+    """
+
+    study: StudyConfig = StudyConfig(baselines=False)
+    levels_grid: tuple = (5, 10, 20, 30, 40)
+    lines_grid: tuple = (8, 18, 36, 54, 72)
+    reference_sets: tuple = ("nose", "eyes", "three", "five")
+    geodesics: tuple = ("heat", "dijkstra")
+    extractions: tuple = ("exact", "band")
+    alphas: tuple = ("boundary", "max", 60.0)
+    metric: str = "hausdorff"
+
+    def __post_init__(self):
+        if not isinstance(self.study, StudyConfig):
+            raise TypeError(f"study must be a StudyConfig, got {type(self.study).__name__}")
+        for name in ("levels_grid", "lines_grid", "reference_sets", "geodesics", "extractions", "alphas"):
+            value = getattr(self, name)
+            value = tuple(value.split(",")) if isinstance(value, str) else tuple(value)
+            if not value:
+                raise ValueError(f"{name} must not be empty")
+            object.__setattr__(self, name, value)
+        for name in ("levels_grid", "lines_grid"):
+            bad = [v for v in getattr(self, name) if isinstance(v, bool) or not isinstance(v, (int, np.integer))
+                   or v < 1]
+            if bad:
+                raise ValueError(f"{name} must hold positive integers, got {bad[0]!r}")
+        unknown = [r for r in self.reference_sets if r not in REFERENCE_SETS]
+        if unknown:
+            raise ValueError(f"unknown reference set {unknown[0]!r}; choose from {', '.join(REFERENCE_SETS)}")
+        bad = [g for g in self.geodesics if g not in METHODS]
+        if bad:
+            raise ValueError(f"unknown geodesic method {bad[0]!r}; choose from {', '.join(METHODS)}")
+        bad = [e for e in self.extractions if e not in ("exact", "band")]
+        if bad:
+            raise ValueError(f"unknown extraction {bad[0]!r}; choose exact or band")
+        for a in self.alphas:
+            if isinstance(a, str) and a not in _ALPHA_NAMES or not isinstance(a, str) and not float(a) > 0:
+                raise ValueError(f"alphas must be 'boundary', 'max' or positive spans in mm, got {a!r}")
+        if self.metric not in METRICS:
+            raise ValueError(f"unknown metric {self.metric!r}; choose from {', '.join(METRICS)}")
+
+    def to_dict(self) -> dict:
+        d = {f.name: list(getattr(self, f.name)) if isinstance(getattr(self, f.name), tuple) else getattr(self, f.name)
+             for f in dataclasses.fields(self) if f.name != "study"}
+        d["study"] = self.study.to_dict()
+        return d
+
+    @classmethod
+    def from_dict(cls, d) -> "AblationConfig":
+        d = dict(d)
+        study = StudyConfig.from_dict({"baselines": False, **d.pop("study", {})})
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise ValueError(f"unknown ablation option {unknown[0]!r} (known: {', '.join(sorted(known))})")
+        return cls(study=study, **d)
+
+
+@dataclass(frozen=True, eq=False)
+class AblationResult:
+    """What :func:`run_ablation` measured.
+
+    Attributes
+    ----------
+    config : AblationConfig
+    grid : (len(levels_grid), len(lines_grid)) float64
+        Retrieval accuracy (precision of the paper's retrieval) per (K, M).
+    grid_measures : list of dict
+        Every measure per grid cell: ``levels``, ``lines`` and the measures.
+    factors : list of dict
+        One row per factor value: ``factor``, ``value``, then the measures.
+    notes : list of str
+        Settings that could not run on this data, and why.
+    seconds : float
+    """
+
+    config: AblationConfig
+    grid: np.ndarray
+    grid_measures: list
+    factors: list
+    notes: list
+    seconds: float
+
+    def report(self) -> dict:
+        return {"tprl_version": __version__, "config": self.config.to_dict(),
+                "levels": list(self.config.levels_grid), "lines": list(self.config.lines_grid),
+                "grid_accuracy": self.grid.tolist(), "grid": self.grid_measures, "factors": self.factors,
+                "notes": self.notes, "seconds": self.seconds}
+
+    def table(self) -> str:
+        lines = [f"{'factor':<16} {'value':<12} {'wrong/retrieved':>15} {'accuracy':>9} {'rank-1':>7} {'mAP':>6} {'EER':>6}"]
+        for row in self.factors:
+            lines.append(f"{row['factor']:<16} {str(row['value']):<12} {row['retrieval_errors']:>7d}/"
+                         f"{row['retrieval_queries']:<7d} {row['precision']:9.3f} {row['rank1']:7.3f} "
+                         f"{row['map']:6.3f} {row['eer']:6.3f}")
+        return "\n".join(lines)
+
+
+class _Faces:
+    """The study's faces, pre-processed once, with their potentials cached per geodesic method."""
+
+    def __init__(self, config: AblationConfig, progress):
+        study = config.study
+        data = load_source(study)
+        first = {s: k for k, s in reversed(list(enumerate(i.subject for i in data.infos)))}
+        order = sorted(range(len(data)), key=lambda k: (first[data.infos[k].subject], k))
+        self.infos = [data.infos[k] for k in order]
+        self.meshes = []
+        bar = progress("pre-processing", len(order))
+        try:
+            for k in order:
+                mesh = data[k].mesh
+                self.meshes.append(preprocess(mesh, target_vertices=study.target_vertices,
+                                              remesh=study.target_vertices is not None,
+                                              remesh_iterations=study.remesh_iterations).mesh)
+                bar.update(1)
+        finally:
+            bar.close()
+        self.subjects = np.array([i.subject for i in self.infos])
+        self.is_query = np.array([i.expression == "NE" for i in self.infos])
+        self._potentials = {}
+
+    def potentials(self, index: int, method: str, names) -> np.ndarray:
+        key = (index, method)
+        mesh = self.meshes[index]
+        if key not in self._potentials:
+            have = [n for n in dict.fromkeys([n for s in REFERENCE_SETS.values() for n in s]) if n in mesh.landmarks]
+            U = GeodesicSolver(mesh.V, mesh.F, method=method).distances(mesh.landmark_points(have))
+            self._potentials[key] = dict(zip(have, U))
+        cached = self._potentials[key]
+        return np.stack([cached[n] for n in names])
+
+    def has(self, names) -> bool:
+        return all(n in m.landmarks for m in self.meshes for n in names)
+
+
+def run_ablation(config: AblationConfig | None = None, *, progress: Callable = _no_progress) -> AblationResult:
+    """Run the ablation (see the module documentation).
+
+    Parameters
+    ----------
+    config : AblationConfig, optional
+    progress : callable (description, total) -> object with update(n) and close()
+
+    Returns
+    -------
+    AblationResult
+    """
+    config = config or AblationConfig()
+    start = time.perf_counter()
+    faces = _Faces(config, progress)
+    base = config.study.descriptor_config()
+    notes = []
+
+    def evaluate(label, **changes):
+        setting = dataclasses.replace(base, **changes)
+        descriptors = []
+        for k, mesh in enumerate(faces.meshes):
+            U = faces.potentials(k, setting.geodesic, setting.reference)
+            descriptors.append(_descriptor_from_stages(describe_stages(mesh, setting, potentials=U)))
+        n_pairs = len(descriptors) * (len(descriptors) - 1) // 2
+        bar = progress(label, n_pairs)
+        try:
+            matrix = distance_matrix(descriptors, config.metric, progress=bar.update)
+        finally:
+            bar.close()
+        return retrieval_measures(matrix.values, faces.subjects, faces.is_query)
+
+    grid = np.zeros((len(config.levels_grid), len(config.lines_grid)))
+    grid_measures = []
+    for a, K in enumerate(config.levels_grid):
+        for b, M in enumerate(config.lines_grid):
+            m = evaluate(f"K={K}, M={M}", levels=int(K), lines=int(M))
+            grid[a, b] = m["precision"]
+            grid_measures.append({"levels": int(K), "lines": int(M), **m})
+
+    factors = []
+    for name in config.reference_sets:
+        names = REFERENCE_SETS[name]
+        if not faces.has(names):
+            notes.append(f"reference set {name!r} skipped: the data has no {', '.join(names)} on every face")
+            continue
+        axis = "surface" if names == ("nose_tip",) else base.axis
+        factors.append({"factor": "reference", "value": name, **evaluate(f"reference {name}", reference=names,
+                                                                        axis=axis)})
+    for method in config.geodesics:
+        factors.append({"factor": "geodesic", "value": method, **evaluate(f"geodesic {method}", geodesic=method)})
+    for extract in config.extractions:
+        factors.append({"factor": "extract", "value": extract, **evaluate(f"extract {extract}", extract=extract)})
+    for alpha in config.alphas:
+        value = alpha if isinstance(alpha, str) else float(alpha)
+        factors.append({"factor": "alpha", "value": value, **evaluate(f"alpha {value}", alpha=value)})
+    return AblationResult(config, grid, grid_measures, factors, notes, time.perf_counter() - start)
+
+
+def _markdown(result: AblationResult) -> str:
+    c = result.config
+    lines = ["# tprl ablation", "",
+             f"{len(c.study.expressions)} expressions, {c.study.subjects} subjects ({c.study.source}); metric "
+             f"`{c.metric}`; accuracy = 1 - wrong / retrieved in the paper's retrieval; tprl {__version__}.", "",
+             "## Retrieval accuracy over K (rows) x M (columns)", "",
+             "| K \\ M | " + " | ".join(str(m) for m in c.lines_grid) + " |",
+             "| --- |" + " ---: |" * len(c.lines_grid)]
+    for K, row in zip(c.levels_grid, result.grid):
+        lines.append(f"| {K} | " + " | ".join(f"{v:.3f}" for v in row) + " |")
+    lines += ["", f"## One factor at a time (K={c.study.levels}, M={c.study.lines} otherwise)", "",
+              "| factor | value | wrong / retrieved | accuracy | rank-1 | mAP | EER |",
+              "| --- | --- | ---: | ---: | ---: | ---: | ---: |"]
+    for r in result.factors:
+        lines.append(f"| {r['factor']} | {r['value']} | {r['retrieval_errors']} / {r['retrieval_queries']} | "
+                     f"{r['precision']:.3f} | {r['rank1']:.3f} | {r['map']:.3f} | {r['eer']:.3f} |")
+    if result.notes:
+        lines += ["", "## Notes", ""] + [f"- {n}" for n in result.notes]
+    return "\n".join(lines) + "\n"
+
+
+def plot_ablation_grid(result: AblationResult):
+    """Heatmap of retrieval accuracy over K x M, values written in the cells."""
+    from .viz import _pyplot
+
+    plt = _pyplot()
+    c = result.config
+    fig, ax = plt.subplots(figsize=(6, 4.5), dpi=120)
+    im = ax.imshow(result.grid, cmap="viridis", vmin=0, vmax=1, origin="lower")
+    for a in range(result.grid.shape[0]):
+        for b in range(result.grid.shape[1]):
+            ax.text(b, a, f"{result.grid[a, b]:.2f}", ha="center", va="center", fontsize=8,
+                    color="white" if result.grid[a, b] < 0.6 else "black")
+    ax.set_xticks(range(len(c.lines_grid)), [str(m) for m in c.lines_grid])
+    ax.set_yticks(range(len(c.levels_grid)), [str(k) for k in c.levels_grid])
+    ax.set_xlabel("M, radial curves")
+    ax.set_ylabel("K, levels")
+    ax.set_title(f"Retrieval accuracy ({c.metric})", fontsize=10)
+    fig.colorbar(im, ax=ax, label="1 - wrong / retrieved")
+    fig.tight_layout()
+    return fig
+
+
+def write_ablation(result: AblationResult, out_dir) -> list:
+    """Write ``config.json``, ``ablation_grid.png``, ``ablation.md`` and ``ablation.json`` (last) to ``out_dir``."""
+    from .viz import save_figure
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    stage = out / f".partial-{os.getpid()}"
+    shutil.rmtree(stage, ignore_errors=True)
+    stage.mkdir()
+    names = ["config.json", "ablation_grid.png", "ablation.md", "ablation.json"]
+    try:
+        (stage / "config.json").write_text(json.dumps(result.config.to_dict(), indent=2) + "\n")
+        save_figure(plot_ablation_grid(result), stage / "ablation_grid.png")
+        (stage / "ablation.md").write_text(_markdown(result))
+        (stage / "ablation.json").write_text(json.dumps(result.report(), indent=2) + "\n")
+        for name in names:
+            os.replace(stage / name, out / name)
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
+    return [out / n for n in names]
