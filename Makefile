@@ -34,6 +34,7 @@ test-all: $(STAMP)
 bench: $(STAMP)
 	$(PY) benchmarks/bench_foundation.py
 	$(PY) benchmarks/bench_describe.py
+	$(PY) benchmarks/bench_study.py
 
 clean:
 	rm -rf $(VENV) $(OUT) .pytest_cache

@@ -45,6 +45,7 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__
+from .config import with_overrides
 from .errors import TprlError
 from .geodesics import METHODS, GeodesicSolver
 from .levels import LevelValues, _check_count, level_curves, level_values, three_polar_potential
@@ -305,20 +306,6 @@ class DescriptionStages:
         return level_curves(self.mesh.V, self.mesh.F, self.potential, self.levels.values)
 
 
-def _config(config, overrides) -> DescriptorConfig:
-    if config is None:
-        config = DescriptorConfig()
-    elif not isinstance(config, DescriptorConfig):
-        raise TypeError(f"config must be a DescriptorConfig, got {type(config).__name__}")
-    if overrides:
-        known = {f.name for f in dataclasses.fields(DescriptorConfig)}
-        unknown = sorted(set(overrides) - known)
-        if unknown:
-            raise TypeError(f"unknown descriptor option {unknown[0]!r} (known: {', '.join(sorted(known))})")
-        config = dataclasses.replace(config, **overrides)
-    return config
-
-
 def describe_stages(mesh: FaceMesh, config: DescriptorConfig | None = None, *, potentials=None,
                     **overrides) -> DescriptionStages:
     """Run the representation stages up to the radial curves (see :func:`describe`).
@@ -328,7 +315,7 @@ def describe_stages(mesh: FaceMesh, config: DescriptorConfig | None = None, *, p
     ``config.geodesic``; they are used instead of computing them again (an
     ablation over K and M reuses them).
     """
-    config = _config(config, overrides)
+    config = with_overrides(DescriptorConfig, config, overrides, what="descriptor")
     if not isinstance(mesh, FaceMesh):
         raise TypeError(f"mesh must be a FaceMesh, got {type(mesh).__name__}")
     needed = list(dict.fromkeys([*REFERENCE_LANDMARKS, *config.reference]))

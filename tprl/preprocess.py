@@ -26,7 +26,6 @@ returns a :class:`~tprl.mesh.FaceMesh`.
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 import math
 from dataclasses import dataclass
@@ -37,6 +36,7 @@ import pymeshlab
 import scipy.sparse as sp
 from scipy.sparse import csgraph
 
+from tprl.config import with_overrides
 from tprl.errors import LandmarkError, PreprocessError
 from tprl.mesh import (
     REFERENCE_LANDMARKS,
@@ -305,18 +305,7 @@ def preprocess(mesh: FaceMesh, config: PreprocessConfig | None = None, **overrid
     """
     if not isinstance(mesh, FaceMesh):
         raise TypeError(f"mesh must be a FaceMesh, got {type(mesh).__name__}")
-    if config is None:
-        config = PreprocessConfig()
-    elif not isinstance(config, PreprocessConfig):
-        raise TypeError(f"config must be a PreprocessConfig, got {type(config).__name__}")
-    if overrides:
-        known = {f.name for f in dataclasses.fields(PreprocessConfig)}
-        unknown = sorted(set(overrides) - known)
-        if unknown:
-            raise TypeError(
-                f"unknown pre-processing option {unknown[0]!r} (known: {', '.join(sorted(known))})"
-            )
-        config = dataclasses.replace(config, **overrides)
+    config = with_overrides(PreprocessConfig, config, overrides, what="pre-processing")
     return _Run(mesh, config).run()
 
 

@@ -160,12 +160,9 @@ def rigid_alignment(P, Q):
     Q = np.asarray(Q, dtype=np.float64)
     if P.shape != Q.shape or P.ndim != 2 or P.shape[1] != 3:
         raise ValueError(f"P and Q must be (n, 3) arrays of the same shape, got {P.shape} and {Q.shape}")
-    p0, q0 = P.mean(axis=0), Q.mean(axis=0)
-    H = (Q - q0).T @ (P - p0)
-    U, _, Vt = np.linalg.svd(H)
-    d = np.sign(np.linalg.det(Vt.T @ U.T)) or 1.0
-    R = Vt.T @ np.diag([1.0, 1.0, d]) @ U.T
-    return R, p0 - q0 @ R.T
+    from ..distances import kabsch
+
+    return kabsch(Q, P)
 
 
 def aligned_distance(P, Q) -> float:
