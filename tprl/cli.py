@@ -148,7 +148,7 @@ _STUDY_FLAGS = ("source", "data_dir", "manifest", "subjects", "expressions", "in
 
 
 def _toml(path, table: str) -> dict:
-    """The ``[table]`` of a TOML file (or the whole file if it has no such table)."""
+    """The ``[table]`` of a TOML file (empty if it has none, or if no file is given)."""
     import tomllib
 
     if path is None:
@@ -157,7 +157,7 @@ def _toml(path, table: str) -> dict:
         data = tomllib.loads(Path(path).read_text())
     except tomllib.TOMLDecodeError as exc:
         raise ValueError(f"{path}: not valid TOML ({exc})") from None
-    return dict(data.get(table, data))
+    return dict(data.get(table, {}))
 
 
 def _study_options(args, options: dict) -> dict:
