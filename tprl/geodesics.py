@@ -339,13 +339,13 @@ class GeodesicSolver:
         return self._parts[label]
 
     def prefactor(self):
-        """Do the set-up now (for timing, or before forking workers)."""
+        """Do the set-up now (for timing, or before forking workers): the edge graph or the heat
+        factorizations of every component; the exact method has none."""
         if self.method == "dijkstra":
             self._edge_graph()
-        else:
-            for label in np.unique(self.labels):
-                if self.method == "heat" or label == 0:
-                    self._part(int(label))
+        elif self.method == "heat":
+            for label in range(self.n_components):
+                self._part(label)
         return self
 
 
