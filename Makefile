@@ -4,7 +4,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.tprl-installed
 OUT    ?= out
 
-.PHONY: study geodesics-check test test-all bench setup clean
+.PHONY: study geodesics-check figures test test-all bench setup clean
 
 $(STAMP): pyproject.toml tools/setup.sh
 	bash tools/setup.sh
@@ -21,6 +21,10 @@ geodesics-check: $(STAMP)
 	@mkdir -p $(OUT)
 	$(VENV)/bin/tprl geodesics-check --builtin sphere --json $(OUT)/geodesics_sphere.json
 	$(VENV)/bin/tprl geodesics-check --builtin disk --json $(OUT)/geodesics_disk.json
+
+## The README's pictures (docs/images/): a face's potentials and 3PRL description, and the study's Fig. 3 and 4.
+figures: $(STAMP)
+	$(PY) tools/make_figures.py --out docs/images
 
 ## The test suite (without the tests marked slow).
 test: $(STAMP)

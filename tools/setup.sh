@@ -41,7 +41,7 @@ if [ ! -x "$VENV/bin/python" ]; then
 fi
 echo "setup: installing tprl and its dependencies into $VENV (first time: a few minutes)"
 "$VENV/bin/python" -m pip install -q --upgrade pip
-"$VENV/bin/python" -m pip install -q -e ".[dev,sfm]"
+"$VENV/bin/python" -m pip install -q -e ".[dev,sfm,viz]"
 "$VENV/bin/python" -c 'import open3d, igl, pymeshlab' \
     || { echo "setup: the dependencies installed but do not import (see the error above)" >&2; exit 1; }
 echo "setup: done"

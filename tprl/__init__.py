@@ -11,7 +11,9 @@ The pipeline, one module per stage::
     tprl.data        face populations and database readers
 
 The most used names are available here directly, e.g. ``tprl.describe``;
-they are imported on first use, so ``import tprl`` stays fast.
+they are imported on first use, so ``import tprl`` stays fast.  (The
+pre-processing function is ``tprl.preprocess.preprocess``: a top-level
+``tprl.preprocess`` would be shadowed by its own module once imported.)
 """
 
 from importlib import import_module
@@ -28,7 +30,6 @@ _PUBLIC = {
     "write_mesh": "io",
     "read_landmarks": "io",
     "write_landmarks": "io",
-    "preprocess": "preprocess",
     "PreprocessConfig": "preprocess",
     "geodesic_distances": "geodesics",
     "GeodesicSolver": "geodesics",

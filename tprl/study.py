@@ -174,13 +174,11 @@ def load_source(config: StudyConfig) -> FaceDataset:
         from .data.manifest import manifest_dataset
 
         data = manifest_dataset(config.manifest, skip_bad=config.skip_bad)
-    skipped = [(str(s.path), s.reason) for s in getattr(data, "skipped", ())]
     data = data.select(subjects=min(config.subjects, len(data.subjects)) if data.subjects else None,
                        expressions=config.expressions, intensities=[config.intensity])
     if len(data) == 0:
         raise TprlError(f"{data.name}: the selection (subjects={config.subjects}, expressions="
                         f"{','.join(config.expressions)}, intensity={config.intensity}) holds no scan")
-    data.skipped = skipped
     return data
 
 
@@ -295,7 +293,7 @@ def run_study(config: StudyConfig | None = None, *, dataset: FaceDataset | None 
     seconds = {}
     start = time.perf_counter()
     data = dataset if dataset is not None else load_source(config)
-    skipped = list(getattr(data, "skipped", []))
+    skipped = [(str(path), reason) for path, reason in data.skipped]
     infos, meshes, described = [], [], []
     bar = progress("describing faces", len(data))
     try:

@@ -1,21 +1,78 @@
-"""Figures: the face with its level curves, radial curves and 3PRL points (the paper's Fig. 2).
+"""Figures: faces with their potentials, level curves, radial curves and 3PRL points; the study's figures.
 
-Matplotlib, off-screen (the Agg backend), PNG or SVG by the file extension.
-The face is drawn in the frontal view of its own radial frame (looking along
-the axis, "up" upwards), so that every face is shown the same way whatever
-its pose.
+Every ``plot_*`` function returns a :class:`matplotlib.figure.Figure` made
+without :mod:`matplotlib.pyplot` (so no GUI, no global figure list, nothing to
+close, and nothing shown twice in a notebook); :func:`save_figure` writes it as
+PNG, SVG or PDF, chosen by the file extension, atomically.  In a notebook, run
+``%matplotlib inline`` once and a returned figure is shown like any value.
+
+A face is drawn in orthographic projection from a frame: by default its radial
+frame (``stages.frame``), so that every face is shown the same way whatever its
+pose, with the eye line horizontal and the subject's right on the left of the
+picture.  ``view="front"`` (the default) turns the frame about the eye line to
+look at the face from straight in front; ``view="axis"`` looks along the
+frame's own axis (the normal of the reference-point triangle, which leans
+upwards), where the radial curves appear as straight rays from C_e.  The surface is shaded by a light from
+the upper left, and a scalar field (a geodesic potential, ``U3``) colours it.
+
+The paper's figures:
+
+- Fig. 1 (the reference points and the potentials): :func:`plot_potentials`,
+  :func:`plot_level_curves`, :func:`plot_reference_points`;
+- Fig. 2 (level curves, radial curves and the 3PRL points): :func:`plot_description`;
+- Fig. 3 (the distance matrix): :func:`plot_distance_matrix`;
+- Fig. 4 (the retrieval table with face thumbnails): :func:`plot_retrieval_table`.
+
+:func:`interactive_view` draws the same content as a rotatable 3D plotly figure
+for notebooks; it needs the optional extra ``pip install 'tprl[viz]'``.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-__all__ = ["plot_description", "plot_distance_matrix", "plot_retrieval_table", "save_figure"]
+from .mesh import REFERENCE_LANDMARKS, FaceMesh
+
+__all__ = [
+    "FIGURE_FORMATS",
+    "VIEWS",
+    "plot_mesh",
+    "plot_potential",
+    "plot_potentials",
+    "plot_reference_points",
+    "plot_level_curves",
+    "plot_radial_curves",
+    "plot_description",
+    "plot_distance_matrix",
+    "plot_retrieval_table",
+    "save_figure",
+    "interactive_view",
+]
+
+#: File extensions :func:`save_figure` writes (lower case, without the dot).
+FIGURE_FORMATS = ("png", "svg", "pdf")
+#: How a face can be looked at (see :func:`plot_potential`).
+VIEWS = ("front", "axis")
+
+#: Short labels of the landmarks, for the figures.
+_LANDMARK_LABELS = {
+    "right_eye_outer": "right eye",
+    "left_eye_outer": "left eye",
+    "nose_tip": "nose tip",
+    "right_eye_inner": "right inner eye",
+    "left_eye_inner": "left inner eye",
+}
+#: Direction towards the light in the view's (up, side, axis) coordinates: upper left, in front.
+_LIGHT = np.array([0.45, 0.35, 1.0]) / np.linalg.norm([0.45, 0.35, 1.0])
+_FACE_GRAY = 0.86
+_DPI = 100
 
 
 def _pyplot():
+    """:mod:`matplotlib.pyplot` with the off-screen Agg backend (for callers that want pyplot figures)."""
     import matplotlib
 
     matplotlib.use("Agg", force=False)
@@ -24,15 +81,517 @@ def _pyplot():
     return plt
 
 
-def _frontal(points, frame):
-    """2-D frontal coordinates (horizontal, vertical) in the radial frame; the subject's right on the left."""
-    X = np.asarray(points) - frame.center
-    return np.stack([-(X @ frame.side), X @ frame.up], axis=-1)
+# --- views, surfaces, curves -------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class _View:
+    """An orthographic frontal view: look along ``-axis`` from in front, ``up`` upwards."""
+
+    center: np.ndarray
+    up: np.ndarray
+    side: np.ndarray
+    axis: np.ndarray
+
+    def project(self, P) -> np.ndarray:
+        """(..., 2) picture coordinates (mm): horizontal (the subject's right on the left), vertical."""
+        X = np.asarray(P, dtype=np.float64) - self.center
+        return np.stack([-(X @ self.side), X @ self.up], axis=-1)
+
+    def depth(self, P) -> np.ndarray:
+        """Distance towards the viewer along the axis."""
+        return (np.asarray(P, dtype=np.float64) - self.center) @ self.axis
+
+
+def _view(mesh: FaceMesh, frame, view: str = "front") -> _View:
+    """The view of ``frame``; see :func:`plot_potential` for what ``frame`` and ``view`` may be."""
+    if view not in VIEWS:
+        raise ValueError(f"view must be one of {', '.join(VIEWS)}; got {view!r}")
+    along_axis = _frame_view(mesh, frame)
+    return along_axis if view == "axis" else _turned_to_front(along_axis, mesh)
+
+
+def _turned_to_front(v: _View, mesh: FaceMesh) -> _View:
+    """``v`` turned about its side direction to look along the face's mean normal (area-weighted).
+
+    The side direction (the eye line for a radial frame) stays horizontal; the
+    face is seen from straight in front instead of along the reference-triangle
+    normal, which leans 40 to 45 degrees upwards on the built-in faces (the
+    nose tip stands in front of the eye corners).
+    """
+    V, F = mesh.V, mesh.F
+    n = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])  # length = twice the area
+    n = (n * np.where(n @ v.axis < 0, -1.0, 1.0)[:, None]).sum(axis=0)
+    n = n - (n @ v.side) * v.side
+    if not np.linalg.norm(n) > 1e-12 * max(np.abs(V).max(), 1.0) ** 2:
+        return v
+    axis = n / np.linalg.norm(n)
+    return _View(v.center, np.cross(v.side, axis), v.side, axis)
+
+
+def _frame_view(mesh: FaceMesh, frame) -> _View:
+    if frame is None:
+        return _default_view(mesh)
+    if hasattr(frame, "frame") and hasattr(frame, "potential"):  # DescriptionStages
+        frame = frame.frame
+    if all(hasattr(frame, a) for a in ("center", "up", "side", "axis")):  # RadialFrame
+        return _View(*(np.asarray(getattr(frame, a), dtype=np.float64) for a in ("center", "up", "side", "axis")))
+    if hasattr(frame, "center") and hasattr(frame, "frame"):  # Descriptor
+        frame = (frame.center, frame.frame)
+    if isinstance(frame, tuple) and len(frame) == 2:
+        center = np.asarray(frame[0], dtype=np.float64)
+        matrix = np.asarray(frame[1], dtype=np.float64)
+        if center.shape != (3,) or matrix.shape != (3, 3) or not (np.isfinite(center).all()
+                                                                  and np.isfinite(matrix).all()):
+            raise ValueError(f"a frame given as (center, matrix) needs a (3,) center and a (3, 3) matrix "
+                             f"(rows up, side, axis), got {center.shape} and {matrix.shape}")
+        return _View(center, *matrix)
+    raise TypeError("frame must be a RadialFrame, a Descriptor, DescriptionStages, a (center, (3, 3) matrix) "
+                    f"pair or None, got {type(frame).__name__}")
+
+
+def _default_view(mesh: FaceMesh) -> _View:
+    """The frame of the reference points (centred on the nose tip) if the mesh has them, else along +z."""
+    if all(n in mesh.landmarks for n in REFERENCE_LANDMARKS):
+        from .errors import TprlError
+        from .radial import radial_frame
+
+        references = mesh.landmark_points(REFERENCE_LANDMARKS)
+        try:
+            f = radial_frame(references[2], references)
+            return _View(f.center, f.up, f.side, f.axis)
+        except TprlError:
+            pass
+    return _View(mesh.V.mean(axis=0), np.array([0.0, 1.0, 0.0]), np.array([-1.0, 0.0, 0.0]),
+                 np.array([0.0, 0.0, 1.0]))
+
+
+def _face_normals(V, F):
+    n = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
+    return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+
+
+def _draw_surface(ax, mesh: FaceMesh, view: _View, values=None, *, cmap="viridis", vmin=None, vmax=None,
+                  edges: bool = False):
+    """Draw the triangles that face the viewer, far to near, lit from the upper left.
+
+    Returns the :class:`~matplotlib.cm.ScalarMappable` of ``values`` (for a
+    colorbar), or None without values.
+    """
+    import matplotlib as mpl
+    from matplotlib.collections import PolyCollection
+
+    V, F = mesh.V, mesh.F
+    n = _face_normals(V, F)
+    facing = n @ view.axis
+    if np.median(facing) < 0:  # triangles oriented into the face
+        n, facing = -n, -facing
+    keep = np.flatnonzero(facing > 0)
+    keep = keep[np.argsort(view.depth(V[F[keep]].mean(axis=1)), kind="stable")]
+    # smooth shading: light each vertex by its normal (the area-weighted mean of its triangles'), and each
+    # triangle by the mean of its vertices, so that the facets do not show (and PNGs stay small)
+    light = np.stack([view.up, view.side, view.axis]).T @ _LIGHT
+    area_normals = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
+    area_normals *= np.sign(np.sum(area_normals * n, axis=1, keepdims=True))  # as oriented above
+    vertex_normals = np.zeros_like(V)
+    for c in range(3):
+        np.add.at(vertex_normals, F[:, c], area_normals)
+    vertex_normals /= np.maximum(np.linalg.norm(vertex_normals, axis=1, keepdims=True), 1e-300)
+    lit = 0.25 + 0.75 * np.clip(vertex_normals @ light, 0.0, 1.0)[F[keep]].mean(axis=1)
+    mappable = None
+    if values is None:
+        rgb = np.repeat((_FACE_GRAY * lit)[:, None], 3, axis=1)
+    else:
+        finite = values[np.isfinite(values)]
+        lo = float(finite.min()) if vmin is None and finite.size else (vmin if vmin is not None else 0.0)
+        hi = float(finite.max()) if vmax is None and finite.size else (vmax if vmax is not None else 1.0)
+        norm = mpl.colors.Normalize(lo, hi if hi > lo else lo + 1.0)
+        cmap = mpl.colormaps[cmap] if isinstance(cmap, str) else cmap
+        per_face = values[F[keep]].mean(axis=1)
+        rgb = cmap(norm(np.where(np.isfinite(per_face), per_face, lo)))[:, :3]
+        rgb[~np.isfinite(per_face)] = _FACE_GRAY
+        rgb = rgb * (0.35 + 0.65 * lit)[:, None]
+        mappable = mpl.cm.ScalarMappable(norm=norm, cmap=cmap)
+    xy = view.project(V)[F[keep]]
+    # no antialiasing between triangles (they are smaller than a pixel or two: blending their edges
+    # would only add noise); each triangle's edge in its own colour closes the seams
+    polys = PolyCollection(xy, facecolors=rgb, edgecolors="0.25" if edges else rgb,
+                           linewidths=0.15 if edges else 0.3, antialiaseds=edges, rasterized=True, zorder=1)
+    ax.add_collection(polys)
+    lo, hi = xy.reshape(-1, 2).min(axis=0), xy.reshape(-1, 2).max(axis=0)
+    pad = 0.02 * (hi - lo).max()
+    ax.set_xlim(lo[0] - pad, hi[0] + pad)
+    ax.set_ylim(lo[1] - pad, hi[1] + pad)
+    ax.set_aspect("equal")
+    ax.set_axis_off()
+    return mappable
+
+
+def _draw_polylines(ax, view: _View, polylines, *, colors="white", linewidth=0.8, zorder=3):
+    """Project and draw polylines ((p, 3) arrays) as one line collection."""
+    from matplotlib.collections import LineCollection
+
+    lines = [view.project(P) for P in polylines if len(P) >= 2]
+    if lines:
+        ax.add_collection(LineCollection(lines, colors=colors, linewidths=linewidth, zorder=zorder))
+
+
+def _draw_landmarks(ax, mesh: FaceMesh, view: _View, names, *, labels: bool = True, reference=REFERENCE_LANDMARKS):
+    """Stars for the reference points, dots for other landmarks, with their names."""
+    names = [n for n in names if n in mesh.landmarks]
+    if not names:
+        return
+    P = view.project(mesh.landmark_points(names))
+    for name, (x, y) in zip(names, P):
+        main = name in reference
+        ax.scatter([x], [y], s=110 if main else 30, marker="*" if main else "o", color="cyan" if main else "yellow",
+                   edgecolors="black", linewidths=0.6, zorder=6)
+        if labels:
+            ax.annotate(_LANDMARK_LABELS.get(name, name), (x, y), xytext=(4, 5) if main else (3, -11),
+                        textcoords="offset points",
+                        fontsize=7, color="black", zorder=7,
+                        bbox=dict(boxstyle="round,pad=0.15", fc="white", ec="none", alpha=0.7))
+
+
+def _figure(ax, figsize, dpi=_DPI):
+    """``(figure, ax)``: a new figure with one axes, or the root figure of ``ax``."""
+    if ax is not None:
+        return _root_figure(ax), ax
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=figsize, dpi=dpi, layout="constrained")
+    return fig, fig.add_subplot()
+
+
+def _root_figure(ax):
+    try:
+        return ax.get_figure(root=True)
+    except TypeError:  # matplotlib < 3.10
+        fig = ax.figure
+        return getattr(fig, "figure", fig) or fig
+
+
+def _check_mesh(mesh):
+    if not isinstance(mesh, FaceMesh):
+        raise TypeError(f"mesh must be a FaceMesh, got {type(mesh).__name__}")
+
+
+def _check_stages(stages):
+    from .descriptor import DescriptionStages
+
+    if not isinstance(stages, DescriptionStages):
+        raise TypeError(f"stages must be DescriptionStages (from tprl.describe_stages), got {type(stages).__name__}")
+
+
+def _check_values(mesh: FaceMesh, values, name="values") -> np.ndarray:
+    values = np.asarray(values)
+    if values.shape != (mesh.n_vertices,) or not np.issubdtype(values.dtype, np.number):
+        raise ValueError(f"{name} must be a ({mesh.n_vertices},) array of numbers, one per vertex of "
+                         f"{mesh.name}, got {values.dtype} {values.shape}")
+    return values.astype(np.float64)
+
+
+def _iso_lines(mesh: FaceMesh, values, levels):
+    """Level curves of ``values`` at ``levels`` (an int: that many values evenly inside the range)."""
+    from .levels import level_curves
+
+    finite = values[np.isfinite(values)]
+    if isinstance(levels, (int, np.integer)) and not isinstance(levels, bool):
+        if levels < 1:
+            raise ValueError(f"levels must be a positive number of curves or a sequence of values, got {levels}")
+        lo, hi = float(finite.min()), float(finite.max())
+        levels = lo + (hi - lo) * np.arange(1, levels + 1) / (levels + 1)
+    levels = np.atleast_1d(np.asarray(levels, dtype=np.float64))
+    if levels.ndim != 1 or not np.isfinite(levels).all():
+        raise ValueError(f"levels must be a positive int or a 1-D sequence of finite values, got {levels!r}")
+    safe = np.where(np.isfinite(values), values, (finite.max() if finite.size else 0.0) + 1e9)
+    return [P for pieces in level_curves(mesh.V, mesh.F, safe, levels) for P in pieces]
+
+
+# --- faces --------------------------------------------------------------------------
+
+
+def plot_mesh(mesh: FaceMesh, frame=None, *, ax=None, edges: bool = False, landmarks: bool = True,
+              view: str = "front", title: str | None = None):
+    """A shaded frontal view of a mesh, e.g. a raw scan or its pre-processed version.
+
+    Parameters
+    ----------
+    mesh : FaceMesh
+    frame : optional
+        The view; see :func:`plot_potential`.
+    ax : matplotlib Axes, optional
+        Draw into this; a new figure otherwise.
+    edges : bool
+        Draw the triangle edges too (to see a remeshing).
+    landmarks : bool
+        Mark the mesh's named landmarks.
+    view : {"front", "axis"}
+        How to look at the face (see :func:`plot_potential`).
+    title : str, optional
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    _check_mesh(mesh)
+    fig, ax = _figure(ax, (4.5, 5.0))
+    camera = _view(mesh, frame, view)
+    _draw_surface(ax, mesh, camera, edges=edges)
+    if landmarks:
+        _draw_landmarks(ax, mesh, camera, list(mesh.landmarks))
+    ax.set_title(title if title is not None else f"{mesh.name}: {mesh.n_vertices} vertices, {mesh.n_faces} faces",
+                 fontsize=9)
+    return fig
+
+
+def plot_potential(mesh: FaceMesh, values, frame=None, *, ax=None, levels=None, cmap="viridis", vmin=None,
+                   vmax=None, colorbar: bool = True, label: str = "potential (mm)",
+                   reference=REFERENCE_LANDMARKS, view: str = "front", title: str | None = None):
+    """A shaded face coloured by a scalar field: a geodesic potential, ``U3``, or anything per vertex.
+
+    Parameters
+    ----------
+    mesh : FaceMesh
+    values : (n,) float64
+        One value per vertex; non-finite values are drawn gray.
+    frame : RadialFrame, Descriptor, DescriptionStages or (center, (3, 3) matrix), optional
+        The view: look along the frame's axis with its up direction upwards
+        (matrix rows: up, side, axis).  By default the frame of the mesh's
+        reference points, centred on the nose tip, or else the view along +z
+        with +y up.
+    ax : matplotlib Axes, optional
+        Draw into this; a new figure otherwise.
+    levels : int or sequence of float, optional
+        Also draw the exact level curves of ``values``: that many evenly
+        spaced inside its range, or at these values.
+    cmap : str or Colormap
+    vmin, vmax : float, optional
+        The colour range; that of the finite values by default.
+    colorbar : bool
+    label : str
+        The colorbar's label.
+    reference : sequence of str
+        Landmarks to mark (those the mesh has); ``()`` for none.
+    view : {"front", "axis"}
+        ``"front"`` (the default): the frame turned about its side direction
+        until it looks at the face from straight in front (along the mean
+        surface normal); ``"axis"``: along the frame's axis itself, where the
+        radial curves, plane sections through the axis, appear as straight rays.
+    title : str, optional
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+
+    Raises
+    ------
+    TypeError
+        If ``mesh`` is not a FaceMesh or ``frame`` of an unknown type.
+    ValueError
+        If ``values`` is not one number per vertex, or ``levels`` is bad.
+
+    Examples
+    --------
+    >>> from tprl.surfaces import icosphere
+    >>> V, F = icosphere(1.0, subdivisions=2)
+    >>> fig = plot_potential(FaceMesh(V, F, name="sphere"), V[:, 1], levels=4)
+    >>> [float(s) for s in fig.get_size_inches()]
+    [4.5, 5.0]
+    """
+    _check_mesh(mesh)
+    values = _check_values(mesh, values)
+    fig, ax = _figure(ax, (4.5, 5.0))
+    camera = _view(mesh, frame, view)
+    mappable = _draw_surface(ax, mesh, camera, values, cmap=cmap, vmin=vmin, vmax=vmax)
+    if levels is not None:
+        _draw_polylines(ax, camera, _iso_lines(mesh, values, levels), colors="white", linewidth=0.7)
+    _draw_landmarks(ax, mesh, camera, [n for n in reference], labels=False, reference=reference)
+    if colorbar:
+        fig.colorbar(mappable, ax=ax, shrink=0.7, pad=0.02, label=label)
+    if title:
+        ax.set_title(title, fontsize=9)
+    return fig
+
+
+def plot_potentials(stages, *, levels: bool = True, view: str = "front", title: str | None = None):
+    """The geodesic potential of each reference point and their sum, side by side (the paper's Fig. 1).
+
+    Parameters
+    ----------
+    stages : tprl.descriptor.DescriptionStages
+        From :func:`tprl.descriptor.describe_stages`.
+    levels : bool
+        Draw the level curves ``lambda_1 .. lambda_K`` on the sum.
+    view : {"front", "axis"}
+        How to look at the face (see :func:`plot_potential`).
+    title : str, optional
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        One panel per reference point (its potential ``U_r``, the point
+        marked), then the summed potential (``U3`` for the three points).
+    """
+    _check_stages(stages)
+    from matplotlib.figure import Figure
+
+    mesh, names = stages.mesh, stages.config.reference
+    panels = len(names) + 1
+    fig = Figure(figsize=(3.2 * panels, 4.2), dpi=_DPI, layout="constrained")
+    axes = fig.subplots(1, panels, squeeze=False)[0]
+    camera = _view(mesh, stages.frame, view)
+    for ax, name, U in zip(axes, names, stages.potentials):
+        mappable = _draw_surface(ax, mesh, camera, U, cmap="viridis")
+        _draw_landmarks(ax, mesh, camera, [name], labels=False, reference=names)
+        fig.colorbar(mappable, ax=ax, orientation="horizontal", shrink=0.8, pad=0.02, label="mm")
+        ax.set_title(f"$U$ from the {_LANDMARK_LABELS.get(name, name)}", fontsize=9)
+    ax = axes[-1]
+    mappable = _draw_surface(ax, mesh, camera, stages.potential, cmap="viridis")
+    if levels:
+        _draw_polylines(ax, camera, [P for pieces in stages.level_curves() for P in pieces], linewidth=0.6)
+    _draw_landmarks(ax, mesh, camera, names, labels=False, reference=names)
+    fig.colorbar(mappable, ax=ax, orientation="horizontal", shrink=0.8, pad=0.02, label="mm")
+    total = "$U_3$" if len(names) == 3 else "sum"
+    ax.set_title(f"{total} and its {len(stages.levels.values)} levels" if levels else total, fontsize=9)
+    if title:
+        fig.suptitle(title, fontsize=10)
+    return fig
+
+
+def plot_reference_points(mesh: FaceMesh, frame=None, *, ax=None, names=None, values=None,
+                          reference=REFERENCE_LANDMARKS, view: str = "front", title: str | None = None):
+    """A face with its reference points (stars) and other landmarks (dots), named.
+
+    Parameters
+    ----------
+    mesh : FaceMesh
+    frame : optional
+        The view; see :func:`plot_potential`.
+    ax : matplotlib Axes, optional
+    names : sequence of str, optional
+        The landmarks to show; all of the mesh's by default.
+    values : (n,) float64, optional
+        Colour the face by this field (e.g. ``stages.potential``).
+    reference : sequence of str
+        The landmarks drawn as reference points.
+    view : {"front", "axis"}
+        How to look at the face (see :func:`plot_potential`).
+    title : str, optional
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    _check_mesh(mesh)
+    names = list(mesh.landmarks) if names is None else list(names)
+    unknown = [n for n in names if n not in mesh.landmarks]
+    if unknown:
+        have = ", ".join(sorted(mesh.landmarks)) or "none"
+        raise ValueError(f"{mesh.name}: no landmark {unknown[0]!r} (has: {have})")
+    fig, ax = _figure(ax, (4.5, 5.0))
+    camera = _view(mesh, frame, view)
+    _draw_surface(ax, mesh, camera, None if values is None else _check_values(mesh, values))
+    _draw_landmarks(ax, mesh, camera, names, reference=tuple(reference))
+    ax.set_title(title if title is not None else f"{mesh.name}: reference points", fontsize=9)
+    return fig
+
+
+def plot_level_curves(stages, *, ax=None, show_potential: bool = True, colorbar: bool = True,
+                      view: str = "front", title: str | None = None):
+    """The summed potential and its level curves ``lambda_1 .. lambda_K``, with C_e and the reference points.
+
+    Parameters
+    ----------
+    stages : tprl.descriptor.DescriptionStages
+    ax : matplotlib Axes, optional
+    show_potential : bool
+        Colour the face by the potential (the curves are white then); a gray
+        face with curves coloured by level otherwise.
+    colorbar : bool
+    view : {"front", "axis"}
+        How to look at the face (see :func:`plot_potential`).
+    title : str, optional
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    _check_stages(stages)
+    import matplotlib as mpl
+
+    mesh = stages.mesh
+    fig, ax = _figure(ax, (4.8, 5.0))
+    camera = _view(mesh, stages.frame, view)
+    curves = stages.level_curves()
+    K = len(curves)
+    if show_potential:
+        mappable = _draw_surface(ax, mesh, camera, stages.potential)
+        _draw_polylines(ax, camera, [P for pieces in curves for P in pieces], linewidth=0.7)
+    else:
+        _draw_surface(ax, mesh, camera)
+        cmap, norm = mpl.colormaps["plasma"], mpl.colors.Normalize(1, max(K, 2))
+        colors = [cmap(norm(k + 1)) for k, pieces in enumerate(curves) for _ in pieces]
+        _draw_polylines(ax, camera, [P for pieces in curves for P in pieces], colors=colors, linewidth=0.9)
+        mappable = mpl.cm.ScalarMappable(norm=norm, cmap=cmap)
+    _draw_landmarks(ax, mesh, camera, stages.config.reference, labels=False, reference=stages.config.reference)
+    c = camera.project(stages.frame.center)
+    ax.scatter([c[0]], [c[1]], s=40, marker="x", color="black", linewidths=1.5, zorder=6)
+    if colorbar:
+        fig.colorbar(mappable, ax=ax, shrink=0.7, pad=0.02, label="potential (mm)" if show_potential else "level k")
+    ax.set_title(title if title is not None else f"{'$U_3$' if len(stages.config.reference) == 3 else 'potential'}"
+                 f": {K} level curves, C_e (x)", fontsize=9)
+    return fig
+
+
+def plot_radial_curves(stages, *, ax=None, show_potential: bool = False, show_frame: bool = True,
+                       view: str = "front", title: str | None = None):
+    """The radial curves around C_e, coloured by angle, with the radial frame.
+
+    Parameters
+    ----------
+    stages : tprl.descriptor.DescriptionStages
+    ax : matplotlib Axes, optional
+    show_potential : bool
+        Colour the face by the potential.
+    show_frame : bool
+        Draw the frame's directions of angle 0 (up) and pi/2 (side) from C_e.
+    view : {"front", "axis"}
+        How to look at the face (see :func:`plot_potential`).
+    title : str, optional
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    _check_stages(stages)
+    import matplotlib as mpl
+
+    mesh, frame = stages.mesh, stages.frame
+    fig, ax = _figure(ax, (4.5, 5.0))
+    camera = _view(mesh, frame, view)
+    _draw_surface(ax, mesh, camera, stages.potential if show_potential else None)
+    radial = stages.radial
+    cmap = mpl.colormaps["hsv"]
+    colors = [cmap(a / (2 * np.pi)) for a in radial.angles]
+    _draw_polylines(ax, camera, radial.points, colors=colors, linewidth=1.0)
+    c = camera.project(frame.center)
+    ax.scatter([c[0]], [c[1]], s=40, marker="x", color="black", linewidths=1.5, zorder=6)
+    if show_frame:
+        length = 0.15 * float(np.ptp(camera.project(mesh.V)[:, 1]))
+        for direction, label in ((frame.up, "0"), (frame.side, "π/2")):
+            tip = camera.project(frame.center + length * direction)
+            ax.annotate("", tip, c, arrowprops=dict(arrowstyle="-|>", color="red", lw=1.5), zorder=7)
+            ax.annotate(label, tip, xytext=(3, 3), textcoords="offset points", color="red", fontsize=8, zorder=7)
+    _draw_landmarks(ax, mesh, camera, REFERENCE_LANDMARKS, labels=False)
+    ax.set_title(title if title is not None else f"{len(radial.angles)} radial curves from C_e (x)", fontsize=9)
+    return fig
 
 
 def plot_description(stages, descriptor=None, *, ax=None, show_potential: bool = True,
-                     show_levels: bool = True, show_radial: bool = True, title: str | None = None):
-    """Draw a face with its level curves, radial curves, 3PRL points and reference points.
+                     show_levels: bool = True, show_radial: bool = True, show_points: bool = True,
+                     show_reference: bool = True, view: str = "front", title: str | None = None):
+    """A face with its level curves, radial curves, 3PRL points and reference points (the paper's Fig. 2).
 
     Parameters
     ----------
@@ -42,82 +601,52 @@ def plot_description(stages, descriptor=None, *, ax=None, show_potential: bool =
         Its points are drawn if given.
     ax : matplotlib Axes, optional
         Draw into this; a new figure otherwise.
+    show_potential, show_levels, show_radial, show_points, show_reference : bool
+        What to draw: the face coloured by the potential (gray otherwise), the
+        level curves (white), the radial curves (orange), the descriptor's
+        points (red), the reference points (cyan stars) and C_e (x).
+    view : {"front", "axis"}
+        How to look at the face (see :func:`plot_potential`).
+    title : str, optional
 
     Returns
     -------
     matplotlib.figure.Figure
     """
-    plt = _pyplot()
-    if ax is None:
-        fig, ax = plt.subplots(figsize=(6, 7), dpi=120)
-    else:
-        fig = ax.figure
+    _check_stages(stages)
     mesh, frame = stages.mesh, stages.frame
-    xy = _frontal(mesh.V, frame)
-    normals = np.cross(mesh.V[mesh.F[:, 1]] - mesh.V[mesh.F[:, 0]], mesh.V[mesh.F[:, 2]] - mesh.V[mesh.F[:, 0]])
-    normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-300)
-    shade = np.abs(normals @ frame.axis)
-    facing = (normals @ frame.axis) * np.sign(np.median(normals @ frame.axis) or 1.0) > -0.2
-    if show_potential:
-        ax.tripcolor(xy[:, 0], xy[:, 1], mesh.F[facing], stages.potential, shading="gouraud", cmap="viridis", alpha=0.9)
-    ax.tripcolor(xy[:, 0], xy[:, 1], mesh.F[facing], facecolors=shade[facing], cmap="gray", vmin=0, vmax=1.2,
-                 alpha=0.35 if show_potential else 1.0, edgecolors="none")
+    fig, ax = _figure(ax, (5.0, 6.0), dpi=120)
+    camera = _view(mesh, frame, view)
+    _draw_surface(ax, mesh, camera, stages.potential if show_potential else None)
     if show_levels:
-        for pieces in stages.level_curves():
-            for P in pieces:
-                q = _frontal(P, frame)
-                ax.plot(q[:, 0], q[:, 1], color="white", lw=0.6)
+        _draw_polylines(ax, camera, [P for pieces in stages.level_curves() for P in pieces],
+                        colors="white" if show_potential else "royalblue", linewidth=0.6)
     if show_radial:
-        for P in stages.radial.points:
-            q = _frontal(P, frame)
-            ax.plot(q[:, 0], q[:, 1], color="orange", lw=0.6)
-    if descriptor is not None:
-        q = _frontal(descriptor.points_valid(), frame)
+        _draw_polylines(ax, camera, stages.radial.points, colors="orange", linewidth=0.6)
+    if descriptor is not None and show_points:
+        q = camera.project(descriptor.points_valid())
         ax.scatter(q[:, 0], q[:, 1], s=6, color="red", zorder=5, label="3PRL points")
-    refs = _frontal(mesh.landmark_points(stages.config.reference), frame)
-    ax.scatter(refs[:, 0], refs[:, 1], s=40, marker="*", color="cyan", edgecolors="black", zorder=6,
-               label="reference points")
-    c = _frontal(frame.center[None], frame)
-    ax.scatter(c[:, 0], c[:, 1], s=30, marker="x", color="black", zorder=6, label="C_e")
-    ax.set_aspect("equal")
-    ax.set_axis_off()
+    if show_reference:
+        refs = camera.project(mesh.landmark_points(stages.config.reference))
+        ax.scatter(refs[:, 0], refs[:, 1], s=60, marker="*", color="cyan", edgecolors="black", linewidths=0.6,
+                   zorder=6, label="reference points")
+    c = camera.project(frame.center)
+    ax.scatter([c[0]], [c[1]], s=30, marker="x", color="black", zorder=6, label="C_e")
     ax.legend(loc="lower right", fontsize=7, framealpha=0.8)
     if title:
         ax.set_title(title, fontsize=9)
     return fig
 
 
-def save_figure(fig, path) -> None:
-    """Save a figure atomically (PNG or SVG by the extension) and close it."""
-    from .io import atomic_write
-
-    path = Path(path)
-    fmt = path.suffix.lower().lstrip(".")
-    if fmt not in ("png", "svg", "pdf"):
-        raise ValueError(f"{path}: figures are written as .png, .svg or .pdf, got {path.suffix!r}")
-    plt = _pyplot()
-    try:
-        with atomic_write(path) as handle:
-            fig.savefig(handle, format=fmt, bbox_inches="tight")
-    finally:
-        plt.close(fig)
-
-
 def _draw_face(ax, mesh, center, frame_matrix):
-    """A shaded frontal view of a mesh in a face's radial frame (rows up, side, axis)."""
-    up, side, axis = np.asarray(frame_matrix)
-    X = mesh.V - center
-    x, y = -(X @ side), X @ up
-    n = np.cross(mesh.V[mesh.F[:, 1]] - mesh.V[mesh.F[:, 0]], mesh.V[mesh.F[:, 2]] - mesh.V[mesh.F[:, 0]])
-    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
-    facing = n @ axis
-    facing = facing * (1.0 if np.median(facing) >= 0 else -1.0)
-    keep = facing > 0
-    ax.tripcolor(x, y, mesh.F[keep], facecolors=0.25 + 0.75 * facing[keep], cmap="gray", vmin=0, vmax=1,
-                 edgecolors="none")
-    ax.set_aspect("equal")
+    """A shaded frontal view of a mesh in a face's radial frame (rows up, side, axis), with a frame around it."""
+    _draw_surface(ax, mesh, _view(mesh, (center, frame_matrix)))
+    ax.set_axis_on()
     ax.set_xticks([])
     ax.set_yticks([])
+
+
+# --- the study ----------------------------------------------------------------------
 
 
 def plot_distance_matrix(matrix, infos, *, title: str | None = None):
@@ -128,15 +657,20 @@ def plot_distance_matrix(matrix, infos, *, title: str | None = None):
     matrix : tprl.distances.DistanceMatrix
     infos : sequence of ScanInfo
         In matrix order (subject by subject).
+    title : str, optional
 
     Returns
     -------
     matplotlib.figure.Figure
     """
-    plt = _pyplot()
+    from matplotlib.figure import Figure
+
     D = np.asarray(matrix.values)
     n = len(D)
-    fig, ax = plt.subplots(figsize=(7.5, 6.5), dpi=120)
+    if len(infos) != n:
+        raise ValueError(f"infos must describe the {n} scans of the matrix, got {len(infos)}")
+    fig = Figure(figsize=(7.5, 6.5), dpi=120, layout="constrained")
+    ax = fig.add_subplot()
     im = ax.imshow(D, cmap="viridis", interpolation="nearest")
     fig.colorbar(im, ax=ax, fraction=0.046, pad=0.04, label=f"{matrix.metric} distance")
     subjects = [i.subject for i in infos]
@@ -151,7 +685,6 @@ def plot_distance_matrix(matrix, infos, *, title: str | None = None):
     ax.set_xticklabels(ticks, rotation=90, fontsize=fontsize)
     ax.set_yticklabels(ticks, fontsize=fontsize)
     ax.set_title(title or f"Distance matrix ({matrix.metric}), {n} scans", fontsize=10)
-    fig.tight_layout()
     return fig
 
 
@@ -166,22 +699,25 @@ def plot_retrieval_table(retrieval, infos, meshes, descriptors, *, title: str | 
         The faces, in the same order.
     descriptors : sequence of Descriptor
         Their descriptors (the frames give each face's frontal view).
+    title : str, optional
 
     Returns
     -------
     matplotlib.figure.Figure
     """
-    plt = _pyplot()
+    from matplotlib.figure import Figure
+
     queries = retrieval.queries
+    if not queries:
+        raise ValueError("the retrieval has no query to show")
     width = 1 + max(len(q.retrieved) for q in queries)
-    fig, axes = plt.subplots(len(queries), width, figsize=(1.5 * width, 1.7 * len(queries)), dpi=110,
-                             squeeze=False)
+    fig = Figure(figsize=(1.5 * width, 1.7 * len(queries)), dpi=110, layout="constrained")
+    axes = fig.subplots(len(queries), width, squeeze=False)
     for row, q in zip(axes, queries):
         for ax in row:
             ax.set_axis_off()
         for col, k in enumerate((q.query, *q.retrieved)):
             ax = row[col]
-            ax.set_axis_on()
             _draw_face(ax, meshes[k], descriptors[k].center, descriptors[k].frame)
             wrong = k in q.wrong
             color = "red" if wrong else ("black" if col == 0 else "0.7")
@@ -191,5 +727,157 @@ def plot_retrieval_table(retrieval, infos, meshes, descriptors, *, title: str | 
             ax.set_title(("query " if col == 0 else "") + f"{infos[k].subject} {infos[k].expression}",
                          fontsize=7, color="red" if wrong else "black")
     fig.suptitle(title or f"Retrieval: {retrieval.errors} wrong of {retrieval.retrievals}", fontsize=10)
-    fig.tight_layout()
+    return fig
+
+
+# --- files --------------------------------------------------------------------------
+
+
+def save_figure(fig, path, *, dpi: float | None = None, tight: bool = True) -> None:
+    """Save a figure atomically (PNG, SVG or PDF by the extension) and close it.
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+    path : str or path-like
+        Ends in ``.png``, ``.svg`` or ``.pdf``; its folder must exist.
+    dpi : float, optional
+        Resolution of a PNG (and of the rasterized surfaces in SVG or PDF);
+        the figure's own by default.
+    tight : bool
+        Crop the empty margin (``bbox_inches="tight"``); without it the picture
+        is exactly the figure's size times ``dpi``.
+
+    Raises
+    ------
+    ValueError
+        If the extension is not one of :data:`FIGURE_FORMATS`.
+    """
+    import sys
+
+    from .io import atomic_write
+
+    path = Path(path)
+    fmt = path.suffix.lower().lstrip(".")
+    if fmt not in FIGURE_FORMATS:
+        raise ValueError(f"{path}: figures are written as .png, .svg or .pdf, got {path.suffix!r}")
+    try:
+        with atomic_write(path) as handle:
+            fig.savefig(handle, format=fmt, dpi=dpi if dpi is not None else "figure",
+                        bbox_inches="tight" if tight else None)
+    finally:
+        plt = sys.modules.get("matplotlib.pyplot")
+        if plt is not None:  # a pyplot figure: drop it from pyplot's list (a no-op for the others)
+            plt.close(fig)
+
+
+# --- interactive --------------------------------------------------------------------
+
+
+def _plotly():
+    try:
+        import plotly.graph_objects as go
+    except ImportError as exc:
+        raise ImportError("tprl.viz.interactive_view needs plotly, an optional extra: "
+                          "pip install 'tprl[viz]' (or pip install plotly)") from exc
+    return go
+
+
+def _line_trace(go, polylines, *, name, color, width=3):
+    """One Scatter3d of many polylines, separated by gaps (None)."""
+    xs, ys, zs = [], [], []
+    for P in polylines:
+        if len(P) < 2:
+            continue
+        xs += [*P[:, 0], None]
+        ys += [*P[:, 1], None]
+        zs += [*P[:, 2], None]
+    return go.Scatter3d(x=xs, y=ys, z=zs, mode="lines", name=name, line=dict(color=color, width=width),
+                        hoverinfo="skip")
+
+
+def interactive_view(stages_or_mesh, descriptor=None, *, values=None, show_levels: bool = True,
+                     show_radial: bool = True, view: str = "front", title: str | None = None):
+    """A rotatable 3D view of a face for notebooks (plotly): the surface, curves, 3PRL and reference points.
+
+    Parameters
+    ----------
+    stages_or_mesh : DescriptionStages or FaceMesh
+        With stages, the face is coloured by the summed potential and its
+        level curves, radial curves and C_e are drawn; a mesh alone is drawn
+        gray with its landmarks.
+    descriptor : Descriptor, optional
+        Its 3PRL points are drawn (hover shows their (k, j) index).
+    values : (n,) float64, optional
+        Colour the face by this field instead.
+    show_levels, show_radial : bool
+        Draw the level curves and the radial curves (with stages).
+    view : {"front", "axis"}
+        The initial camera (see :func:`plot_potential`); the view can be turned with the mouse.
+    title : str, optional
+
+    Returns
+    -------
+    plotly.graph_objects.Figure
+
+    Raises
+    ------
+    ImportError
+        If plotly is not installed (``pip install 'tprl[viz]'``).
+    TypeError
+        If ``stages_or_mesh`` is neither.
+    """
+    from .descriptor import DescriptionStages
+
+    if isinstance(stages_or_mesh, DescriptionStages):
+        stages, mesh = stages_or_mesh, stages_or_mesh.mesh
+    elif isinstance(stages_or_mesh, FaceMesh):
+        stages, mesh = None, stages_or_mesh
+    else:
+        raise TypeError(f"stages_or_mesh must be DescriptionStages or a FaceMesh, got {type(stages_or_mesh).__name__}")
+    if values is not None:
+        values = _check_values(mesh, values)
+    elif stages is not None:
+        values = stages.potential
+    go = _plotly()
+    V, F = mesh.V, mesh.F
+    surface = dict(x=V[:, 0], y=V[:, 1], z=V[:, 2], i=F[:, 0], j=F[:, 1], k=F[:, 2], name=mesh.name,
+                   lighting=dict(ambient=0.45, diffuse=0.7, specular=0.05, roughness=0.9), hoverinfo="skip",
+                   flatshading=False)
+    if values is not None:
+        surface.update(intensity=values, colorscale="Viridis", colorbar=dict(title="mm", len=0.6))
+    else:
+        surface.update(color="lightgray")
+    traces = [go.Mesh3d(**surface)]
+    if stages is not None and show_levels:
+        traces.append(_line_trace(go, [P for pieces in stages.level_curves() for P in pieces],
+                                  name="level curves", color="white"))
+    if stages is not None and show_radial:
+        traces.append(_line_trace(go, stages.radial.points, name="radial curves", color="orange"))
+    if descriptor is not None:
+        kk, jj = np.nonzero(descriptor.mask)
+        P = descriptor.points[kk, jj]
+        traces.append(go.Scatter3d(x=P[:, 0], y=P[:, 1], z=P[:, 2], mode="markers", name="3PRL points",
+                                   marker=dict(size=2.5, color="red"),
+                                   text=[f"k={k + 1}, j={j}" for k, j in zip(kk, jj)], hoverinfo="text"))
+    names = [n for n in mesh.landmarks]
+    if names:
+        L = mesh.landmark_points(names)
+        traces.append(go.Scatter3d(x=L[:, 0], y=L[:, 1], z=L[:, 2], mode="markers", name="landmarks",
+                                   marker=dict(size=5, color="cyan", symbol="diamond", line=dict(color="black")),
+                                   text=[_LANDMARK_LABELS.get(n, n) for n in names], hoverinfo="text"))
+    camera = _view(mesh, stages.frame if stages is not None else None, view)
+    if stages is not None:
+        c = stages.frame.center
+        traces.append(go.Scatter3d(x=[c[0]], y=[c[1]], z=[c[2]], mode="markers", name="C_e",
+                                   marker=dict(size=5, color="black", symbol="x"), hoverinfo="name"))
+    eye = 2.0 * camera.axis
+    fig = go.Figure(traces)
+    fig.update_layout(
+        title=title or mesh.name, margin=dict(l=0, r=0, t=40, b=0), height=600,
+        scene=dict(aspectmode="data", xaxis_visible=False, yaxis_visible=False, zaxis_visible=False,
+                   camera=dict(eye=dict(x=eye[0], y=eye[1], z=eye[2]),
+                               up=dict(x=camera.up[0], y=camera.up[1], z=camera.up[2]))),
+        legend=dict(itemsizing="constant"),
+    )
     return fig

@@ -47,14 +47,13 @@ class FolderDataset(FaceDataset):
     excluded : tuple of SkippedFile
         Valid files that the dataset cannot hold (see the reader's docs).
 
-    ``select()`` and slicing return a plain :class:`FaceDataset`; the report
-    belongs to the folder scan.
+    ``select()`` and slicing return a plain :class:`FaceDataset`, which keeps
+    ``skipped`` but not ``excluded``.
     """
 
     def __init__(self, infos, loader, *, name: str, root, skipped=(), excluded=()):
-        super().__init__(infos, loader, name=name)
+        super().__init__(infos, loader, name=name, skipped=skipped)
         self.root = Path(root)
-        self.skipped = tuple(skipped)
         self.excluded = tuple(excluded)
 
     def __repr__(self) -> str:

@@ -115,15 +115,20 @@ class FaceDataset(Sequence[FaceScan]):
         Builds (reads or generates) one scan.
     name : str
         For messages and reports.
+    skipped : sequence of (path, reason)
+        Files the source could not list (e.g. with ``skip_bad=True``); kept
+        by :meth:`select` and slicing, so that a report can say what was left out.
 
     Indexing or iterating loads scans; :attr:`infos`, :meth:`select` and
     ``len()`` do not.
     """
 
-    def __init__(self, infos: Iterable[ScanInfo], loader: Callable[[ScanInfo], FaceScan], *, name: str = "dataset"):
+    def __init__(self, infos: Iterable[ScanInfo], loader: Callable[[ScanInfo], FaceScan], *, name: str = "dataset",
+                 skipped=()):
         self._infos = tuple(infos)
         self._loader = loader
         self.name = name
+        self.skipped = tuple(skipped)
 
     @property
     def infos(self) -> tuple[ScanInfo, ...]:
@@ -139,7 +144,7 @@ class FaceDataset(Sequence[FaceScan]):
 
     def __getitem__(self, index):
         if isinstance(index, slice):
-            return FaceDataset(self._infos[index], self._loader, name=self.name)
+            return FaceDataset(self._infos[index], self._loader, name=self.name, skipped=self.skipped)
         return self._loader(self._infos[index])
 
     def __iter__(self) -> Iterator[FaceScan]:
@@ -177,4 +182,4 @@ class FaceDataset(Sequence[FaceScan]):
         if intensities is not None:
             levels = {int(x) for x in np.atleast_1d(intensities)}
             infos = [i for i in infos if i.intensity in levels or i.intensity == 0]
-        return FaceDataset(infos, self._loader, name=self.name)
+        return FaceDataset(infos, self._loader, name=self.name, skipped=self.skipped)
