@@ -115,6 +115,9 @@ def build_parser() -> argparse.ArgumentParser:
     add_data_commands(sub)
     _add_study(sub)
     _add_ablate(sub)
+    from .robustness import add_robustness_command
+
+    add_robustness_command(sub)
     return parser
 
 

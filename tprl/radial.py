@@ -150,6 +150,10 @@ def radial_frame(center, reference_points, *, axis=None, name: str = "reference 
     return RadialFrame(c, axis, up, np.cross(axis, up))
 
 
+#: Smallest barycentric coordinate of C_e in its triangle (see :func:`level_zero_center`).
+_CENTER_MARGIN = 0.05
+
+
 def level_zero_center(V, F, U3, eps: float, *, boundary_vertices=None):
     """``C_e``: the centroid of the level-0 set ``{p : U3(p) <= min U3 + eps}``, moved onto the surface.
 
@@ -160,8 +164,10 @@ def level_zero_center(V, F, U3, eps: float, *, boundary_vertices=None):
     face : int
         The triangle holding it.
     barycentric : (3,) float64
-        Its barycentric coordinates, kept at least 1e-6 from every edge so
-        that the centre lies strictly inside its triangle.
+        Its barycentric coordinates, each kept at least 0.05: the centre lies
+        well inside its triangle (it moves by at most a twentieth of an edge),
+        so that every cutting plane crosses that triangle in a segment long
+        enough to tell its outward end reliably.
 
     boundary_vertices : (b,) int64, optional
         The mesh's boundary vertices, if already known.
@@ -191,7 +197,7 @@ def level_zero_center(V, F, U3, eps: float, *, boundary_vertices=None):
     face = int(near[faces[0]])
     A, B, C = V[F[face]]
     bary = _barycentric_one(closest[0], A, B, C)
-    bary = np.maximum(bary, 1e-6)
+    bary = np.maximum(bary, _CENTER_MARGIN)
     bary /= bary.sum()
     return bary @ V[F[face]], face, bary
 
