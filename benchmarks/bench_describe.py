@@ -36,7 +36,7 @@ def main(argv=None):
         t_cross = sorted(timed(lambda: _descriptor_from_stages(s), 1)[0] for s in stages)[len(stages) // 2]
         rows += [
             (f"describe ({extract}, heat), whole", t_all, 0.35),
-            (f"  geodesics (3 point sources, heat)", d.meta["seconds"]["geodesics"], None),
+            ("  geodesics (3 point sources, heat)", d.meta["seconds"]["geodesics"], None),
             (f"  intersection stage ({extract})", t_frame + t_cross, 0.03),
         ]
     print_table(rows, f"face: SFM mean shape remeshed to {face.n_vertices} vertices; K=20, M=36; "

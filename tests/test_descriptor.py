@@ -7,7 +7,7 @@ import pytest
 
 from tprl import surfaces
 from tprl.cli import main
-from tprl.descriptor import Descriptor, DescriptorConfig, describe, describe_stages, load_descriptor
+from tprl.descriptor import describe, describe_stages, load_descriptor
 from tprl.errors import TprlError
 from tprl.io import write_landmarks, write_mesh
 from tprl.mesh import FaceMesh

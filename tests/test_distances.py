@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from tprl.descriptor import describe
-from tprl.distances import (DistanceMatrix, descriptor_distance, distance_matrix, hausdorff_distance,
+from tprl.distances import (descriptor_distance, distance_matrix, hausdorff_distance,
                             hausdorff_icp, kabsch, load_distance_matrix)
 from tprl.errors import TprlError
 from tprl.mesh import FaceMesh

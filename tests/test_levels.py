@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tprl import surfaces
 from tprl.errors import TprlError
 from tprl.levels import (chain_segments, level_band, level_curves, level_segments, level_values,
                          three_polar_potential)

@@ -25,17 +25,15 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
-import shutil
 import time
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
 from . import __version__
 from .descriptor import _descriptor_from_stages, describe_stages
+from .config import config_from_dict, config_to_dict
 from .distances import METRICS, distance_matrix
 from .geodesics import METHODS, GeodesicSolver
 from .mesh import REFERENCE_LANDMARKS
@@ -116,20 +114,11 @@ class AblationConfig:
             raise ValueError(f"unknown metric {self.metric!r}; choose from {', '.join(METRICS)}")
 
     def to_dict(self) -> dict:
-        d = {f.name: list(getattr(self, f.name)) if isinstance(getattr(self, f.name), tuple) else getattr(self, f.name)
-             for f in dataclasses.fields(self) if f.name != "study"}
-        d["study"] = self.study.to_dict()
-        return d
+        return config_to_dict(self)
 
     @classmethod
     def from_dict(cls, d) -> "AblationConfig":
-        d = dict(d)
-        study = StudyConfig.from_dict({"baselines": False, **d.pop("study", {})})
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise ValueError(f"unknown ablation option {unknown[0]!r} (known: {', '.join(sorted(known))})")
-        return cls(study=study, **d)
+        return config_from_dict(cls, d, what="ablation", nested={"study": {"baselines": False}})
 
 
 @dataclass(frozen=True, eq=False)
@@ -316,19 +305,11 @@ def write_ablation(result: AblationResult, out_dir) -> list:
     """Write ``config.json``, ``ablation_grid.png``, ``ablation.md`` and ``ablation.json`` (last) to ``out_dir``."""
     from .viz import save_figure
 
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    stage = out / f".partial-{os.getpid()}"
-    shutil.rmtree(stage, ignore_errors=True)
-    stage.mkdir()
-    names = ["config.json", "ablation_grid.png", "ablation.md", "ablation.json"]
-    try:
-        (stage / "config.json").write_text(json.dumps(result.config.to_dict(), indent=2) + "\n")
-        save_figure(plot_ablation_grid(result), stage / "ablation_grid.png")
-        (stage / "ablation.md").write_text(_markdown(result))
-        (stage / "ablation.json").write_text(json.dumps(result.report(), indent=2) + "\n")
-        for name in names:
-            os.replace(stage / name, out / name)
-    finally:
-        shutil.rmtree(stage, ignore_errors=True)
-    return [out / n for n in names]
+    from .io import staged_folder
+
+    with staged_folder(out_dir) as stage:
+        stage.path("config.json").write_text(json.dumps(result.config.to_dict(), indent=2) + "\n")
+        save_figure(plot_ablation_grid(result), stage.path("ablation_grid.png"))
+        stage.path("ablation.md").write_text(_markdown(result))
+        stage.path("ablation.json").write_text(json.dumps(result.report(), indent=2) + "\n")
+    return stage.written

@@ -27,3 +27,47 @@ def with_overrides(cls, config, overrides: dict, *, what: str):
             raise TypeError(f"unknown {what} option {unknown[0]!r} (known: {', '.join(sorted(known))})")
         config = dataclasses.replace(config, **overrides)
     return config
+
+
+def config_to_dict(config) -> dict:
+    """A config dataclass as plain JSON-able data: tuples become lists, nested configs their ``to_dict()``."""
+    out = {}
+    for f in dataclasses.fields(config):
+        value = getattr(config, f.name)
+        if hasattr(value, "to_dict"):
+            value = value.to_dict()
+        elif isinstance(value, tuple):
+            value = list(value)
+        out[f.name] = value
+    return out
+
+
+def config_from_dict(cls, data, *, what: str, nested: dict | None = None):
+    """The inverse of :func:`config_to_dict` for ``cls``.
+
+    Parameters
+    ----------
+    cls : dataclass type
+    data : mapping
+        Field values; a field whose default is itself a config (it has
+        ``from_dict``) takes a mapping, laid over ``nested[field]`` if given.
+    what : str
+        Names the options in the error message.
+    nested : dict of str to dict, optional
+        Defaults for the nested configs' fields.
+
+    Raises
+    ------
+    ValueError
+        If ``data`` names an option ``cls`` does not have.
+    """
+    data = dict(data)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - set(fields))
+    if unknown:
+        raise ValueError(f"unknown {what} option {unknown[0]!r} (known: {', '.join(sorted(fields))})")
+    for name, f in fields.items():
+        default = f.default if f.default is not dataclasses.MISSING else None
+        if hasattr(default, "from_dict"):
+            data[name] = type(default).from_dict({**(nested or {}).get(name, {}), **data.get(name, {})})
+    return cls(**data)

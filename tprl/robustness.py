@@ -49,11 +49,8 @@ import dataclasses
 import json
 import logging
 import math
-import os
-import shutil
 import time
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Callable
 
 import igl
@@ -63,6 +60,7 @@ from . import __version__
 from .data.artifacts import surface_noise
 from .data.scan import FaceDataset
 from .descriptor import Descriptor, describe
+from .config import config_from_dict, config_to_dict
 from .distances import distance_matrix
 from .errors import TprlError
 from .geodesics import locate_on_surface
@@ -347,20 +345,11 @@ class RobustnessConfig:
             raise TypeError(f"retrieval must be True or False, got {self.retrieval!r}")
 
     def to_dict(self) -> dict:
-        d = {f.name: list(getattr(self, f.name)) if isinstance(getattr(self, f.name), tuple) else getattr(self, f.name)
-             for f in dataclasses.fields(self) if f.name != "study"}
-        d["study"] = self.study.to_dict()
-        return d
+        return config_to_dict(self)
 
     @classmethod
     def from_dict(cls, d) -> "RobustnessConfig":
-        d = dict(d)
-        study = StudyConfig.from_dict({"baselines": False, **d.pop("study", {})})
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise ValueError(f"unknown robustness option {unknown[0]!r} (known: {', '.join(sorted(known))})")
-        return cls(study=study, **d)
+        return config_from_dict(cls, d, what="robustness", nested={"study": {"baselines": False}})
 
 
 def representation_configs(study: StudyConfig) -> dict:
@@ -892,25 +881,17 @@ def write_robustness(result: RobustnessResult, out_dir, *, figures: bool = True)
     -------
     list of Path
     """
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    stage = out / f".partial-{os.getpid()}"
-    shutil.rmtree(stage, ignore_errors=True)
-    stage.mkdir()
-    names = ["config.json", *(["robustness.png"] if figures else []), "robustness.md", "robustness.json"]
-    try:
-        (stage / "config.json").write_text(json.dumps(result.config.to_dict(), indent=2) + "\n")
+    from .io import staged_folder
+
+    with staged_folder(out_dir) as stage:
+        stage.path("config.json").write_text(json.dumps(result.config.to_dict(), indent=2) + "\n")
         if figures:
             from .viz import save_figure
 
-            save_figure(plot_robustness(result), stage / "robustness.png")
-        (stage / "robustness.md").write_text(_markdown(result))
-        (stage / "robustness.json").write_text(json.dumps(result.to_dict(), indent=2) + "\n")
-        for name in names:  # robustness.json last: its presence means the run finished
-            os.replace(stage / name, out / name)
-    finally:
-        shutil.rmtree(stage, ignore_errors=True)
-    return [out / n for n in names]
+            save_figure(plot_robustness(result), stage.path("robustness.png"))
+        stage.path("robustness.md").write_text(_markdown(result))
+        stage.path("robustness.json").write_text(json.dumps(result.to_dict(), indent=2) + "\n")
+    return stage.written
 
 
 # -- the command ---------------------------------------------------------------

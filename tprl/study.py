@@ -27,22 +27,19 @@ import dataclasses
 import functools
 import json
 import logging
-import os
-import shutil
 import time
-from dataclasses import dataclass, field
-from pathlib import Path
+from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
 
 from . import __version__
-from .descriptor import Descriptor, DescriptorConfig, describe_stages, _descriptor_from_stages
+from .descriptor import DescriptorConfig, _descriptor_from_stages, describe_stages
 from .distances import DistanceMatrix, canonical_points, distance_matrix, hausdorff_icp
 from .errors import TprlError
 from .preprocess import preprocess
 from .retrieval import RetrievalResult, paper_retrieval, retrieval_measures
-from .data.scan import EXPRESSIONS, FaceDataset, ScanInfo
+from .data.scan import EXPRESSIONS, FaceDataset
 
 __all__ = ["SOURCES", "METRIC_NAMES", "StudyConfig", "StudyResult", "load_source", "run_study", "write_study"]
 
@@ -400,32 +397,20 @@ def write_study(result: StudyResult, out_dir, *, figures: bool = True) -> list:
     -------
     list of Path
     """
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    stage = out / f".partial-{os.getpid()}"
-    shutil.rmtree(stage, ignore_errors=True)
-    stage.mkdir()
-    try:
-        names = []
-        (stage / "config.json").write_text(json.dumps(result.config.to_dict(), indent=2) + "\n")
-        names.append("config.json")
+    from .io import staged_folder
+
+    with staged_folder(out_dir) as stage:
+        stage.path("config.json").write_text(json.dumps(result.config.to_dict(), indent=2) + "\n")
         for name, matrix in result.matrices.items():
-            matrix.save_npz(stage / f"distances_{name}.npz")
-            matrix.save_csv(stage / f"distances_{name}.csv")
-            names += [f"distances_{name}.npz", f"distances_{name}.csv"]
+            matrix.save_npz(stage.path(f"distances_{name}.npz"))
+            matrix.save_csv(stage.path(f"distances_{name}.csv"))
         if figures:
             from .viz import plot_distance_matrix, plot_retrieval_table, save_figure
 
             save_figure(plot_distance_matrix(result.matrices["hausdorff"], result.infos),
-                        stage / "fig3_distance_matrix.png")
+                        stage.path("fig3_distance_matrix.png"))
             save_figure(plot_retrieval_table(result.retrieval["hausdorff"], result.infos, result.meshes,
-                                             result.descriptors), stage / "fig4_retrieval.png")
-            names += ["fig3_distance_matrix.png", "fig4_retrieval.png"]
-        (stage / "report.md").write_text(_report_markdown(result))
-        (stage / "report.json").write_text(json.dumps(result.report(), indent=2) + "\n")
-        names += ["report.md", "report.json"]
-        for name in names:  # report.json last: its presence means the run finished
-            os.replace(stage / name, out / name)
-    finally:
-        shutil.rmtree(stage, ignore_errors=True)
-    return [out / n for n in names]
+                                             result.descriptors), stage.path("fig4_retrieval.png"))
+        stage.path("report.md").write_text(_report_markdown(result))
+        stage.path("report.json").write_text(json.dumps(result.report(), indent=2) + "\n")
+    return stage.written

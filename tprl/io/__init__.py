@@ -24,7 +24,7 @@ from pathlib import Path
 
 from ..errors import MeshFormatError
 from ..mesh import FaceMesh
-from ._atomic import atomic_write, write_bytes_atomic, write_text_atomic
+from ._atomic import atomic_write, staged_folder, write_bytes_atomic, write_text_atomic
 from ._writing import writable_mesh
 from .landmarks import read_landmarks, write_landmarks
 from .obj import read_obj, write_obj
@@ -42,6 +42,7 @@ __all__ = [
     "atomic_write",
     "write_bytes_atomic",
     "write_text_atomic",
+    "staged_folder",
 ]
 
 _READERS = {

@@ -11,11 +11,12 @@ from __future__ import annotations
 import errno
 import os
 import secrets
+import shutil
 from contextlib import contextmanager
 from pathlib import Path
 from typing import BinaryIO, Iterator
 
-__all__ = ["atomic_write", "write_bytes_atomic", "write_text_atomic"]
+__all__ = ["atomic_write", "write_bytes_atomic", "write_text_atomic", "StagedFolder", "staged_folder"]
 
 _TEMP_SUFFIX = ".tmp"
 
@@ -119,3 +120,52 @@ def _fsync_folder(folder: Path) -> None:
         pass
     finally:
         os.close(fd)
+
+
+class StagedFolder:
+    """Result files written into a hidden staging folder, then moved into place together.
+
+    Use it through :func:`staged_folder`: ask :meth:`path` for each file's
+    staging path, in the order the files should appear (the report last: its
+    presence then means the run finished).
+    """
+
+    def __init__(self, out: Path):
+        self.out = out
+        self.stage = out / f".partial-{os.getpid()}"
+        self.names: list[str] = []
+
+    def path(self, name: str) -> Path:
+        """Where to write ``name`` now; it moves to ``out/name`` when the block ends without error."""
+        self.names.append(name)
+        return self.stage / name
+
+    @property
+    def written(self) -> list[Path]:
+        return [self.out / n for n in self.names]
+
+
+@contextmanager
+def staged_folder(out_dir):
+    """Write several result files so that an interrupted run leaves none of them half-written.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> out = pathlib.Path(tempfile.mkdtemp())
+    >>> with staged_folder(out) as stage:
+    ...     _ = stage.path("report.json").write_text("{}")
+    >>> sorted(p.name for p in out.iterdir())
+    ['report.json']
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    staged = StagedFolder(out)
+    shutil.rmtree(staged.stage, ignore_errors=True)
+    staged.stage.mkdir()
+    try:
+        yield staged
+        for name in staged.names:  # in the order asked for: the report last
+            os.replace(staged.stage / name, out / name)
+    finally:
+        shutil.rmtree(staged.stage, ignore_errors=True)
