@@ -230,3 +230,18 @@ def test_cli_describe_refuses_bad_landmarks(dome_face, tmp_path, capsys):
                  "-o", str(out)]) == 2
     assert "bad.lmk" in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_up_from_the_nose_tip_for_the_eye_corners_alone(dome_face, rng):
+    """With the eye corners alone, "up" from the nose tip still points towards the eyes, and is rigid."""
+    d = describe(dome_face, reference=("right_eye_outer", "left_eye_outer"), up="nose")
+    up = d.frame[0]
+    eyes = 0.5 * (dome_face.landmarks["right_eye_outer"] + dome_face.landmarks["left_eye_outer"])
+    towards = eyes - dome_face.landmarks["nose_tip"]
+    assert up @ towards / np.linalg.norm(towards) > 0.8
+    R, t = _rotation(rng), rng.normal(size=3) * 100
+    moved = FaceMesh(dome_face.V @ R.T + t, dome_face.F, {k: v @ R.T + t for k, v in dome_face.landmarks.items()})
+    e = describe(moved, reference=("right_eye_outer", "left_eye_outer"), up="nose")
+    np.testing.assert_allclose(e.points_valid(), d.points_valid() @ R.T + t, atol=1e-6 * 120)
+    with pytest.raises(ValueError, match="up must be one of center, nose"):
+        describe(dome_face, up="chin")

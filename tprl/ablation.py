@@ -18,7 +18,9 @@ paper's retrieval (1 - wrong / retrieved) under the chosen metric.
 
 The nose tip alone turns its radial half-planes around the surface normal
 (``axis="surface"``): around the nose tip the reference-triangle normal
-grazes the surface (see :class:`~tprl.descriptor.DescriptorConfig`).
+grazes the surface.  The eye corners alone put C_e on the eye line, so their
+reference direction starts from the nose tip (``up="nose"``) instead of C_e
+(see :class:`~tprl.descriptor.DescriptorConfig`).
 """
 
 from __future__ import annotations
@@ -246,8 +248,9 @@ def run_ablation(config: AblationConfig | None = None, *, progress: Callable = _
             notes.append(f"reference set {name!r} skipped: the data has no {', '.join(names)} on every face")
             continue
         axis = "surface" if names == ("nose_tip",) else base.axis
+        up = "nose" if "nose_tip" not in names else base.up
         factors.append({"factor": "reference", "value": name, **evaluate(f"reference {name}", reference=names,
-                                                                        axis=axis)})
+                                                                        axis=axis, up=up)})
     for method in config.geodesics:
         factors.append({"factor": "geodesic", "value": method, **evaluate(f"geodesic {method}", geodesic=method)})
     for extract in config.extractions:

@@ -67,6 +67,7 @@ __all__ = [
 REPRESENTATIONS = ("3prl", "levels", "radial")
 EXTRACTIONS = ("exact", "band")
 AXES = ("reference", "surface")
+UPS = ("center", "nose")
 
 #: Default band half-widths, in units of the mean edge length h.
 EPS_LEVEL_EDGES = 2.0
@@ -111,6 +112,11 @@ class DescriptorConfig:
         and their curves close on themselves; ``"surface"`` avoids that.
     axis_radius : float
         Radius (mm) of the patch for ``axis="surface"``.
+    up : {"center", "nose"}
+        Where the reference direction (angle 0) starts, towards the midpoint of
+        the eye corners: C_e (the default, as the design asks) or the nose
+        tip.  With the two eye corners alone as reference points, C_e lies on
+        the eye line and "up" from it is ill-conditioned; ``"nose"`` is not.
     """
 
     levels: int = 20
@@ -125,12 +131,13 @@ class DescriptorConfig:
     heat_time_factor: float = 1.0
     axis: str = "reference"
     axis_radius: float = 10.0
+    up: str = "center"
 
     def __post_init__(self):
         _check_count("levels", self.levels, 1, 1000)
         _check_count("lines", self.lines, 1, 3600)
         for name, allowed in (("geodesic", METHODS), ("extract", EXTRACTIONS),
-                              ("representation", REPRESENTATIONS), ("axis", AXES)):
+                              ("representation", REPRESENTATIONS), ("axis", AXES), ("up", UPS)):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{name} must be one of {', '.join(allowed)}; got {getattr(self, name)!r}")
         if isinstance(self.alpha, str):
@@ -346,10 +353,11 @@ def describe_stages(mesh: FaceMesh, config: DescriptorConfig | None = None, *, p
     levels = level_values(potential, F, levels=config.levels, alpha=config.alpha, boundary_vertices=border)
     center, face, _ = level_zero_center(V, F, potential, eps, boundary_vertices=border)
     references = mesh.landmark_points(REFERENCE_LANDMARKS)
-    frame = radial_frame(center, references, name=f"{mesh.name}: reference points")
+    up_from = references[2] if config.up == "nose" else None
+    frame = radial_frame(center, references, up_from=up_from, name=f"{mesh.name}: reference points")
     if config.axis == "surface":
         axis = surface_normal(V, center, frame.axis, config.axis_radius)
-        frame = radial_frame(center, references, axis=axis, name=f"{mesh.name}: reference points")
+        frame = radial_frame(center, references, axis=axis, up_from=up_from, name=f"{mesh.name}: reference points")
     angles = 2 * np.pi * np.arange(config.lines) / config.lines
     seconds["levels_and_frame"] = time.perf_counter() - start
     return DescriptionStages(mesh, U, potential, levels, frame, face, angles, h, eps, eps_p, config, seconds)

@@ -98,7 +98,7 @@ def surface_normal(V, center, reference_normal, radius: float):
     return normal if normal @ reference_normal >= 0 else -normal
 
 
-def radial_frame(center, reference_points, *, axis=None, name: str = "reference points"):
+def radial_frame(center, reference_points, *, axis=None, up_from=None, name: str = "reference points"):
     """The radial frame of a face from ``C_e`` and the three reference points.
 
     Parameters
@@ -111,6 +111,11 @@ def radial_frame(center, reference_points, *, axis=None, name: str = "reference 
         Use this axis instead of the normal of the reference-point triangle
         (e.g. :func:`surface_normal` at ``C_e``); it is normalized, and must
         not be parallel to the direction of the eye-corner midpoint.
+    up_from : (3,) float64, optional
+        The point "up" starts from, towards the eye-corner midpoint; ``C_e``
+        by default (the design's).  When C_e lies near the eye line (a
+        potential of the eye corners alone), the nose tip gives a
+        well-conditioned direction instead.
 
     Returns
     -------
@@ -142,7 +147,7 @@ def radial_frame(center, reference_points, *, axis=None, name: str = "reference 
         if given.shape != (3,) or not np.isfinite(given).all() or np.linalg.norm(given) == 0:
             raise ValueError(f"axis must be a finite non-zero (3,) vector, got {axis!r}")
         axis = given / np.linalg.norm(given)
-    up = 0.5 * (r1 + r2) - c
+    up = 0.5 * (r1 + r2) - (c if up_from is None else np.asarray(up_from, dtype=np.float64))
     up = up - (up @ axis) * axis
     if np.linalg.norm(up) <= 1e-9 * scale:
         raise TprlError(f"{name}: C_e lies on the axis through the eye-corner midpoint; no 'up' direction")
