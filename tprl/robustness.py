@@ -67,7 +67,7 @@ from .geodesics import locate_on_surface
 from .mesh import REFERENCE_LANDMARKS, FaceMesh
 from .preprocess import MIN_TARGET_VERTICES, preprocess
 from .retrieval import retrieval_measures
-from .study import StudyConfig, _no_progress, load_source
+from .study import StudyConfig, _no_progress, each_scan, load_source
 
 __all__ = [
     "REPRESENTATIONS",
@@ -712,24 +712,8 @@ def run_robustness(config: RobustnessConfig | None = None, *, dataset: FaceDatas
     if config.retrieval:
         _check_retrieval_possible(data.infos)
     representations = representation_configs(study)
-    skipped = list(getattr(data, "skipped", []))
-    infos, scans = [], []
-    bar = progress("perturbing faces", len(data))
-    try:
-        for i, info in enumerate(data.infos):
-            try:
-                scans.append(_measure_scan(data[i], i, config, representations))
-            except (TprlError, OSError, ValueError) as exc:
-                if not study.skip_bad:
-                    raise TprlError(f"{info.key} ({info.source}): {exc}") from exc
-                log.warning("skipping %s: %s", info.key, exc)
-                skipped.append((info.key, str(exc)))
-                continue
-            finally:
-                bar.update(1)
-            infos.append(info)
-    finally:
-        bar.close()
+    infos, scans, skipped = each_scan(data, lambda scan, i: _measure_scan(scan, i, config, representations),
+                                      skip_bad=study.skip_bad, progress=progress, description="perturbing faces")
     seconds = {"perturb": time.perf_counter() - start}
     if not scans:
         raise TprlError("no scan could be described")

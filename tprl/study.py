@@ -41,7 +41,8 @@ from .preprocess import preprocess
 from .retrieval import RetrievalResult, paper_retrieval, retrieval_measures
 from .data.scan import EXPRESSIONS, FaceDataset
 
-__all__ = ["SOURCES", "METRIC_NAMES", "StudyConfig", "StudyResult", "load_source", "run_study", "write_study"]
+__all__ = ["SOURCES", "METRIC_NAMES", "StudyConfig", "StudyResult", "load_source", "each_scan", "run_study",
+           "write_study"]
 
 log = logging.getLogger("tprl.study")
 
@@ -263,6 +264,43 @@ def _describe_scan(scan, config: StudyConfig):
     return mesh, out
 
 
+def each_scan(data: FaceDataset, work: Callable, *, skip_bad: bool, progress: Callable = _no_progress,
+              description: str = "scans"):
+    """Load every scan of ``data`` and run ``work(scan, index)`` on it.
+
+    A scan that cannot be read or worked on raises a TprlError naming it, or
+    with ``skip_bad`` is logged and reported.
+
+    Returns
+    -------
+    infos : list of ScanInfo
+        The scans that succeeded, in order.
+    results : list
+        What ``work`` returned for each of them.
+    skipped : list of (str, str)
+        The dataset's own skipped files, then the scans that failed, with the reason.
+    """
+    skipped = [(str(path), reason) for path, reason in data.skipped]
+    infos, results = [], []
+    bar = progress(description, len(data))
+    try:
+        for i, info in enumerate(data.infos):
+            try:
+                results.append(work(data[i], i))
+            except (TprlError, OSError, ValueError) as exc:
+                if not skip_bad:
+                    raise TprlError(f"{info.key} ({info.source}): {exc}") from exc
+                log.warning("skipping %s: %s", info.key, exc)
+                skipped.append((info.key, str(exc)))
+                continue
+            finally:
+                bar.update(1)
+            infos.append(info)
+    finally:
+        bar.close()
+    return infos, results, skipped
+
+
 def run_study(config: StudyConfig | None = None, *, dataset: FaceDataset | None = None,
               progress: Callable = _no_progress) -> StudyResult:
     """Run the study.
@@ -290,26 +328,11 @@ def run_study(config: StudyConfig | None = None, *, dataset: FaceDataset | None 
     seconds = {}
     start = time.perf_counter()
     data = dataset if dataset is not None else load_source(config)
-    skipped = [(str(path), reason) for path, reason in data.skipped]
-    infos, meshes, described = [], [], []
-    bar = progress("describing faces", len(data))
-    try:
-        for i, info in enumerate(data.infos):
-            try:
-                mesh, descriptors = _describe_scan(data[i], config)
-            except (TprlError, OSError, ValueError) as exc:
-                if not config.skip_bad:
-                    raise TprlError(f"{info.key} ({info.source}): {exc}") from exc
-                log.warning("skipping %s: %s", info.key, exc)
-                skipped.append((info.key, str(exc)))
-                continue
-            finally:
-                bar.update(1)
-            infos.append(info)
-            meshes.append(mesh)
-            described.append(descriptors)
-    finally:
-        bar.close()
+    infos, results, skipped = each_scan(data, lambda scan, i: _describe_scan(scan, config),
+                                        skip_bad=config.skip_bad, progress=progress,
+                                        description="describing faces")
+    meshes = [mesh for mesh, _ in results]
+    described = [descriptors for _, descriptors in results]
     seconds["describe"] = time.perf_counter() - start
     if len(infos) < 2:
         raise TprlError(f"only {len(infos)} scan(s) could be described: nothing to compare")
