@@ -120,3 +120,20 @@ def test_cli_study_with_toml_config(tmp_path, capsys):
     config = json.loads((out / "config.json").read_text())
     assert config["levels"] == 8 and config["baselines"] is False
     assert main(["study", "--config", str(cfg), "--intensity", "9", "--out", str(out)]) == 2
+
+
+def test_two_jobs_give_the_same_numbers(small_result):
+    parallel = run_study(StudyConfig(**SMALL, baselines=False, jobs=2))
+    np.testing.assert_array_equal(parallel.matrices["hausdorff"].values, small_result.matrices["hausdorff"].values)
+    assert [i.key for i in parallel.infos] == [i.key for i in small_result.infos]
+
+
+def test_full_protocol_uses_every_scan_of_the_subjects():
+    from tprl.study import load_source
+
+    data = load_source(StudyConfig(subjects=2, protocol="full"))
+    assert len(data) == 50  # 2 subjects x (neutral + 6 expressions x 4 intensities)
+    with pytest.raises(ValueError, match="protocol must be one of paper, full"):
+        StudyConfig(protocol="all")
+    with pytest.raises(ValueError, match="jobs must be a positive integer"):
+        StudyConfig(jobs=0)

@@ -147,7 +147,7 @@ def _add_study_options(p):
 
 
 _STUDY_FLAGS = ("source", "data_dir", "manifest", "subjects", "expressions", "intensity", "seed", "geodesic",
-                "levels", "lines", "extract", "alpha", "target_vertices", "baselines", "skip_bad")
+                "levels", "lines", "extract", "alpha", "target_vertices", "baselines", "skip_bad", "protocol", "jobs")
 
 
 def _toml(path, table: str) -> dict:
@@ -190,6 +190,9 @@ def _add_study(sub):
     _add_study_options(p)
     p.add_argument("--no-baselines", dest="baselines", action="store_false", default=None,
                    help="only the 3PRL metrics")
+    p.add_argument("--protocol", choices=("paper", "full"),
+                   help="paper (default): the expressions at one intensity; full: every scan of the subjects")
+    p.add_argument("--jobs", type=int, help="worker processes for describing the faces (default 1)")
     p.set_defaults(run=_run_study)
 
 

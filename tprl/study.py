@@ -47,6 +47,7 @@ __all__ = ["SOURCES", "METRIC_NAMES", "StudyConfig", "StudyResult", "load_source
 log = logging.getLogger("tprl.study")
 
 SOURCES = ("synthetic", "sfm", "bu3dfe", "bosphorus", "manifest")
+PROTOCOLS = ("paper", "full")
 METRIC_NAMES = ("hausdorff", "indexed", "baseline_mesh_icp", "baseline_unipolar", "baseline_levels",
                 "baseline_radial")
 _BASELINES = METRIC_NAMES[2:]
@@ -88,6 +89,14 @@ class StudyConfig:
         Also compute the baselines.
     skip_bad : bool
         Report and skip scans that cannot be read or described, instead of stopping.
+    protocol : {"paper", "full"}
+        ``"paper"``: the expressions at one intensity (with the neutral
+        scans); ``"full"``: every scan of the selected subjects, all
+        expressions and intensities (``expressions`` and ``intensity`` are
+        then not used).  Either way the neutral scans are the queries.
+    jobs : int
+        Worker processes for describing the scans (joblib); the numbers do
+        not depend on it.
     """
 
     source: str = "synthetic"
@@ -107,6 +116,8 @@ class StudyConfig:
     mesh_icp_points: int = 2000
     baselines: bool = True
     skip_bad: bool = False
+    protocol: str = "paper"
+    jobs: int = 1
 
     def __post_init__(self):
         if self.source not in SOURCES:
@@ -125,6 +136,10 @@ class StudyConfig:
         object.__setattr__(self, "expressions", expressions)
         if self.intensity not in (1, 2, 3, 4):
             raise ValueError(f"intensity must be 1, 2, 3 or 4, got {self.intensity!r}")
+        if self.protocol not in PROTOCOLS:
+            raise ValueError(f"protocol must be one of {', '.join(PROTOCOLS)}; got {self.protocol!r}")
+        if isinstance(self.jobs, bool) or not isinstance(self.jobs, (int, np.integer)) or self.jobs < 1:
+            raise ValueError(f"jobs must be a positive integer, got {self.jobs!r}")
         if self.target_vertices is not None and self.target_vertices < 100:
             raise ValueError(f"target_vertices must be at least 100 (or None), got {self.target_vertices!r}")
         self.descriptor_config()  # validates levels, lines, geodesic, extract, alpha
@@ -172,8 +187,11 @@ def load_source(config: StudyConfig) -> FaceDataset:
         from .data.manifest import manifest_dataset
 
         data = manifest_dataset(config.manifest, skip_bad=config.skip_bad)
-    data = data.select(subjects=min(config.subjects, len(data.subjects)) if data.subjects else None,
-                       expressions=config.expressions, intensities=[config.intensity])
+    subjects = min(config.subjects, len(data.subjects)) if data.subjects else None
+    if config.protocol == "full":
+        data = data.select(subjects=subjects)
+    else:
+        data = data.select(subjects=subjects, expressions=config.expressions, intensities=[config.intensity])
     if len(data) == 0:
         raise TprlError(f"{data.name}: the selection (subjects={config.subjects}, expressions="
                         f"{','.join(config.expressions)}, intensity={config.intensity}) holds no scan")
@@ -264,12 +282,23 @@ def _describe_scan(scan, config: StudyConfig):
     return mesh, out
 
 
+def _attempt(data, index, work):
+    """``work`` on scan ``index``, with a user-fixable failure returned rather than raised (for workers)."""
+    try:
+        return True, work(data[index], index)
+    except (TprlError, OSError, ValueError) as exc:
+        return False, exc
+
+
 def each_scan(data: FaceDataset, work: Callable, *, skip_bad: bool, progress: Callable = _no_progress,
-              description: str = "scans"):
-    """Load every scan of ``data`` and run ``work(scan, index)`` on it.
+              description: str = "scans", jobs: int = 1):
+    """Load every scan of ``data`` and run ``work(scan, index)`` on it, in ``jobs`` processes.
 
     A scan that cannot be read or worked on raises a TprlError naming it, or
-    with ``skip_bad`` is logged and reported.
+    with ``skip_bad`` is logged and reported.  With ``jobs > 1`` the scans
+    are spread over joblib worker processes (``work`` and the dataset's
+    loader are pickled with cloudpickle); the results come back in order, so
+    they are the same as with one job.
 
     Returns
     -------
@@ -280,22 +309,29 @@ def each_scan(data: FaceDataset, work: Callable, *, skip_bad: bool, progress: Ca
     skipped : list of (str, str)
         The dataset's own skipped files, then the scans that failed, with the reason.
     """
+    if isinstance(jobs, bool) or not isinstance(jobs, (int, np.integer)) or jobs < 1:
+        raise ValueError(f"jobs must be a positive integer, got {jobs!r}")
     skipped = [(str(path), reason) for path, reason in data.skipped]
     infos, results = [], []
+    if jobs == 1:
+        outcomes = (_attempt(data, i, work) for i in range(len(data)))
+    else:
+        from joblib import Parallel, delayed
+
+        outcomes = Parallel(n_jobs=int(jobs), return_as="generator")(
+            delayed(_attempt)(data, i, work) for i in range(len(data)))
     bar = progress(description, len(data))
     try:
-        for i, info in enumerate(data.infos):
-            try:
-                results.append(work(data[i], i))
-            except (TprlError, OSError, ValueError) as exc:
-                if not skip_bad:
-                    raise TprlError(f"{info.key} ({info.source}): {exc}") from exc
-                log.warning("skipping %s: %s", info.key, exc)
-                skipped.append((info.key, str(exc)))
+        for info, (ok, value) in zip(data.infos, outcomes):
+            bar.update(1)
+            if ok:
+                infos.append(info)
+                results.append(value)
                 continue
-            finally:
-                bar.update(1)
-            infos.append(info)
+            if not skip_bad:
+                raise TprlError(f"{info.key} ({info.source}): {value}") from value
+            log.warning("skipping %s: %s", info.key, value)
+            skipped.append((info.key, str(value)))
     finally:
         bar.close()
     return infos, results, skipped
@@ -330,7 +366,7 @@ def run_study(config: StudyConfig | None = None, *, dataset: FaceDataset | None 
     data = dataset if dataset is not None else load_source(config)
     infos, results, skipped = each_scan(data, lambda scan, i: _describe_scan(scan, config),
                                         skip_bad=config.skip_bad, progress=progress,
-                                        description="describing faces")
+                                        description="describing faces", jobs=config.jobs)
     meshes = [mesh for mesh, _ in results]
     described = [descriptors for _, descriptors in results]
     seconds["describe"] = time.perf_counter() - start
