@@ -147,7 +147,8 @@ def _add_study_options(p):
 
 
 _STUDY_FLAGS = ("source", "data_dir", "manifest", "subjects", "expressions", "intensity", "seed", "geodesic",
-                "levels", "lines", "extract", "alpha", "target_vertices", "baselines", "skip_bad", "protocol", "jobs")
+                "levels", "lines", "extract", "alpha", "target_vertices", "baselines", "skip_bad", "protocol", "jobs",
+                "scheduler", "dask_local")
 
 
 def _toml(path, table: str) -> dict:
@@ -192,7 +193,11 @@ def _add_study(sub):
                    help="only the 3PRL metrics")
     p.add_argument("--protocol", choices=("paper", "full"),
                    help="paper (default): the expressions at one intensity; full: every scan of the subjects")
-    p.add_argument("--jobs", type=int, help="worker processes for describing the faces (default 1)")
+    p.add_argument("--jobs", type=int, help="worker processes for describing the faces and the ICP matrices "
+                                            "(default 1)")
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--scheduler", help="compute the distance matrices on this Dask scheduler (tcp://HOST:PORT)")
+    where.add_argument("--dask-local", type=int, metavar="N", help="... on a local Dask cluster of N workers")
     p.set_defaults(run=_run_study)
 
 

@@ -23,6 +23,7 @@ Metrics and baselines, each a key of ``report.json``'s ``"metrics"``:
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
 import json
@@ -35,7 +36,8 @@ import numpy as np
 
 from . import __version__
 from .descriptor import DescriptorConfig, _descriptor_from_stages, describe_stages
-from .distances import DistanceMatrix, canonical_points, distance_matrix, hausdorff_icp
+from .distances import DistanceMatrix, canonical_points, hausdorff_icp
+from .pairwise import indexed_matrix, pairwise_matrix
 from .errors import TprlError
 from .preprocess import preprocess
 from .retrieval import RetrievalResult, paper_retrieval, retrieval_measures
@@ -95,8 +97,13 @@ class StudyConfig:
         expressions and intensities (``expressions`` and ``intensity`` are
         then not used).  Either way the neutral scans are the queries.
     jobs : int
-        Worker processes for describing the scans (joblib); the numbers do
-        not depend on it.
+        Worker processes for describing the scans and for the ICP distance
+        matrices (joblib); the numbers do not depend on it.
+    scheduler : str, optional
+        A Dask scheduler address (``tcp://host:8786``): the ICP distance
+        matrices are computed there in blocks (:mod:`tprl.pairwise`).
+    dask_local : int, optional
+        Start a local Dask cluster of this many workers for the distance matrices.
     """
 
     source: str = "synthetic"
@@ -118,6 +125,8 @@ class StudyConfig:
     skip_bad: bool = False
     protocol: str = "paper"
     jobs: int = 1
+    scheduler: str | None = None
+    dask_local: int | None = None
 
     def __post_init__(self):
         if self.source not in SOURCES:
@@ -140,6 +149,10 @@ class StudyConfig:
             raise ValueError(f"protocol must be one of {', '.join(PROTOCOLS)}; got {self.protocol!r}")
         if isinstance(self.jobs, bool) or not isinstance(self.jobs, (int, np.integer)) or self.jobs < 1:
             raise ValueError(f"jobs must be a positive integer, got {self.jobs!r}")
+        if self.scheduler is not None and self.dask_local is not None:
+            raise ValueError("give at most one of scheduler and dask_local")
+        if self.dask_local is not None and (isinstance(self.dask_local, bool) or self.dask_local < 1):
+            raise ValueError(f"dask_local must be a positive number of workers, got {self.dask_local!r}")
         if self.target_vertices is not None and self.target_vertices < 100:
             raise ValueError(f"target_vertices must be at least 100 (or None), got {self.target_vertices!r}")
         self.descriptor_config()  # validates levels, lines, geodesic, extract, alpha
@@ -383,31 +396,35 @@ def run_study(config: StudyConfig | None = None, *, dataset: FaceDataset | None 
     subjects = np.array([i.subject for i in infos])
     is_query = np.array([i.expression == "NE" for i in infos])
 
-    jobs = {"hausdorff": ("3prl", "hausdorff"), "indexed": ("3prl", "indexed")}
+    tasks = {"hausdorff": ("3prl", "hausdorff"), "indexed": ("3prl", "indexed")}
     if config.baselines:
-        jobs.update({name: (name, "hausdorff") for name in _BASELINES if name != "baseline_mesh_icp"})
+        tasks.update({name: (name, "hausdorff") for name in _BASELINES if name != "baseline_mesh_icp"})
+        tasks["baseline_mesh_icp"] = ("surface", functools.partial(hausdorff_icp, icp_points=config.mesh_icp_points))
+    items = {rep: [d[rep] for d in described] for rep, _ in tasks.values() if rep != "surface"}
+    if config.baselines:
+        items["surface"] = [canonical_points(m.V, d["3prl"].center, d["3prl"].frame) for m, d in zip(meshes, described)]
     n_pairs = len(infos) * (len(infos) - 1) // 2
     matrices = {}
-    for name, (representation, metric) in jobs.items():
-        start = time.perf_counter()
-        bar = progress(f"distances: {name}", n_pairs)
-        try:
-            matrices[name] = distance_matrix([d[representation] for d in described], metric, labels=labels,
+    with contextlib.ExitStack() as stack:
+        scheduler = config.scheduler
+        if config.dask_local is not None:
+            from .pairwise import local_dask_cluster
+
+            scheduler = stack.enter_context(local_dask_cluster(config.dask_local))
+        for name, (representation, metric) in tasks.items():
+            start = time.perf_counter()
+            bar = progress(f"distances: {name}", n_pairs)
+            try:
+                if metric == "indexed":
+                    values = indexed_matrix(items[representation])
+                    bar.update(n_pairs)
+                else:
+                    values = pairwise_matrix(items[representation], metric, jobs=config.jobs, scheduler=scheduler,
                                              progress=bar.update)
-        finally:
-            bar.close()
-        seconds[f"distances_{name}"] = time.perf_counter() - start
-    if config.baselines:
-        start = time.perf_counter()
-        surfaces = [canonical_points(m.V, d["3prl"].center, d["3prl"].frame) for m, d in zip(meshes, described)]
-        bar = progress("distances: baseline_mesh_icp", n_pairs)
-        try:
-            matrix = distance_matrix(surfaces, functools.partial(hausdorff_icp, icp_points=config.mesh_icp_points),
-                                     labels=labels, progress=bar.update)
-        finally:
-            bar.close()
-        matrices["baseline_mesh_icp"] = DistanceMatrix(matrix.values, matrix.labels, "baseline_mesh_icp")
-        seconds["distances_baseline_mesh_icp"] = time.perf_counter() - start
+            finally:
+                bar.close()
+            matrices[name] = DistanceMatrix(values, tuple(labels), name)
+            seconds[f"distances_{name}"] = time.perf_counter() - start
 
     measures, retrieval = {}, {}
     for name in METRIC_NAMES:

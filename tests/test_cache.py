@@ -1,0 +1,487 @@
+"""The content-keyed cache: keys, round trips, corrupt entries, full disks, info/clear and the CLI."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import errno
+import io
+import json
+import logging
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tprl import cache as cache_module
+from tprl import surfaces
+from tprl.cache import (
+    CACHE_FORMAT,
+    STAGES,
+    Cache,
+    CacheStats,
+    NullCache,
+    add_cache_command,
+    default_cache_dir,
+    descriptor_key,
+    file_key,
+    key,
+    mesh_key,
+    open_cache,
+    potentials_key,
+    preprocess_key,
+)
+from tprl.descriptor import DescriptorConfig, describe_stages, _descriptor_from_stages
+from tprl.mesh import FaceMesh
+from tprl.preprocess import PreprocessConfig
+
+REFERENCES = {"right_eye_outer": [-20.0, 15.0, 0.0], "left_eye_outer": [20.0, 15.0, 0.0],
+              "nose_tip": [0.0, -10.0, 0.0]}
+
+
+@pytest.fixture(scope="module")
+def face():
+    V, F = surfaces.flat_disk(50.0, n_vertices=1200, seed=3)
+    return FaceMesh(V, F, REFERENCES, name="flat disk")
+
+
+@pytest.fixture(scope="module")
+def described(face):
+    """Potentials and a real descriptor of the face (small K and M, for speed)."""
+    stages = describe_stages(face, DescriptorConfig(levels=5, lines=8))
+    return stages.potentials, _descriptor_from_stages(stages)
+
+
+@pytest.fixture
+def cache(tmp_path):
+    return Cache(tmp_path / "cache")
+
+
+def entries(root: Path):
+    return sorted(p for p in root.rglob("*") if p.is_file())
+
+
+def run(argv):
+    parser = argparse.ArgumentParser()
+    sub = parser.add_subparsers(dest="command", required=True)
+    add_cache_command(sub)
+    args = parser.parse_args(argv)
+    return args.run(args)
+
+
+# ------------------------------------------------------------------ keys
+
+
+def test_keys_are_stable_across_calls_copies_and_memory_layout(face):
+    k = mesh_key(face)
+    assert k == mesh_key(face)
+    assert len(k) == 64 and int(k, 16) >= 0
+    copy = FaceMesh(np.asfortranarray(face.V.copy()), face.F.copy(),
+                    dict(reversed(list(face.landmarks.items()))), name="another name")
+    assert mesh_key(copy) == k  # content only: not the name, the landmark order or the layout
+    assert key({"a": 1, "b": [1.5, "x"]}) == key({"b": [1.5, "x"], "a": 1})
+    config = PreprocessConfig(target_vertices=1000)
+    assert preprocess_key(k, config) == preprocess_key(k, PreprocessConfig(target_vertices=1000))
+
+
+def test_keys_tell_types_and_values_apart():
+    a = np.arange(6, dtype=np.float64)
+    distinct = [key(a), key(a.astype(np.float32)), key(a.reshape(2, 3)), key(a.astype(np.int64)),
+                key("1"), key(1), key(1.0), key(True), key(None), key(b"1"), key(["a", "b"]), key(["ab"]),
+                key("a", "b"), key(("a", "b"))]
+    assert len(set(distinct)) == len(distinct) - 1  # key("a", "b") == key(("a", "b")): both are the parts tuple
+    with pytest.raises(TypeError, match="object array"):
+        key(np.array([object()]))
+    with pytest.raises(TypeError, match="cannot key a set"):
+        key({1, 2})
+
+
+def test_keys_include_the_version_and_cache_format(monkeypatch):
+    before = key("x")
+    monkeypatch.setattr(cache_module, "__version__", "999.0")
+    assert key("x") != before
+    monkeypatch.undo()
+    monkeypatch.setattr(cache_module, "CACHE_FORMAT", CACHE_FORMAT + 1)
+    assert key("x") != before
+
+
+def test_description_options_change_the_descriptor_key_but_not_the_potentials_key(face):
+    pre = preprocess_key(mesh_key(face), PreprocessConfig())
+    base = DescriptorConfig()
+
+    def pot(c):
+        return potentials_key(pre, c.geodesic, c.heat_time_factor, c.reference)
+
+    for change in ({"lines": 72}, {"levels": 10}, {"extract": "band"}, {"alpha": "max"}, {"alpha": 40.0},
+                   {"representation": "levels"}, {"eps": 1.5}):
+        other = dataclasses.replace(base, **change)
+        assert descriptor_key(pre, other) != descriptor_key(pre, base), change
+        assert pot(other) == pot(base), change
+    for change in ({"geodesic": "dijkstra"}, {"heat_time_factor": 2.0}, {"reference": ("nose_tip",)}):
+        other = dataclasses.replace(base, **change)
+        assert pot(other) != pot(base), change
+        assert descriptor_key(pre, other) != descriptor_key(pre, base), change
+    # the heat time factor does not matter to the other methods
+    assert potentials_key(pre, "dijkstra", 1.0, base.reference) == potentials_key(pre, "dijkstra", 3.0, base.reference)
+
+
+def test_changing_the_input_changes_every_key(face, tmp_path):
+    V = face.V.copy()
+    V[7, 2] += 1e-9
+    moved = FaceMesh(V, face.F, face.landmarks)
+    relabelled = face.with_landmarks({"nose_tip": [0.0, -10.0, 1e-6]})
+    pconfig, dconfig = PreprocessConfig(), DescriptorConfig()
+
+    def all_keys(mk):
+        pre = preprocess_key(mk, pconfig)
+        return {pre, potentials_key(pre, dconfig.geodesic, dconfig.heat_time_factor, dconfig.reference),
+                descriptor_key(pre, dconfig)}
+
+    original = all_keys(mesh_key(face))
+    assert not original & all_keys(mesh_key(moved))
+    assert not original & all_keys(mesh_key(relabelled))
+    assert preprocess_key(mesh_key(face), PreprocessConfig(close_holes=10)) not in original
+    a, b = tmp_path / "a.obj", tmp_path / "b.obj"
+    a.write_bytes(b"v 0 0 0\n")
+    b.write_bytes(b"v 0 0 1\n")
+    assert file_key(a) != file_key(b)
+    b.write_bytes(b"v 0 0 0\n")
+    assert file_key(a) == file_key(b)
+
+
+def test_key_helpers_reject_bad_arguments(face):
+    with pytest.raises(TypeError, match="FaceMesh"):
+        mesh_key(face.V)
+    with pytest.raises(ValueError, match="mesh_key must be a 64-character hex key"):
+        preprocess_key("abc", PreprocessConfig())
+    with pytest.raises(TypeError, match="config dataclass"):
+        descriptor_key("0" * 64, {"lines": 36})
+    with pytest.raises(ValueError, match="reference_names"):
+        potentials_key("0" * 64, "heat", 1.0, [])
+
+
+# ------------------------------------------------------------------ round trips, hits and misses
+
+
+def test_each_payload_round_trips_bit_identically(cache, face, described):
+    U, descriptor = described
+    k = key("round trip")
+    assert cache.put_mesh(k, face)
+    mesh = cache.get_mesh(k)
+    assert mesh.V.tobytes() == face.V.tobytes() and mesh.V.dtype == face.V.dtype
+    assert mesh.F.tobytes() == face.F.tobytes() and mesh.F.dtype == face.F.dtype
+    assert list(mesh.landmarks) == list(face.landmarks)
+    assert all(mesh.landmarks[n].tobytes() == face.landmarks[n].tobytes() for n in face.landmarks)
+    assert mesh.name == "flat disk" and cache.get_mesh(k, name="other.wrl").name == "other.wrl"
+
+    names = DescriptorConfig().reference
+    assert cache.put_potentials(k, U, names)
+    U2, names2 = cache.get_potentials(k)
+    assert U2.tobytes() == U.tobytes() and U2.shape == U.shape and names2 == names
+
+    assert cache.put_descriptor(k, descriptor)
+    d = cache.get_descriptor(k)
+    for name in ("points", "mask", "level_values", "angles", "center", "frame", "reference_points"):
+        a, b = getattr(d, name), getattr(descriptor, name)
+        assert a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes(), name
+    assert d.config == descriptor.config and d.version == descriptor.version
+    assert json.dumps(d.meta, sort_keys=True) == json.dumps(descriptor.meta, sort_keys=True)
+    assert cache.stats == CacheStats(hits=4, misses=0, corrupt=0, writes=3, write_errors=0)
+
+
+def test_a_mesh_without_landmarks_round_trips(cache):
+    V, F = surfaces.icosphere(1.0, subdivisions=1)
+    k = key("bare")
+    cache.put_mesh(k, FaceMesh(V, F))
+    assert cache.get_mesh(k).landmarks == {}
+
+
+def test_entries_live_under_stage_and_key_prefix(cache, face):
+    k = mesh_key(face)
+    cache.put_mesh(k, face)
+    assert cache.path("preprocess", k) == cache.root / "preprocess" / k[:2] / f"{k}.npz"
+    assert entries(cache.root) == [cache.path("preprocess", k)]
+    assert ("preprocess", k) in cache and ("descriptor", k) not in cache
+    with np.load(cache.path("preprocess", k), allow_pickle=False) as data:  # plain npz, no pickle
+        assert {"V", "F", "landmark_names", "landmark_points"} <= set(data.files)
+    with pytest.raises(ValueError, match="stage must be one of"):
+        cache.path("geodesics", k)
+
+
+def test_hits_and_misses_are_counted_and_get_or_compute_computes_once(cache, face):
+    calls = []
+
+    def compute():
+        calls.append(1)
+        return face
+
+    k = mesh_key(face)
+    assert cache.get_mesh(k) is None
+    assert cache.stats.misses == 1
+    first = cache.get_or_compute("preprocess", k, compute)
+    second = cache.get_or_compute("preprocess", k, compute)
+    assert len(calls) == 1 and first is face and second.V.tobytes() == face.V.tobytes()
+    assert cache.stats == CacheStats(hits=1, misses=2, corrupt=0, writes=1, write_errors=0)
+    pk = key("pot")
+    U, names = cache.get_or_compute("potentials", pk, lambda: (np.zeros((1, 5)), ("nose_tip",)))
+    assert cache.get_or_compute("potentials", pk, lambda: pytest.fail("recomputed"))[1] == ("nose_tip",)
+
+
+def test_an_interrupted_run_resumes_from_the_entries_already_written(tmp_path, face, described):
+    U, descriptor = described
+    first = Cache(tmp_path / "c")
+    keys = [key("scan", i) for i in range(3)]
+    for k in keys[:2]:  # the run "stops" after two scans
+        first.put_descriptor(k, descriptor)
+    second = Cache(tmp_path / "c")
+    done = [second.get_descriptor(k) is not None for k in keys]
+    assert done == [True, True, False]
+    assert second.stats.hits == 2 and second.stats.misses == 1
+
+
+def test_stats_from_worker_processes_add_up():
+    total = CacheStats(hits=1, writes=2) + CacheStats(hits=3, misses=1, corrupt=1)
+    assert total == CacheStats(hits=4, misses=1, corrupt=1, writes=2, write_errors=0)
+    assert "4 hits" in total.summary() and total.to_dict()["writes"] == 2
+
+
+# ------------------------------------------------------------------ corrupt entries
+
+
+def _flip_bytes(path: Path):
+    data = bytearray(path.read_bytes())
+    middle = len(data) // 2
+    data[middle:middle + 8] = bytes(b ^ 0xFF for b in data[middle:middle + 8])
+    path.write_bytes(bytes(data))
+
+
+def _truncate(path: Path):
+    path.write_bytes(path.read_bytes()[: path.stat().st_size // 3])
+
+
+def _empty(path: Path):
+    path.write_bytes(b"")
+
+
+def _not_an_archive(path: Path):
+    with path.open("wb") as f:
+        np.save(f, np.arange(3))
+
+
+def _other_payload(path: Path):
+    """A well-formed archive whose payload does not match its checksum (the zip CRCs are fine)."""
+    with np.load(path, allow_pickle=False) as data:
+        arrays = {k: data[k] for k in data.files}
+    arrays["V"] = arrays["V"] + 1.0
+    with path.open("wb") as f:
+        np.savez(f, **arrays)
+
+
+def _wrong_header(path: Path):
+    with np.load(path, allow_pickle=False) as data:
+        arrays = {k: data[k] for k in data.files}
+    header = json.loads(str(arrays["__tprl_cache__"]))
+    header["key"] = "0" * 64
+    arrays["__tprl_cache__"] = np.array(json.dumps(header))
+    with path.open("wb") as f:
+        np.savez(f, **arrays)
+
+
+@pytest.mark.parametrize("damage", [_flip_bytes, _truncate, _empty, _not_an_archive, _other_payload, _wrong_header])
+def test_a_corrupt_entry_is_detected_reported_recomputed_and_rewritten(cache, face, damage, caplog):
+    k = mesh_key(face)
+    cache.put_mesh(k, face)
+    path = cache.path("preprocess", k)
+    damage(path)
+    calls = []
+
+    def compute():
+        calls.append(1)
+        return face
+
+    with caplog.at_level(logging.WARNING, logger="tprl.cache"):
+        mesh = cache.get_or_compute("preprocess", k, compute)
+    assert calls == [1] and mesh is face
+    assert cache.stats.corrupt == 1 and cache.stats.misses == 1 and cache.stats.hits == 0
+    assert cache.stats.writes == 2  # the first put and the rewrite
+    assert any("corrupt cache entry" in r.getMessage() and str(path) in r.getMessage() for r in caplog.records)
+    again = Cache(cache.root).get_mesh(k)  # the rewritten entry is good
+    assert again is not None and again.V.tobytes() == face.V.tobytes()
+
+
+def test_a_verified_entry_that_makes_no_valid_payload_is_corrupt(cache):
+    k = key("bad potentials")
+    cache.put_arrays("potentials", k, {"U": np.zeros((2, 3)), "names": np.array(["nose_tip"])})
+    assert cache.get_potentials(k) is None
+    assert cache.stats.corrupt == 1 and cache.stats.hits == 0
+    assert not cache.path("potentials", k).exists()
+
+
+# ------------------------------------------------------------------ failed writes
+
+
+class _FullDisk(io.FileIO):
+    """A file that takes a few hundred bytes, then fails as a full disk does."""
+
+    room = 300
+
+    def write(self, b):
+        b = memoryview(b).cast("B")
+        if len(b) > self.room:
+            super().write(b[: self.room])
+            type(self).room = 0
+            raise OSError(errno.ENOSPC, "No space left on device")
+        type(self).room -= len(b)
+        return super().write(b)
+
+
+def test_a_full_disk_leaves_no_entry_and_no_temp_file_and_the_computation_goes_on(
+        cache, face, described, monkeypatch, caplog):
+    _, descriptor = described
+    monkeypatch.setattr(_FullDisk, "room", 300)
+    cache.put_mesh(key("earlier"), face)  # an entry written before the disk filled up
+    before = entries(cache.root)
+    real_fdopen = os.fdopen
+    monkeypatch.setattr(os, "fdopen", lambda fd, mode="r", *a, **kw: _FullDisk(fd, "wb") if mode == "wb"
+                        else real_fdopen(fd, mode, *a, **kw))
+    k = key("full")
+    with caplog.at_level(logging.WARNING, logger="tprl.cache"):
+        value = cache.get_or_compute("descriptor", k, lambda: descriptor)
+        assert cache.put_mesh(key("full 2"), face) is False
+    assert value is descriptor
+    assert entries(cache.root) == before  # no entry, no temporary file
+    assert cache.stats.write_errors == 2 and cache.stats.writes == 1
+    warnings = [r for r in caplog.records if r.levelno == logging.WARNING]
+    assert len(warnings) == 1 and "No space left on device" in warnings[0].getMessage()
+    monkeypatch.undo()
+    assert cache.get_descriptor(k) is None  # a miss, not a corrupt entry
+    assert cache.stats.corrupt == 0
+
+
+def test_an_unwritable_cache_folder_does_not_stop_the_computation(tmp_path, face):
+    blocker = tmp_path / "blocked"
+    blocker.mkdir()
+    (blocker / "preprocess").write_text("a file where a folder should be")
+    cache = Cache(blocker)
+    assert cache.get_or_compute("preprocess", mesh_key(face), lambda: face) is face
+    assert cache.stats.write_errors == 1
+
+
+# ------------------------------------------------------------------ info, clear, location
+
+
+def test_info_and_clear(cache, face, described):
+    U, descriptor = described
+    assert cache.info().total_entries == 0  # the folder does not exist yet
+    for i in range(3):
+        cache.put_mesh(key("m", i), face)
+    cache.put_potentials(key("p"), U, DescriptorConfig().reference)
+    cache.put_descriptor(key("d"), descriptor)
+    stray = cache.root / "notes.txt"
+    stray.write_text("not the cache's")
+    leftover = cache.path("potentials", key("p")).parent / ".x.npz.1234abcd.tmp"
+    leftover.write_bytes(b"partial")
+    info = cache.info()
+    assert info.root == cache.root
+    assert info.entries == {"preprocess": 3, "potentials": 1, "descriptor": 1}
+    assert info.total_bytes == sum(p.stat().st_size for p in cache.root.rglob("*.npz")) > 0
+    assert info.temp_files == 1 and info.to_dict()["total_entries"] == 5
+
+    assert cache.clear("potentials") == 1
+    assert cache.info().entries == {"preprocess": 3, "potentials": 0, "descriptor": 1}
+    assert not leftover.exists() and not (cache.root / "potentials").exists()
+    assert cache.clear() == 4
+    assert cache.info().total_entries == 0
+    assert stray.read_text() == "not the cache's"  # only the cache's own files go
+    assert sorted(p.name for p in cache.root.iterdir()) == ["notes.txt"]
+    with pytest.raises(ValueError, match="stage must be one of"):
+        cache.clear("meshes")
+
+
+def test_cache_folder_is_the_argument_else_the_environment_else_the_user_cache(monkeypatch, tmp_path):
+    import platformdirs
+
+    monkeypatch.setenv("TPRL_CACHE_DIR", str(tmp_path / "env"))
+    assert default_cache_dir(tmp_path / "arg") == tmp_path / "arg"
+    assert default_cache_dir() == tmp_path / "env"
+    monkeypatch.setenv("TPRL_CACHE_DIR", "")
+    assert default_cache_dir() == Path(platformdirs.user_cache_dir("tprl"))
+    monkeypatch.delenv("TPRL_CACHE_DIR")
+    assert default_cache_dir() == Path(platformdirs.user_cache_dir("tprl"))
+    monkeypatch.setenv("HOME", str(tmp_path))
+    assert default_cache_dir("~/c") == tmp_path / "c"
+    assert isinstance(open_cache(tmp_path / "x"), Cache) and open_cache(tmp_path / "x").root == tmp_path / "x"
+    assert isinstance(open_cache(tmp_path / "x", enabled=False), NullCache)
+
+
+def test_a_file_is_no_cache_folder(tmp_path):
+    (tmp_path / "f").write_text("")
+    with pytest.raises(ValueError, match="is a file"):
+        Cache(tmp_path / "f")
+    with pytest.raises(ValueError, match="NullCache"):
+        Cache("")
+
+
+def test_the_null_cache_stores_nothing(tmp_path, face, described, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    _, descriptor = described
+    null = Cache.disabled()
+    assert isinstance(null, NullCache) and not null.enabled and Cache(tmp_path / "c").enabled
+    calls = []
+    for _ in range(2):
+        null.get_or_compute("preprocess", mesh_key(face), lambda: calls.append(1) or face)
+    assert len(calls) == 2
+    assert null.put_descriptor(key("d"), descriptor) is False
+    assert null.get_descriptor(key("d")) is None and ("descriptor", key("d")) not in null
+    assert null.info().total_entries == 0 and null.info().root is None and null.clear() == 0
+    assert null.stats == CacheStats()
+    assert list(tmp_path.iterdir()) == []
+
+
+# ------------------------------------------------------------------ command line
+
+
+def test_cache_info_and_clear_commands(tmp_path, face, capsys, monkeypatch):
+    root = tmp_path / "c"
+    cache = Cache(root)
+    cache.put_mesh(key("a"), face)
+    cache.put_mesh(key("b"), face)
+    assert run(["cache", "info", "--cache-dir", str(root)]) == 0
+    out = capsys.readouterr().out
+    assert str(root) in out and "preprocess" in out and "2 entries" in out
+
+    monkeypatch.setenv("TPRL_CACHE_DIR", str(root))  # found through the environment
+    assert run(["cache", "info", "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert info["root"] == str(root) and info["entries"]["preprocess"] == 2 and info["total_bytes"] > 0
+
+    assert run(["cache", "clear", "--stage", "descriptor"]) == 0
+    assert "removed 0 descriptor entries" in capsys.readouterr().out
+    assert run(["cache", "clear", "--cache-dir", str(root)]) == 0
+    assert "removed 2 entries" in capsys.readouterr().out
+    assert Cache(root).info().total_entries == 0
+
+
+def test_cache_commands_reject_an_unknown_stage(tmp_path, capsys):
+    with pytest.raises(SystemExit):
+        run(["cache", "clear", "--cache-dir", str(tmp_path), "--stage", "geodesics"])
+    assert "invalid choice" in capsys.readouterr().err
+
+
+def test_cache_info_on_a_folder_not_yet_made(tmp_path, capsys):
+    assert run(["cache", "info", "--cache-dir", str(tmp_path / "new")]) == 0
+    assert "does not exist yet" in capsys.readouterr().out
+
+
+def test_stages_are_the_three_cached_results():
+    assert STAGES == ("preprocess", "potentials", "descriptor")
+
+
+def test_a_cache_pickles_for_worker_processes(cache, face):
+    import pickle
+
+    cache.put_mesh(key("w"), face)
+    copy = pickle.loads(pickle.dumps(cache))
+    assert copy.root == cache.root and copy.get_mesh(key("w")) is not None
+    assert isinstance(pickle.loads(pickle.dumps(NullCache())), NullCache)

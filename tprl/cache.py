@@ -1,0 +1,900 @@
+"""A content-keyed cache of pre-processed meshes, geodesic potentials and descriptors.
+
+Re-running a study or an ablation should not recompute what did not change.
+Each stage's result is stored under a key made from the *content* of its inputs
+and the configuration that affects that stage:
+
+=================  ===============================================================
+stage              key made from
+=================  ===============================================================
+``"preprocess"``   :func:`mesh_key` (V, F, landmarks) + the :class:`PreprocessConfig`
+``"potentials"``   the pre-processing key + geodesic method, heat time factor (heat
+                   only), reference landmark names
+``"descriptor"``   the pre-processing key + the whole :class:`DescriptorConfig`
+=================  ===============================================================
+
+so changing ``lines``, ``levels``, ``extract`` or ``alpha`` reuses the
+potentials (the expensive geodesics), and changing an input file changes every
+key.  Every key also holds the tprl version and :data:`CACHE_FORMAT`, so a new
+version never reads an old entry.
+
+An entry is an ``.npz`` file (no pickle) at ``root/<stage>/<key[:2]>/<key>.npz``,
+written atomically (temporary file, ``fsync``, :func:`os.replace`), with a
+SHA-256 checksum of its payload checked on every read.  A corrupt, truncated
+or unreadable entry is logged, deleted, counted in :attr:`Cache.stats` and
+treated as a miss, so the caller recomputes it and writes it again.  A write
+that fails (a full disk, a read-only folder) leaves no entry and no temporary
+file behind, is logged and counted, and the computation goes on.
+
+The cache folder is chosen by :func:`default_cache_dir`: the argument (the
+CLI's ``--cache-dir``), else the environment variable ``TPRL_CACHE_DIR``, else
+the user's cache directory (``platformdirs.user_cache_dir("tprl")``).
+:class:`NullCache` has the same interface and stores nothing (``--no-cache``).
+
+Examples
+--------
+>>> import tempfile
+>>> import numpy as np
+>>> cache = Cache(tempfile.mkdtemp())
+>>> k = key("potentials", np.arange(3.0))
+>>> cache.get_potentials(k) is None
+True
+>>> cache.put_potentials(k, np.ones((1, 4)), ["nose_tip"])
+True
+>>> U, names = cache.get_potentials(k)
+>>> U.shape, names
+((1, 4), ('nose_tip',))
+>>> cache.stats
+CacheStats(hits=1, misses=1, corrupt=0, writes=1, write_errors=0)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import logging
+import os
+import re
+import zipfile
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from . import __version__
+from .errors import TprlError
+from .io._atomic import atomic_write
+from .mesh import FaceMesh
+
+__all__ = [
+    "CACHE_FORMAT",
+    "STAGES",
+    "ENV_VAR",
+    "CacheStats",
+    "CacheInfo",
+    "Cache",
+    "NullCache",
+    "default_cache_dir",
+    "open_cache",
+    "key",
+    "file_key",
+    "mesh_key",
+    "preprocess_key",
+    "potentials_key",
+    "descriptor_key",
+    "add_cache_command",
+]
+
+logger = logging.getLogger("tprl.cache")
+
+#: Version of the entry layout; part of every key, so a change never reads old entries.
+CACHE_FORMAT = 1
+#: The stages the cache stores, each in its own sub-folder.
+STAGES = ("preprocess", "potentials", "descriptor")
+#: The environment variable that names the cache folder.
+ENV_VAR = "TPRL_CACHE_DIR"
+
+_HEADER = "__tprl_cache__"
+_META = "__meta__"
+_KEY_RE = re.compile(r"^[0-9a-f]{64}$")
+_DESCRIPTOR_ARRAYS = ("points", "mask", "level_values", "angles", "center", "frame", "reference_points")
+#: Errors that mean "this entry cannot be read": numpy, zipfile and json failures on a bad file.
+_READ_ERRORS = (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, json.JSONDecodeError)
+
+
+class _CorruptEntry(Exception):
+    """An entry that was read but does not hold what it should."""
+
+
+# ------------------------------------------------------------------ keys
+
+
+def key(*parts) -> str:
+    """A SHA-256 hex digest of a canonical encoding of ``parts``, tprl version and cache format included.
+
+    Parameters
+    ----------
+    *parts
+        ``None``, bools, ints, floats, strings, bytes, numpy arrays (by dtype,
+        shape and bytes), dataclasses (by class name and fields), mappings with
+        string keys (sorted), lists and tuples (in order), nested freely.
+
+    Returns
+    -------
+    str
+        64 hexadecimal characters.  Equal content gives an equal key, whatever
+        the object identity, memory layout or dict order.
+
+    Raises
+    ------
+    TypeError
+        If a part has a type the encoding does not cover (e.g. an object array).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> a = np.arange(6.0).reshape(2, 3)
+    >>> key(a) == key(a.copy()) == key(np.asfortranarray(a))
+    True
+    >>> key(a) == key(a.astype(np.float32))
+    False
+    """
+    h = hashlib.sha256()
+    _encode(("tprl-cache", CACHE_FORMAT, __version__), h)
+    _encode(parts, h)
+    return h.hexdigest()
+
+
+def _encode(obj, h) -> None:
+    """Feed a type-tagged, length-prefixed encoding of ``obj`` to the hash ``h``."""
+    if obj is None:
+        h.update(b"N")
+    elif isinstance(obj, (bool, np.bool_)):
+        h.update(b"B1" if obj else b"B0")
+    elif isinstance(obj, (int, np.integer)):
+        _tagged(h, b"I", str(int(obj)).encode())
+    elif isinstance(obj, (float, np.floating)):
+        _tagged(h, b"D", repr(float(obj)).encode())
+    elif isinstance(obj, str):
+        _tagged(h, b"S", obj.encode("utf-8"))
+    elif isinstance(obj, (bytes, bytearray, memoryview)):
+        _tagged(h, b"Y", bytes(obj))
+    elif isinstance(obj, np.ndarray):
+        if obj.dtype.hasobject:
+            raise TypeError("cannot key an object array (dtype object)")
+        _tagged(h, b"A", obj.dtype.str.encode())
+        _tagged(h, b"s", ",".join(map(str, obj.shape)).encode())
+        _tagged(h, b"d", np.ascontiguousarray(obj).tobytes())
+    elif isinstance(obj, FaceMesh):
+        _encode({"V": obj.V, "F": obj.F, "landmarks": dict(obj.landmarks)}, h)
+    elif dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        _tagged(h, b"C", type(obj).__qualname__.encode())
+        _encode({f.name: getattr(obj, f.name) for f in dataclasses.fields(obj)}, h)
+    elif isinstance(obj, Mapping):
+        keys = list(obj)
+        if not all(isinstance(k, str) for k in keys):
+            raise TypeError(f"can only key mappings with str keys, got keys {keys!r}")
+        _tagged(h, b"M", str(len(keys)).encode())
+        for k in sorted(keys):
+            _encode(k, h)
+            _encode(obj[k], h)
+    elif isinstance(obj, (list, tuple)):
+        _tagged(h, b"L", str(len(obj)).encode())
+        for item in obj:
+            _encode(item, h)
+    else:
+        raise TypeError(f"cannot key a {type(obj).__name__}: use arrays, numbers, strings, "
+                        "dataclasses, mappings, lists or tuples")
+
+
+def _tagged(h, tag: bytes, data: bytes) -> None:
+    h.update(tag + str(len(data)).encode() + b":" + data)
+
+
+def file_key(*paths) -> str:
+    """A key of the bytes of one or more files (e.g. a scan and its landmark file).
+
+    Cheaper than :func:`mesh_key` when the file need not be parsed; a file's
+    name and modification time do not enter the key, only its content.
+
+    Parameters
+    ----------
+    *paths : str or path-like
+
+    Raises
+    ------
+    FileNotFoundError
+        If a file does not exist.
+    """
+    digests = []
+    for path in paths:
+        h = hashlib.sha256()
+        with open(path, "rb") as f:
+            for chunk in iter(lambda: f.read(1 << 20), b""):
+                h.update(chunk)
+        digests.append(h.hexdigest())
+    return key("files", digests)
+
+
+def mesh_key(mesh: FaceMesh) -> str:
+    """The key of a mesh's content: V, F and the landmarks (names and points), not its name.
+
+    Raises
+    ------
+    TypeError
+        If ``mesh`` is not a FaceMesh.
+    """
+    if not isinstance(mesh, FaceMesh):
+        raise TypeError(f"mesh must be a FaceMesh, got {type(mesh).__name__}")
+    return key("mesh", mesh)
+
+
+def preprocess_key(mesh_key: str, preprocess_config) -> str:
+    """The key of a pre-processed mesh: the input's key and every field of the pre-processing config.
+
+    Parameters
+    ----------
+    mesh_key : str
+        From :func:`mesh_key` or :func:`file_key`.
+    preprocess_config : PreprocessConfig (or any config dataclass)
+    """
+    _check_key("mesh_key", mesh_key)
+    _check_config("preprocess_config", preprocess_config)
+    return key("preprocess", mesh_key, preprocess_config)
+
+
+def potentials_key(pre_key: str, geodesic: str, heat_time_factor: float, reference_names) -> str:
+    """The key of the geodesic potentials of a pre-processed mesh.
+
+    Only what the potentials depend on enters it, so the level and radial
+    options of a description (``levels``, ``lines``, ``extract``, ``alpha``, ...)
+    share the same potentials.  ``heat_time_factor`` counts only for ``"heat"``.
+
+    Parameters
+    ----------
+    pre_key : str
+        From :func:`preprocess_key`.
+    geodesic : str
+        The method (``DescriptorConfig.geodesic``).
+    heat_time_factor : float
+    reference_names : sequence of str
+        The landmarks, in the order of the potentials' rows (``DescriptorConfig.reference``).
+    """
+    _check_key("pre_key", pre_key)
+    if not isinstance(geodesic, str):
+        raise TypeError(f"geodesic must be a method name, got {type(geodesic).__name__}")
+    names = (reference_names,) if isinstance(reference_names, str) else tuple(reference_names)
+    if not names or not all(isinstance(n, str) for n in names):
+        raise ValueError(f"reference_names must be one or more landmark names, got {reference_names!r}")
+    factor = float(heat_time_factor) if geodesic == "heat" else None
+    return key("potentials", pre_key, geodesic, factor, names)
+
+
+def descriptor_key(pre_key: str, descriptor_config) -> str:
+    """The key of a descriptor: the pre-processing key and every field of the descriptor config."""
+    _check_key("pre_key", pre_key)
+    _check_config("descriptor_config", descriptor_config)
+    return key("descriptor", pre_key, descriptor_config)
+
+
+def _check_key(name, value) -> None:
+    if not (isinstance(value, str) and _KEY_RE.match(value)):
+        raise ValueError(f"{name} must be a 64-character hex key, got {value!r}")
+
+
+def _check_config(name, value) -> None:
+    if not (dataclasses.is_dataclass(value) and not isinstance(value, type)):
+        raise TypeError(f"{name} must be a config dataclass, got {type(value).__name__}")
+
+
+# ------------------------------------------------------------------ location
+
+
+def default_cache_dir(cache_dir=None) -> Path:
+    """The cache folder: ``cache_dir``, else ``$TPRL_CACHE_DIR``, else the user's cache directory.
+
+    Parameters
+    ----------
+    cache_dir : str or path-like, optional
+        An explicit folder (the CLI's ``--cache-dir``); ``~`` is expanded.
+
+    Returns
+    -------
+    Path
+        Not created here.
+    """
+    if cache_dir is not None and str(cache_dir) != "":
+        return Path(cache_dir).expanduser()
+    env = os.environ.get(ENV_VAR, "").strip()
+    if env:
+        return Path(env).expanduser()
+    import platformdirs
+
+    return Path(platformdirs.user_cache_dir("tprl"))
+
+
+def open_cache(cache_dir=None, *, enabled: bool = True) -> "Cache | NullCache":
+    """A :class:`Cache` at :func:`default_cache_dir` ``(cache_dir)``, or a :class:`NullCache` if not ``enabled``."""
+    return Cache(default_cache_dir(cache_dir)) if enabled else NullCache()
+
+
+# ------------------------------------------------------------------ records
+
+
+@dataclass
+class CacheStats:
+    """What a cache did since it was opened.
+
+    Attributes
+    ----------
+    hits : int
+        Entries found and verified.
+    misses : int
+        Entries not found, including the corrupt ones (the caller recomputes them).
+    corrupt : int
+        Entries found unreadable or failing their checksum, and deleted.
+    writes : int
+        Entries written.
+    write_errors : int
+        Writes that failed (full disk, read-only folder); nothing was left behind.
+
+    Counters of caches in other processes (joblib workers) add up with ``+``.
+    """
+
+    hits: int = 0
+    misses: int = 0
+    corrupt: int = 0
+    writes: int = 0
+    write_errors: int = 0
+
+    def __add__(self, other: "CacheStats") -> "CacheStats":
+        if not isinstance(other, CacheStats):
+            return NotImplemented
+        return CacheStats(**{f.name: getattr(self, f.name) + getattr(other, f.name)
+                             for f in dataclasses.fields(self)})
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    def summary(self) -> str:
+        """One line, e.g. ``"cache: 10 hits, 2 misses, 0 corrupt, 2 writes, 0 write errors"``."""
+        return (f"cache: {self.hits} hits, {self.misses} misses, {self.corrupt} corrupt, "
+                f"{self.writes} writes, {self.write_errors} write errors")
+
+
+@dataclass(frozen=True)
+class CacheInfo:
+    """What a cache folder holds.
+
+    Attributes
+    ----------
+    root : Path or None
+        The folder (None for a :class:`NullCache`).
+    entries : dict of str to int
+        Entry count per stage (every stage of :data:`STAGES`).
+    bytes : dict of str to int
+        Size per stage.
+    total_bytes : int
+    temp_files : int
+        Temporary files left by writers that were killed (removed by ``clear``).
+    """
+
+    root: Path | None
+    entries: dict = field(default_factory=dict)
+    bytes: dict = field(default_factory=dict)
+    total_bytes: int = 0
+    temp_files: int = 0
+
+    @property
+    def total_entries(self) -> int:
+        return sum(self.entries.values())
+
+    def to_dict(self) -> dict:
+        return {"root": None if self.root is None else str(self.root), "entries": dict(self.entries),
+                "bytes": dict(self.bytes), "total_entries": self.total_entries,
+                "total_bytes": self.total_bytes, "temp_files": self.temp_files}
+
+
+# ------------------------------------------------------------------ the cache
+
+
+class Cache:
+    """A folder of content-keyed entries, one sub-folder per stage.
+
+    Parameters
+    ----------
+    root : str or path-like
+        The cache folder; created on the first write.  Several processes may
+        share it: writes are atomic, and two writers of one key write the same content.
+
+    Attributes
+    ----------
+    root : Path
+    stats : CacheStats
+    enabled : bool
+        True (False for :class:`NullCache`).
+
+    Notes
+    -----
+    A cache is cheap to create and to pickle (a path and counters), so each
+    joblib worker can get a copy; its ``stats`` then stay in the worker.
+    """
+
+    enabled = True
+
+    def __init__(self, root):
+        if root is None or str(root) == "":
+            raise ValueError("a cache needs a folder; use NullCache() (or Cache.disabled()) for no cache")
+        self.root = Path(root).expanduser()
+        if self.root.exists() and not self.root.is_dir():
+            raise ValueError(f"cache folder {self.root} is a file, not a folder")
+        self.stats = CacheStats()
+        self._warned_write = False
+
+    def __repr__(self) -> str:
+        return f"Cache({str(self.root)!r})"
+
+    @staticmethod
+    def disabled() -> "NullCache":
+        """A cache that stores nothing (same interface), for ``--no-cache``."""
+        return NullCache()
+
+    def path(self, stage: str, key: str) -> Path:
+        """Where the entry ``key`` of ``stage`` lives: ``root/<stage>/<key[:2]>/<key>.npz``."""
+        _check_stage(stage)
+        _check_key("key", key)
+        return self.root / stage / key[:2] / f"{key}.npz"
+
+    def __contains__(self, item) -> bool:
+        stage, k = item
+        return self.path(stage, k).is_file()
+
+    # ---------------------------------------------------------- generic entries
+
+    def get_arrays(self, stage: str, key: str):
+        """Read and verify an entry.
+
+        Returns
+        -------
+        (arrays, meta) or None
+            The payload arrays (dict of str to ndarray) and its JSON metadata,
+            or None on a miss.  A corrupt entry is logged, deleted, counted and
+            returned as a miss.
+        """
+        path = self.path(stage, key)
+        try:
+            arrays, meta = _read_entry(path, stage, key)
+        except FileNotFoundError:
+            self.stats.misses += 1
+            return None
+        except (_CorruptEntry, *_READ_ERRORS) as exc:
+            self._corrupt(path, exc)
+            return None
+        self.stats.hits += 1
+        return arrays, meta
+
+    def put_arrays(self, stage: str, key: str, arrays: Mapping, meta: Mapping | None = None) -> bool:
+        """Write an entry atomically.
+
+        Parameters
+        ----------
+        stage, key : str
+        arrays : mapping of str to ndarray
+            Numeric, bool or string arrays (no objects); names must not start with ``"__"``.
+        meta : mapping, optional
+            JSON-able metadata stored with the arrays.
+
+        Returns
+        -------
+        bool
+            True if written.  On an ``OSError`` (full disk, permissions) nothing
+            is left behind, a warning is logged, ``stats.write_errors`` counts
+            it and False is returned: the computation goes on without the cache.
+        """
+        path = self.path(stage, key)
+        payload = {}
+        for name, value in arrays.items():
+            if not isinstance(name, str) or name.startswith("__"):
+                raise ValueError(f"array names must be strings not starting with '__', got {name!r}")
+            value = np.asarray(value)
+            if value.dtype.hasobject:
+                raise TypeError(f"array {name!r} has dtype object; the cache stores no pickles")
+            payload[name] = value
+        payload[_META] = np.array(json.dumps(dict(meta or {}), sort_keys=True))
+        header = {"format": CACHE_FORMAT, "tprl": __version__, "stage": stage, "key": key,
+                  "checksum": _checksum(payload)}
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            with atomic_write(path) as handle:
+                np.savez(handle, **payload, **{_HEADER: np.array(json.dumps(header, sort_keys=True))})
+        except OSError as exc:
+            self.stats.write_errors += 1
+            if not self._warned_write:
+                logger.warning("cannot write cache entry %s (%s); going on without caching it "
+                               "(further write errors are logged at debug level)", path, _describe(exc))
+                self._warned_write = True
+            else:
+                logger.debug("cannot write cache entry %s (%s)", path, _describe(exc))
+            return False
+        self.stats.writes += 1
+        return True
+
+    def _corrupt(self, path: Path, exc) -> None:
+        self.stats.corrupt += 1
+        self.stats.misses += 1
+        logger.warning("corrupt cache entry %s (%s): deleted, it will be recomputed", path, _describe(exc))
+        try:
+            path.unlink()
+        except FileNotFoundError:
+            pass
+        except OSError as err:
+            logger.warning("cannot delete corrupt cache entry %s (%s)", path, _describe(err))
+
+    # ---------------------------------------------------------- typed entries
+
+    def get_mesh(self, key: str, *, name: str | None = None) -> FaceMesh | None:
+        """A pre-processed mesh (stage ``"preprocess"``), or None.
+
+        ``name`` replaces the stored name (two files with the same content
+        share an entry, and the entry keeps the first one's name).
+        """
+        found = self.get_arrays("preprocess", key)
+        if found is None:
+            return None
+        arrays, meta = found
+        try:
+            names = [str(n) for n in arrays["landmark_names"]]
+            points = arrays["landmark_points"]
+            if points.shape != (len(names), 3):
+                raise _CorruptEntry(f"{len(names)} landmark names but points of shape {points.shape}")
+            mesh = FaceMesh(arrays["V"], arrays["F"], dict(zip(names, points)),
+                            name if name is not None else str(meta.get("name", "mesh")))
+        except (_CorruptEntry, KeyError, ValueError, TypeError) as exc:
+            self._undo_hit(self.path("preprocess", key), exc)
+            return None
+        return mesh
+
+    def put_mesh(self, key: str, mesh: FaceMesh) -> bool:
+        """Store a pre-processed mesh (V, F, landmark names and points, name)."""
+        if not isinstance(mesh, FaceMesh):
+            raise TypeError(f"mesh must be a FaceMesh, got {type(mesh).__name__}")
+        names = list(mesh.landmarks)
+        points = np.array([mesh.landmarks[n] for n in names], dtype=np.float64).reshape(-1, 3)
+        arrays = {"V": mesh.V, "F": mesh.F, "landmark_names": np.array(names, dtype=str),
+                  "landmark_points": points}
+        return self.put_arrays("preprocess", key, arrays, {"name": mesh.name})
+
+    def get_potentials(self, key: str):
+        """Geodesic potentials (stage ``"potentials"``) as ``(U, names)``, or None.
+
+        ``U`` is (r, n) float64, one row per landmark of ``names`` (a tuple of str).
+        """
+        found = self.get_arrays("potentials", key)
+        if found is None:
+            return None
+        arrays, _ = found
+        try:
+            U, names = arrays["U"], tuple(str(n) for n in arrays["names"])
+            if U.dtype != np.float64 or U.ndim != 2 or U.shape[0] != len(names):
+                raise _CorruptEntry(f"potentials of shape {U.shape} ({U.dtype}) for {len(names)} names")
+        except (_CorruptEntry, KeyError) as exc:
+            self._undo_hit(self.path("potentials", key), exc)
+            return None
+        return U, names
+
+    def put_potentials(self, key: str, U, names) -> bool:
+        """Store potentials ``U`` (r, n) with the names of their r landmarks."""
+        U = np.asarray(U, dtype=np.float64)
+        names = (names,) if isinstance(names, str) else tuple(names)
+        if U.ndim != 2 or U.shape[0] != len(names):
+            raise ValueError(f"U must have shape (len(names), n) = ({len(names)}, n), got {U.shape}")
+        return self.put_arrays("potentials", key, {"U": U, "names": np.array(names, dtype=str)})
+
+    def get_descriptor(self, key: str):
+        """A :class:`~tprl.descriptor.Descriptor` (stage ``"descriptor"``), or None."""
+        from .descriptor import Descriptor, DescriptorConfig
+
+        found = self.get_arrays("descriptor", key)
+        if found is None:
+            return None
+        arrays, meta = found
+        try:
+            parts = {k: arrays[k] for k in _DESCRIPTOR_ARRAYS}
+            K, M = parts["mask"].shape
+            if parts["points"].shape != (K, M, 3):
+                raise _CorruptEntry(f"points of shape {parts['points'].shape} for a mask of {(K, M)}")
+            descriptor = Descriptor(config=DescriptorConfig.from_dict(meta["config"]), version=meta["version"],
+                                    meta=meta.get("meta", {}), **parts)
+        except (_CorruptEntry, KeyError, ValueError, TypeError) as exc:
+            self._undo_hit(self.path("descriptor", key), exc)
+            return None
+        return descriptor
+
+    def put_descriptor(self, key: str, descriptor) -> bool:
+        """Store a descriptor (the arrays and metadata of :meth:`Descriptor.save`)."""
+        from .descriptor import Descriptor
+
+        if not isinstance(descriptor, Descriptor):
+            raise TypeError(f"descriptor must be a Descriptor, got {type(descriptor).__name__}")
+        arrays = {k: getattr(descriptor, k) for k in _DESCRIPTOR_ARRAYS}
+        meta = {"config": descriptor.config.to_dict(), "version": descriptor.version, "meta": descriptor.meta}
+        return self.put_arrays("descriptor", key, arrays, meta)
+
+    def _undo_hit(self, path, exc) -> None:
+        """A verified entry whose payload still does not make a valid object: corrupt after all."""
+        self.stats.hits -= 1
+        self._corrupt(path, exc)
+
+    _GETTERS = {"preprocess": "get_mesh", "potentials": "get_potentials", "descriptor": "get_descriptor"}
+
+    def get_or_compute(self, stage: str, key: str, compute: Callable):
+        """The cached result of ``stage`` under ``key``, else ``compute()``, stored for next time.
+
+        Parameters
+        ----------
+        stage : {"preprocess", "potentials", "descriptor"}
+        key : str
+        compute : callable
+            Returns a FaceMesh, a ``(U, names)`` pair or a Descriptor, as the stage stores.
+
+        Returns
+        -------
+        The cached or computed value (a failed write does not lose it).
+
+        Examples
+        --------
+        In the study (``pconfig``, ``dconfig`` the two configs)::
+
+            pre = preprocess_key(mesh_key(scan.mesh), pconfig)
+            mesh = cache.get_or_compute("preprocess", pre,
+                                        lambda: preprocess(scan.mesh, pconfig).mesh)
+            pk = potentials_key(pre, dconfig.geodesic, dconfig.heat_time_factor, dconfig.reference)
+            U, _ = cache.get_or_compute("potentials", pk, lambda: (
+                GeodesicSolver(mesh.V, mesh.F, method=dconfig.geodesic,
+                               heat_time_factor=dconfig.heat_time_factor)
+                .distances(mesh.landmark_points(dconfig.reference)), dconfig.reference))
+            stages = describe_stages(mesh, dconfig, potentials=U)
+        """
+        _check_stage(stage)
+        found = getattr(self, self._GETTERS[stage])(key)
+        if found is not None:
+            return found
+        value = compute()
+        if stage == "preprocess":
+            self.put_mesh(key, value)
+        elif stage == "potentials":
+            self.put_potentials(key, *value)
+        else:
+            self.put_descriptor(key, value)
+        return value
+
+    # ---------------------------------------------------------- folder
+
+    def _files(self, stage: str | None):
+        """(stage, path, is_entry) for every cache file of ``stage`` (or all), entries and temp files."""
+        for s in STAGES if stage is None else (_check_stage(stage) or (stage,)):
+            folder = self.root / s
+            if not folder.is_dir():
+                continue
+            for sub in folder.iterdir():
+                if not (sub.is_dir() and len(sub.name) == 2):
+                    continue
+                for path in sub.iterdir():
+                    if path.suffix == ".npz" and _KEY_RE.match(path.stem):
+                        yield s, path, True
+                    elif path.name.startswith(".") and path.name.endswith(".tmp"):
+                        yield s, path, False
+
+    def info(self) -> CacheInfo:
+        """Entries and bytes per stage (files not in the cache's layout are not counted)."""
+        entries = {s: 0 for s in STAGES}
+        sizes = {s: 0 for s in STAGES}
+        temps = 0
+        for stage, path, is_entry in self._files(None):
+            try:
+                size = path.stat().st_size
+            except FileNotFoundError:
+                continue
+            if is_entry:
+                entries[stage] += 1
+                sizes[stage] += size
+            else:
+                temps += 1
+        return CacheInfo(self.root, entries, sizes, sum(sizes.values()), temps)
+
+    def clear(self, stage: str | None = None) -> int:
+        """Delete the entries of ``stage`` (all stages if None), and leftover temporary files.
+
+        Only files in the cache's own layout are removed (never anything else
+        the folder may hold), then the sub-folders left empty.
+
+        Returns
+        -------
+        int
+            The number of entries deleted.
+
+        Raises
+        ------
+        ValueError
+            If ``stage`` is not one of :data:`STAGES`.
+        """
+        removed = 0
+        for s, path, is_entry in list(self._files(stage)):
+            try:
+                path.unlink()
+            except FileNotFoundError:
+                continue
+            removed += is_entry
+        for s in STAGES if stage is None else (stage,):
+            folder = self.root / s
+            if folder.is_dir():
+                for sub in folder.iterdir():
+                    _rmdir_quietly(sub)
+                _rmdir_quietly(folder)
+        return removed
+
+
+class NullCache(Cache):
+    """A cache that stores nothing: every get is a miss (not counted), every put does nothing.
+
+    Used for ``--no-cache``; it has the whole :class:`Cache` interface.
+    """
+
+    enabled = False
+
+    def __init__(self):
+        self.root = None
+        self.stats = CacheStats()
+        self._warned_write = False
+
+    def __repr__(self) -> str:
+        return "NullCache()"
+
+    def path(self, stage: str, key: str) -> Path:
+        raise TprlError("the cache is disabled: its entries have no path")
+
+    def __contains__(self, item) -> bool:
+        return False
+
+    def get_arrays(self, stage: str, key: str):
+        _check_stage(stage)
+        return None
+
+    def put_arrays(self, stage: str, key: str, arrays: Mapping, meta: Mapping | None = None) -> bool:
+        _check_stage(stage)
+        return False
+
+    def info(self) -> CacheInfo:
+        return CacheInfo(None, {s: 0 for s in STAGES}, {s: 0 for s in STAGES}, 0, 0)
+
+    def clear(self, stage: str | None = None) -> int:
+        if stage is not None:
+            _check_stage(stage)
+        return 0
+
+
+def _check_stage(stage) -> None:
+    if stage not in STAGES:
+        raise ValueError(f"stage must be one of {', '.join(STAGES)}; got {stage!r}")
+
+
+def _checksum(payload: Mapping) -> str:
+    h = hashlib.sha256()
+    for name in sorted(payload):
+        _encode(name, h)
+        _encode(np.asarray(payload[name]), h)
+    return h.hexdigest()
+
+
+def _read_entry(path: Path, stage: str, key: str):
+    """Load ``path`` and check its header and checksum; raise _CorruptEntry (or a read error) if bad."""
+    with open(path, "rb") as file:  # our own handle: np.load leaks its own when the zip is bad
+        data = np.load(file, allow_pickle=False)
+        if not hasattr(data, "files"):  # a bare .npy array, not an npz archive
+            raise _CorruptEntry("not an npz archive")
+        with data:
+            if _HEADER not in data.files:
+                raise _CorruptEntry("no cache header")
+            arrays = {name: data[name] for name in data.files}
+    header = json.loads(str(arrays.pop(_HEADER)))
+    expected = {"format": CACHE_FORMAT, "tprl": __version__, "stage": stage, "key": key}
+    wrong = [k for k, v in expected.items() if header.get(k) != v]
+    if wrong:
+        raise _CorruptEntry(f"header {wrong[0]} is {header.get(wrong[0])!r}, expected {expected[wrong[0]]!r}")
+    if _META not in arrays:
+        raise _CorruptEntry("no metadata")
+    if header.get("checksum") != _checksum(arrays):
+        raise _CorruptEntry("checksum mismatch")
+    meta = json.loads(str(arrays.pop(_META)))
+    if not isinstance(meta, dict):
+        raise _CorruptEntry("metadata is not a JSON object")
+    return arrays, meta
+
+
+def _describe(exc) -> str:
+    if isinstance(exc, OSError) and exc.strerror:
+        return exc.strerror
+    if isinstance(exc, _CorruptEntry):
+        return str(exc)
+    return f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
+
+
+def _rmdir_quietly(folder: Path) -> None:
+    try:
+        folder.rmdir()
+    except OSError:  # not empty, or gone
+        pass
+
+
+# ------------------------------------------------------------------ command line
+
+
+def add_cache_command(subparsers) -> None:
+    """Register ``tprl cache info`` and ``tprl cache clear`` on the CLI's subparsers.
+
+    ::
+
+        tprl cache info  [--cache-dir DIR] [--json]
+        tprl cache clear [--cache-dir DIR] [--stage STAGE]
+
+    Parameters
+    ----------
+    subparsers : argparse._SubParsersAction
+        What ``ArgumentParser.add_subparsers()`` returned; each command sets
+        ``run=`` to the function that executes it.
+    """
+    cache = subparsers.add_parser(
+        "cache", help="show or clear the cache of pre-processed meshes, potentials and descriptors",
+        description=f"The cache folder is --cache-dir, else ${ENV_VAR}, else the user's cache directory.",
+    )
+    sub = cache.add_subparsers(dest="cache_command", required=True, metavar="CACHE_COMMAND")
+    where = dict(type=Path, metavar="DIR", help=f"cache folder (default: ${ENV_VAR}, else the user's cache directory)")
+
+    info = sub.add_parser("info", help="entries and size per stage",
+                          description="Show where the cache is, and how many entries and bytes each stage holds.")
+    info.add_argument("--cache-dir", **where)
+    info.add_argument("--json", action="store_true", help="print the information as JSON")
+    info.set_defaults(run=_run_info)
+
+    clear = sub.add_parser("clear", help="delete the cache's entries",
+                           description="Delete the entries of one stage or of all, and any leftover "
+                                       "temporary files; other files in the folder are left alone.")
+    clear.add_argument("--cache-dir", **where)
+    clear.add_argument("--stage", choices=STAGES, help="only this stage (default: every stage)")
+    clear.set_defaults(run=_run_clear)
+
+
+def _run_info(args) -> int:
+    info = Cache(default_cache_dir(args.cache_dir)).info()
+    if args.json:
+        print(json.dumps(info.to_dict(), indent=2))
+        return 0
+    print(f"cache: {info.root}{'' if info.root.is_dir() else ' (does not exist yet)'}")
+    width = max(len(s) for s in STAGES)
+    for stage in STAGES:
+        print(f"  {stage:<{width}}  {info.entries[stage]:>7} entries  {_size(info.bytes[stage]):>10}")
+    print(f"  {'total':<{width}}  {info.total_entries:>7} entries  {_size(info.total_bytes):>10}")
+    if info.temp_files:
+        print(f"  {info.temp_files} leftover temporary files (tprl cache clear removes them)")
+    return 0
+
+
+def _run_clear(args) -> int:
+    cache = Cache(default_cache_dir(args.cache_dir))
+    before = cache.info()
+    removed = cache.clear(args.stage)
+    freed = before.bytes[args.stage] if args.stage else before.total_bytes
+    what = f"{args.stage} entries" if args.stage else "entries"
+    print(f"removed {removed} {what} ({_size(freed)}) from {cache.root}")
+    return 0
+
+
+def _size(n: int) -> str:
+    for unit in ("B", "KiB", "MiB", "GiB"):
+        if n < 1024 or unit == "GiB":
+            return f"{n} {unit}" if unit == "B" else f"{n:.1f} {unit}"
+        n /= 1024
+    return f"{n:.1f} TiB"  # pragma: no cover
