@@ -74,3 +74,12 @@ def _dome_face():
 def dome_face():
     """Bumpy dome of radius 60 mm (6,000 vertices) with right/left eye outer corners and nose tip."""
     return _dome_face()
+
+
+@pytest.fixture(autouse=True, scope="session")
+def _private_cache(tmp_path_factory):
+    """Every test run caches in a fresh folder of its own, never in the user's cache."""
+    mp = pytest.MonkeyPatch()
+    mp.setenv("TPRL_CACHE_DIR", str(tmp_path_factory.mktemp("tprl-cache")))
+    yield
+    mp.undo()

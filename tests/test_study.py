@@ -137,3 +137,19 @@ def test_full_protocol_uses_every_scan_of_the_subjects():
         StudyConfig(protocol="all")
     with pytest.raises(ValueError, match="jobs must be a positive integer"):
         StudyConfig(jobs=0)
+
+
+def test_cache_reuses_geodesics_and_descriptors(tmp_path):
+    config = StudyConfig(**SMALL, baselines=False, cache_dir=str(tmp_path / "cache"))
+    first = run_study(config)
+    assert first.cache["hits"] == 0 and first.cache["writes"] > 0
+    again = run_study(config)
+    assert again.cache["misses"] == 0 and again.cache["hits"] == 2 * len(again.infos)  # mesh + descriptor
+    np.testing.assert_array_equal(again.matrices["hausdorff"].values, first.matrices["hausdorff"].values)
+    other_lines = run_study(StudyConfig(**{**SMALL, "lines": 10}, baselines=False,
+                                        cache_dir=str(tmp_path / "cache")))
+    # new descriptors, but the pre-processed meshes and the potentials come from the cache
+    assert other_lines.cache["hits"] == 2 * len(other_lines.infos)
+    off = run_study(StudyConfig(**SMALL, baselines=False, cache=False))
+    assert off.cache["hits"] == off.cache["writes"] == 0
+    np.testing.assert_array_equal(off.matrices["hausdorff"].values, first.matrices["hausdorff"].values)

@@ -115,6 +115,9 @@ def build_parser() -> argparse.ArgumentParser:
     add_data_commands(sub)
     _add_study(sub)
     _add_ablate(sub)
+    from .cache import add_cache_command
+
+    add_cache_command(sub)
     from .robustness import add_robustness_command
 
     add_robustness_command(sub)
@@ -148,7 +151,7 @@ def _add_study_options(p):
 
 _STUDY_FLAGS = ("source", "data_dir", "manifest", "subjects", "expressions", "intensity", "seed", "geodesic",
                 "levels", "lines", "extract", "alpha", "target_vertices", "baselines", "skip_bad", "protocol", "jobs",
-                "scheduler", "dask_local")
+                "scheduler", "dask_local", "cache", "cache_dir")
 
 
 def _toml(path, table: str) -> dict:
@@ -198,6 +201,9 @@ def _add_study(sub):
     where = p.add_mutually_exclusive_group()
     where.add_argument("--scheduler", help="compute the distance matrices on this Dask scheduler (tcp://HOST:PORT)")
     where.add_argument("--dask-local", type=int, metavar="N", help="... on a local Dask cluster of N workers")
+    p.add_argument("--cache-dir", help="where cached meshes, potentials and descriptors live "
+                                       "(default $TPRL_CACHE_DIR, else the user's cache folder)")
+    p.add_argument("--no-cache", dest="cache", action="store_false", default=None, help="do not use the cache")
     p.set_defaults(run=_run_study)
 
 
@@ -266,6 +272,10 @@ def _run_study(args):
               f"{m['map']:6.3f} {m['eer']:6.3f}")
     if result.skipped:
         print(f"skipped {len(result.skipped)}: see report.md")
+    if config.cache:
+        c = result.cache
+        print(f"cache: {c['hits']} hits, {c['misses']} misses, {c['corrupt']} corrupt entries recomputed, "
+              f"{c['write_errors']} write errors")
     return 0
 
 

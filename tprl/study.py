@@ -39,7 +39,9 @@ from .descriptor import DescriptorConfig, _descriptor_from_stages, describe_stag
 from .distances import DistanceMatrix, canonical_points, hausdorff_icp
 from .pairwise import indexed_matrix, pairwise_matrix
 from .errors import TprlError
-from .preprocess import preprocess
+from .cache import CacheStats, descriptor_key, mesh_key, open_cache, potentials_key, preprocess_key
+from .geodesics import GeodesicSolver
+from .preprocess import PreprocessConfig, preprocess
 from .retrieval import RetrievalResult, paper_retrieval, retrieval_measures
 from .data.scan import EXPRESSIONS, FaceDataset
 
@@ -104,6 +106,12 @@ class StudyConfig:
         matrices are computed there in blocks (:mod:`tprl.pairwise`).
     dask_local : int, optional
         Start a local Dask cluster of this many workers for the distance matrices.
+    cache : bool
+        Keep the pre-processed meshes, the potentials and the descriptors in
+        a content-keyed cache (:mod:`tprl.cache`), so that a re-run, or a run
+        that changes only ``lines``, reuses what did not change.
+    cache_dir : str, optional
+        Where the cache lives: else ``TPRL_CACHE_DIR``, else the user's cache folder.
     """
 
     source: str = "synthetic"
@@ -127,6 +135,8 @@ class StudyConfig:
     jobs: int = 1
     scheduler: str | None = None
     dask_local: int | None = None
+    cache: bool = True
+    cache_dir: str | None = None
 
     def __post_init__(self):
         if self.source not in SOURCES:
@@ -156,6 +166,11 @@ class StudyConfig:
         if self.target_vertices is not None and self.target_vertices < 100:
             raise ValueError(f"target_vertices must be at least 100 (or None), got {self.target_vertices!r}")
         self.descriptor_config()  # validates levels, lines, geodesic, extract, alpha
+
+    def preprocess_config(self) -> PreprocessConfig:
+        """How every scan is pre-processed (remeshed to ``target_vertices``, if given)."""
+        return PreprocessConfig(remesh=self.target_vertices is not None, target_vertices=self.target_vertices,
+                                remesh_iterations=self.remesh_iterations)
 
     def descriptor_config(self, **overrides) -> DescriptorConfig:
         return DescriptorConfig(levels=self.levels, lines=self.lines, geodesic=self.geodesic, extract=self.extract,
@@ -232,6 +247,8 @@ class StudyResult:
     descriptors : list of Descriptor
         The 3PRL descriptors.
     seconds : dict
+    cache : dict
+        What the cache did: hits, misses, corrupt entries, writes, write errors.
     """
 
     config: StudyConfig
@@ -243,6 +260,7 @@ class StudyResult:
     meshes: list
     descriptors: list
     seconds: dict
+    cache: dict
 
     @property
     def labels(self) -> tuple:
@@ -264,6 +282,7 @@ class StudyResult:
             },
             "skipped": [{"item": item, "reason": reason} for item, reason in self.skipped],
             "seconds": self.seconds,
+            "cache": self.cache,
         }
 
 
@@ -280,19 +299,35 @@ def _no_progress(description, total):
 
 
 def _describe_scan(scan, config: StudyConfig):
-    """Pre-process one scan and describe it every way the study needs."""
-    mesh = scan.mesh
-    mesh = preprocess(mesh, target_vertices=config.target_vertices, remesh=config.target_vertices is not None,
-                      remesh_iterations=config.remesh_iterations).mesh
-    stages = describe_stages(mesh, config.descriptor_config())
-    out = {"3prl": _descriptor_from_stages(stages)}
+    """Pre-process one scan and describe it every way the study needs, through the cache.
+
+    Returns the pre-processed mesh, the descriptors by representation, and
+    what the cache did for this scan (:class:`~tprl.cache.CacheStats`).
+    """
+    cache = open_cache(config.cache_dir, enabled=config.cache)
+    pconfig = config.preprocess_config()
+    pre = preprocess_key(mesh_key(scan.mesh), pconfig)
+    mesh = cache.get_or_compute("preprocess", pre, lambda: preprocess(scan.mesh, pconfig).mesh)
+    potentials = {}  # this scan's potentials by key: shared by the representations with the same references
+
+    def describe_with(dconfig):
+        def compute():
+            pk = potentials_key(pre, dconfig.geodesic, dconfig.heat_time_factor, dconfig.reference)
+            if pk not in potentials:
+                potentials[pk] = cache.get_or_compute("potentials", pk, lambda: (GeodesicSolver(
+                    mesh.V, mesh.F, method=dconfig.geodesic, heat_time_factor=dconfig.heat_time_factor,
+                ).distances(mesh.landmark_points(dconfig.reference)), dconfig.reference))[0]
+            return _descriptor_from_stages(describe_stages(mesh, dconfig, potentials=potentials[pk]))
+
+        return cache.get_or_compute("descriptor", descriptor_key(pre, dconfig), compute)
+
+    base = config.descriptor_config()
+    out = {"3prl": describe_with(base)}
     if config.baselines:
-        for name, kind in (("baseline_levels", "levels"), ("baseline_radial", "radial")):
-            out[name] = _descriptor_from_stages(dataclasses.replace(stages, config=dataclasses.replace(
-                stages.config, representation=kind)))
-        unipolar = describe_stages(mesh, config.descriptor_config(reference=("nose_tip",), axis="surface"))
-        out["baseline_unipolar"] = _descriptor_from_stages(unipolar)
-    return mesh, out
+        out["baseline_levels"] = describe_with(dataclasses.replace(base, representation="levels"))
+        out["baseline_radial"] = describe_with(dataclasses.replace(base, representation="radial"))
+        out["baseline_unipolar"] = describe_with(config.descriptor_config(reference=("nose_tip",), axis="surface"))
+    return mesh, out, cache.stats
 
 
 def _attempt(data, index, work):
@@ -380,8 +415,9 @@ def run_study(config: StudyConfig | None = None, *, dataset: FaceDataset | None 
     infos, results, skipped = each_scan(data, lambda scan, i: _describe_scan(scan, config),
                                         skip_bad=config.skip_bad, progress=progress,
                                         description="describing faces", jobs=config.jobs)
-    meshes = [mesh for mesh, _ in results]
-    described = [descriptors for _, descriptors in results]
+    meshes = [mesh for mesh, _, _ in results]
+    described = [descriptors for _, descriptors, _ in results]
+    cache_stats = sum((stats for _, _, stats in results), CacheStats())
     seconds["describe"] = time.perf_counter() - start
     if len(infos) < 2:
         raise TprlError(f"only {len(infos)} scan(s) could be described: nothing to compare")
@@ -432,7 +468,7 @@ def run_study(config: StudyConfig | None = None, *, dataset: FaceDataset | None 
             retrieval[name] = paper_retrieval(matrices[name].values, subjects, is_query)
             measures[name] = retrieval_measures(matrices[name].values, subjects, is_query)
     return StudyResult(config, infos, matrices, measures, retrieval, skipped, meshes,
-                       [d["3prl"] for d in described], seconds)
+                       [d["3prl"] for d in described], seconds, cache_stats.to_dict())
 
 
 def _report_markdown(result: StudyResult) -> str:
