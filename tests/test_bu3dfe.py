@@ -323,8 +323,9 @@ def test_missing_folder(tmp_path):
 
 
 def test_synthetic_population_round_trip(tmp_path):
-    synthetic = pytest.importorskip("tprl.data.synthetic")
-    population = synthetic.synthetic_population(1, seed=3).select(expressions=["NE", "HA"], intensities=[4])
+    from tprl.data.synthetic import synthetic_population
+
+    population = synthetic_population(1, seed=3).select(expressions=["NE", "HA"], intensities=[4])
     write_bu3dfe(population, tmp_path)
     dataset = bu3dfe_dataset(tmp_path)
     assert len(dataset) == len(population)

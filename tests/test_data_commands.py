@@ -160,7 +160,6 @@ def test_info_on_an_empty_folder(tmp_path):
 
 
 def test_synth_with_the_real_synthetic_population(tmp_path, capsys):
-    pytest.importorskip("tprl.data.synthetic")
     assert run(["data", "synth", str(tmp_path), "--subjects", "1", "--expressions", "NE", "HA",
                 "--intensities", "4"]) == 0
     assert "wrote 2 scans of 1 subjects" in capsys.readouterr().out

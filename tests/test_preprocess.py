@@ -210,8 +210,6 @@ def _crop_distances(result, metric):
 
 @pytest.mark.parametrize("metric", ["euclidean", "geodesic"])
 def test_crop_keeps_the_surface_within_the_radius(raw_scan, metric):
-    if metric == "geodesic":
-        pytest.importorskip("tprl.geodesics")
     radius = 45.0
     result = preprocess(raw_scan, close_holes=20, crop_radius=radius, crop_metric=metric,
                         target_vertices=3000)
@@ -228,7 +226,6 @@ def test_crop_keeps_the_surface_within_the_radius(raw_scan, metric):
 
 
 def test_geodesic_crop_is_inside_the_euclidean_one(raw_scan):
-    pytest.importorskip("tprl.geodesics")
     kwargs = dict(close_holes=20, crop_radius=45.0, remesh=False)
     geodesic = preprocess(raw_scan, crop_metric="geodesic", **kwargs).mesh
     euclidean = preprocess(raw_scan, crop_metric="euclidean", **kwargs).mesh
