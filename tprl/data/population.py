@@ -26,7 +26,9 @@ from typing import Mapping
 
 import numpy as np
 
-from .scan import EXPRESSIONS, FaceDataset, ScanInfo
+from ..mesh import FaceMesh
+from .artifacts import Artifacts, apply_artifacts
+from .scan import EXPRESSIONS, FaceDataset, FaceScan, ScanInfo
 
 __all__ = [
     "INTENSITY_WEIGHTS",
@@ -35,6 +37,7 @@ __all__ = [
     "subject_ids",
     "subject_index",
     "population_infos",
+    "generated_scan",
     "rigid_alignment",
     "aligned_distance",
     "FaceStatistics",
@@ -114,6 +117,28 @@ def population_infos(ids, source: str, meta: Mapping[str, str] | None = None) ->
             for level in INTENSITY_WEIGHTS:
                 infos.append(ScanInfo(subject, code, level, source, labels))
     return infos
+
+
+def generated_scan(info: ScanInfo, mesh: FaceMesh, annotation, artifacts: Artifacts, seed: int) -> FaceScan:
+    """A generated face as a FaceScan: scanner artifacts added (seeded per scan), annotation made read-only.
+
+    Parameters
+    ----------
+    info : ScanInfo
+    mesh : FaceMesh
+        The clean face with its landmarks.
+    annotation : (83, 3) float64
+        The BU-3DFE-style annotation, moved with the mesh by the artifacts (a pose).
+    artifacts : Artifacts
+    seed : int
+        The population's seed; the artifacts of each scan are drawn from ``(seed, scan labels)``.
+    """
+    if artifacts.enabled:
+        rng = population_rng(seed, info.subject, info.expression, info.intensity, "artifacts")
+        mesh, annotation = apply_artifacts(mesh, artifacts, rng, annotation=annotation)
+    annotation = np.ascontiguousarray(annotation)
+    annotation.flags.writeable = False
+    return FaceScan(info, mesh, annotation)
 
 
 def _subject_count(subjects) -> int:

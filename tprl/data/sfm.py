@@ -43,8 +43,8 @@ from scipy.spatial import cKDTree
 
 from ..errors import TprlError
 from ..mesh import FaceMesh
-from .artifacts import Artifacts, apply_artifacts
-from .population import INTENSITY_WEIGHTS, population_infos, population_rng, subject_ids, subject_index
+from .artifacts import Artifacts
+from .population import INTENSITY_WEIGHTS, generated_scan, population_infos, population_rng, subject_ids, subject_index
 from .scan import FaceDataset, FaceScan, ScanInfo
 from .synthetic import average_face_outline
 
@@ -407,13 +407,7 @@ def sfm_population(subjects: int = 6, *, sfm_dir=None, seed: int = 0, artifacts=
             V = V + INTENSITY_WEIGHTS[info.intensity] * model.blendshapes[info.expression]
         landmarks = {name: V[i] for name, i in LANDMARK_VERTICES.items()}
         mesh = FaceMesh(V, model.F, landmarks, f"{source} {info.key}")
-        annotation = V[rows]
-        if artifacts.enabled:
-            rng = population_rng(seed, info.subject, info.expression, info.intensity, "artifacts")
-            mesh, annotation = apply_artifacts(mesh, artifacts, rng, annotation=annotation)
-        annotation = np.ascontiguousarray(annotation)
-        annotation.flags.writeable = False
-        return FaceScan(info, mesh, annotation)
+        return generated_scan(info, mesh, V[rows], artifacts, seed)
 
     name = f"Surrey Face Model population (seed {seed}, {len(ids)} subjects)"
     return FaceDataset(population_infos(ids, source), load, name=name)

@@ -75,9 +75,10 @@ from scipy.interpolate import PchipInterpolator
 from scipy.spatial import Delaunay, cKDTree
 
 from ..mesh import FaceMesh
-from .artifacts import Artifacts, apply_artifacts
+from .artifacts import Artifacts
 from .population import (
     INTENSITY_WEIGHTS,
+    generated_scan,
     population_infos,
     population_rng,
     subject_ids,
@@ -702,14 +703,8 @@ def _make_scan(template, subject: SyntheticSubject, info: ScanInfo, artifacts: A
     landmarks = {name_: V[template.annotation[row]] for name_, row in _EYE_ROWS.items()}
     landmarks["nose_tip"] = V[tip]
     landmarks = {k: landmarks[k] for k in LANDMARK_NAMES}
-    annotation = V[template.annotation]
     mesh = FaceMesh(V, template.F, landmarks, f"{info.source} {info.key}")
-    if artifacts.enabled:
-        rng = population_rng(seed, info.subject, info.expression, info.intensity, "artifacts")
-        mesh, annotation = apply_artifacts(mesh, artifacts, rng, annotation=annotation)
-    annotation = np.ascontiguousarray(annotation)
-    annotation.flags.writeable = False
-    return FaceScan(info, mesh, annotation)
+    return generated_scan(info, mesh, V[template.annotation], artifacts, seed)
 
 
 def synthetic_face(subject: SyntheticSubject | None = None, expression: str = "NE", intensity: int = 0, *,
