@@ -348,3 +348,14 @@ def test_a_step_that_empties_the_mesh_is_an_error(clean_disk):
     nose = {"nose_tip": _landmarks(V, F)["nose_tip"]}
     with pytest.raises(PreprocessError, match="step 'crop' left the mesh empty"):
         preprocess(FaceMesh(V, F, nose), crop_radius=0.01, crop_metric="euclidean", remesh=False)
+
+
+def test_the_remeshing_surface_check_changes_nothing_on_a_smooth_face(dome_face):
+    # the default skips MeshLab's per-operation surface-distance check (it costs ~40% of the
+    # pre-processing); the vertices are reprojected onto the input surface either way
+    fast = preprocess(dome_face, target_vertices=3000)
+    checked = preprocess(dome_face, target_vertices=3000, remesh_check_surface=True)
+    np.testing.assert_array_equal(fast.mesh.V, checked.mesh.V)
+    np.testing.assert_array_equal(fast.mesh.F, checked.mesh.F)
+    with pytest.raises(ValueError, match="remesh_check_surface must be True or False, got 'yes'"):
+        PreprocessConfig(remesh_check_surface="yes")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -153,3 +154,65 @@ def test_cache_reuses_geodesics_and_descriptors(tmp_path):
     off = run_study(StudyConfig(**SMALL, baselines=False, cache=False))
     assert off.cache["hits"] == off.cache["writes"] == 0
     np.testing.assert_array_equal(off.matrices["hausdorff"].values, first.matrices["hausdorff"].values)
+
+
+def test_a_rerun_on_files_reads_no_mesh_and_a_changed_file_is_recomputed(small_result, tmp_path, monkeypatch):
+    import tprl.data.manifest as manifest_module
+
+    path = _manifest(tmp_path, small_result)
+    config = StudyConfig(source="manifest", manifest=str(path), baselines=False,
+                         cache_dir=str(tmp_path / "cache"), **SMALL)
+    first = run_study(config)
+    reads = []
+    real_read = manifest_module.read_mesh
+    monkeypatch.setattr(manifest_module, "read_mesh", lambda p, **kw: reads.append(p) or real_read(p, **kw))
+    again = run_study(config)
+    assert reads == [] and again.cache["misses"] == 0       # keyed on the files' bytes: nothing parsed
+    np.testing.assert_array_equal(again.matrices["hausdorff"].values, first.matrices["hausdorff"].values)
+    # a changed landmark file changes that scan's entries only (mesh, potentials, descriptor); it is read again
+    lmk = tmp_path / "s1.lmk"
+    mesh = small_result.meshes[1]
+    moved = {n: mesh.V[int(np.argmin(np.linalg.norm(mesh.V - mesh.landmarks[n] - [6.0, 0, 0], axis=1)))]
+             for n in ("right_eye_outer", "left_eye_outer", "nose_tip")}
+    write_landmarks(lmk, moved)
+    changed = run_study(config)
+    assert [str(p) for p in reads] == [str(tmp_path / "s1.ply")]
+    assert changed.cache["misses"] == 3 and changed.cache["hits"] == 2 * (len(changed.infos) - 1)
+    assert not np.array_equal(changed.matrices["hausdorff"].values, first.matrices["hausdorff"].values)
+
+
+def test_two_jobs_keep_order_and_report_bad_scans(small_result, tmp_path):
+    path = _manifest(tmp_path, small_result, ["missing.ply,s0.lmk,X9,NE"])
+    (tmp_path / "s3.lmk").write_text("nose_tip 0 0 0\n")  # a scan in the middle lacks its eye corners
+    config = StudyConfig(source="manifest", manifest=str(path), skip_bad=True, baselines=False, jobs=2,
+                         cache=False, **SMALL)
+    r = run_study(config)
+    serial = run_study(dataclasses.replace(config, jobs=1))
+    assert [i.key for i in r.infos] == [i.key for i in serial.infos] == [
+        i.key for k, i in enumerate(small_result.infos) if k != 3]
+    assert r.skipped == serial.skipped and len(r.skipped) == 2
+    assert "missing.ply" in r.skipped[0][1]                       # listing the manifest
+    assert "s3.ply: no landmark 'right_eye_outer'" in r.skipped[1][1]   # describing the scan, in a worker
+    np.testing.assert_array_equal(r.matrices["hausdorff"].values, serial.matrices["hausdorff"].values)
+
+
+def test_study_on_a_local_dask_cluster_gives_the_same_matrices(small_result):
+    r = run_study(StudyConfig(**SMALL, dask_local=2))
+    for name in ("hausdorff", "baseline_mesh_icp", "indexed"):
+        np.testing.assert_array_equal(r.matrices[name].values, small_result.matrices[name].values)
+
+
+def test_cli_study_with_an_unreachable_scheduler_fails_fast(tmp_path, capsys):
+    import socket
+    import time
+
+    with socket.socket() as s:  # a port nobody listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    start = time.perf_counter()
+    code = main(["study", "--subjects", "2", "--expressions", "NE,HA", "--target-vertices", "3000", "--levels", "8",
+                 "--lines", "12", "--no-baselines", "--scheduler", f"tcp://127.0.0.1:{port}",
+                 "--cache-dir", str(tmp_path / "cache"), "--out", str(tmp_path / "out")])
+    assert code == 2 and time.perf_counter() - start < 60
+    assert f"cannot reach the Dask scheduler at tcp://127.0.0.1:{port}" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()

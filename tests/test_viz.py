@@ -257,3 +257,26 @@ def test_interactive_view_without_plotly(stages, monkeypatch):
     monkeypatch.setitem(sys.modules, "plotly.graph_objects", None)
     with pytest.raises(ImportError, match=r"pip install 'tprl\[viz\]'"):
         viz.interactive_view(stages)
+
+
+def test_a_database_scale_matrix_is_labelled_by_subject(face):
+    infos = synthetic_population(20).infos           # 20 subjects x 25 scans = 500 scans
+    n = len(infos)
+    D = np.abs(np.subtract.outer(np.arange(n), np.arange(n))).astype(float)
+    fig = viz.plot_distance_matrix(DistanceMatrix(D, tuple(i.key for i in infos), "hausdorff"), infos)
+    ax = fig.axes[0]
+    labels = [t.get_text() for t in ax.get_xticklabels()]
+    assert labels == list(dict.fromkeys(i.subject for i in infos))
+    np.testing.assert_allclose(ax.get_xticks(), 12.0 + 25.0 * np.arange(20))   # the middle of each block
+
+
+def test_the_retrieval_table_can_show_the_first_queries_and_ranks(study_like, tmp_path):
+    _, infos, retrieval, meshes, descriptors = study_like
+    fig = viz.plot_retrieval_table(retrieval, infos, meshes, descriptors, max_queries=1, max_rank=1)
+    drawn = [ax for ax in fig.axes if ax.get_title()]
+    assert len(drawn) == 2                                   # one query and its first retrieved face
+    assert "first 1 of 2 queries; ranks 1-1 of 2 shown" in fig._suptitle.get_text()
+    assert f"{retrieval.errors} wrong of {retrieval.retrievals}" in fig._suptitle.get_text()
+    for bad in (0, 1.5, True):
+        with pytest.raises(ValueError, match="max_rank must be a positive integer or None"):
+            viz.plot_retrieval_table(retrieval, infos, meshes, descriptors, max_rank=bad)

@@ -13,6 +13,7 @@ __all__ = [
     "TprlError",
     "MeshFormatError",
     "LandmarkError",
+    "MissingLandmarkError",
     "UnreachableVerticesError",
     "PreprocessError",
 ]
@@ -44,6 +45,13 @@ class MeshFormatError(TprlError):
 
 class LandmarkError(TprlError):
     """A landmark is missing, out of range, or too far from the surface."""
+
+
+class MissingLandmarkError(LandmarkError, KeyError):
+    """A landmark the computation needs is not on the mesh (also a KeyError: it is a failed lookup)."""
+
+    def __str__(self) -> str:  # KeyError would quote the message
+        return str(self.args[0]) if self.args else ""
 
 
 class UnreachableVerticesError(TprlError):

@@ -13,6 +13,8 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse import csgraph
 
+from .errors import MissingLandmarkError
+
 __all__ = [
     "FaceMesh",
     "REFERENCE_LANDMARKS",
@@ -240,7 +242,7 @@ class FaceMesh:
         missing = [n for n in names if n not in self.landmarks]
         if missing:
             have = ", ".join(sorted(self.landmarks)) or "none"
-            raise KeyError(f"{self.name}: no landmark {missing[0]!r} (has: {have})")
+            raise MissingLandmarkError(f"{self.name}: no landmark {missing[0]!r} (has: {have})")
         return np.stack([self.landmarks[n] for n in names])
 
     def landmark_vertices(self, names=REFERENCE_LANDMARKS) -> np.ndarray:

@@ -103,6 +103,14 @@ class PreprocessConfig:
         ``target_vertices`` and ``target_edge_length`` may be given.
     remesh_iterations : int
         Iterations of each remeshing round.
+    remesh_check_surface : bool
+        Let MeshLab refuse every remeshing operation that would move the
+        surface by more than 1 % of the bounding-box diagonal (its
+        ``checksurfdist``).  Off by default: the vertices are reprojected onto
+        the input surface after every iteration anyway, the remeshed built-in
+        and Surrey faces are identical with and without the check, and the
+        check costs about 40 % of the pre-processing.  Turn it on for scans
+        with sharp creases or spikes.
     crop_radius : float or None
         Keep only the faces whose three vertices are within this distance of
         the landmark ``"nose_tip"`` (then the component holding the nose tip).
@@ -132,12 +140,13 @@ class PreprocessConfig:
     target_vertices: int | None = None
     target_edge_length: float | None = None
     remesh_iterations: int = 10
+    remesh_check_surface: bool = False
     crop_radius: float | None = None
     crop_metric: str = "geodesic"
     landmark_tolerance: float | None = None
 
     def __post_init__(self):
-        for name in ("clean", "repair_non_manifold", "remesh"):
+        for name in ("clean", "repair_non_manifold", "remesh", "remesh_check_surface"):
             value = getattr(self, name)
             if not isinstance(value, (bool, np.bool_)):
                 raise ValueError(f"{name} must be True or False, got {value!r}")
@@ -356,6 +365,9 @@ class _Run:
                 f"(it had {len(self.V)} vertices and {len(self.F)} faces before)"
             )
         self._record(name, V, F, detail)
+        if V is self.V and F is self.F or (V.shape == self.V.shape and F.shape == self.F.shape
+                                           and np.array_equal(F, self.F) and np.array_equal(V, self.V)):
+            return  # nothing changed: the landmarks are where they were
         edge_before = mean_edge_length(self.V, self.F) if self.names else 0.0
         self.V, self.F = V, F
         self._check_landmarks_kept(name, edge_before)
@@ -495,7 +507,8 @@ class _Run:
         diagonal = _diagonal(V)
         area = float(igl.doublearea(V, F).sum()) / 2.0
         if c.target_vertices is not None:
-            return _remesh_to_count(V, F, c.target_vertices, c.remesh_iterations, area, diagonal)
+            return _remesh_to_count(V, F, c.target_vertices, c.remesh_iterations, area, diagonal,
+                                    check_surface=c.remesh_check_surface)
         if c.target_edge_length is not None:
             length = c.target_edge_length
             _check_edge_length(length, area, diagonal)
@@ -503,7 +516,7 @@ class _Run:
         else:
             length = mean_edge_length(V, F)
             how = f"edge length {length:.4g} (the mean edge length before)"
-        V, F = _isotropic_remesh(V, F, length, c.remesh_iterations)
+        V, F = _isotropic_remesh(V, F, length, c.remesh_iterations, check_surface=c.remesh_check_surface)
         return V, F, f"isotropic remeshing, {c.remesh_iterations} iterations, {how}"
 
 
@@ -622,17 +635,17 @@ def _close_holes(V, F, *, max_edges):
     return V_new, F_new, detail
 
 
-def _isotropic_remesh(V, F, length, iterations):
+def _isotropic_remesh(V, F, length, iterations, *, check_surface):
     ms = _meshset(V, F)
     _apply(
         ms, "meshing_isotropic_explicit_remeshing",
-        iterations=int(iterations), targetlen=_ABSOLUTE_VALUE(float(length)),
+        iterations=int(iterations), targetlen=_ABSOLUTE_VALUE(float(length)), checksurfdist=bool(check_surface),
     )
     _apply(ms, "meshing_remove_unreferenced_vertices")
     return _arrays(ms)
 
 
-def _remesh_to_count(V, F, target, iterations, area, diagonal):
+def _remesh_to_count(V, F, target, iterations, area, diagonal, *, check_surface):
     """Remesh to ``target`` vertices, correcting the edge length round after round."""
     if target < MIN_TARGET_VERTICES:
         raise PreprocessError(
@@ -647,7 +660,7 @@ def _remesh_to_count(V, F, target, iterations, area, diagonal):
     reached = []
     best = None
     for _ in range(MAX_REMESH_ROUNDS):
-        V_new, F_new = _isotropic_remesh(V, F, length, iterations)
+        V_new, F_new = _isotropic_remesh(V, F, length, iterations, check_surface=check_surface)
         n = len(V_new)
         reached.append(n)
         error = abs(n - target) / target

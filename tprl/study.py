@@ -28,6 +28,7 @@ import dataclasses
 import functools
 import json
 import logging
+import math
 import time
 from dataclasses import dataclass
 from typing import Callable
@@ -39,7 +40,7 @@ from .descriptor import DescriptorConfig, _descriptor_from_stages, describe_stag
 from .distances import DistanceMatrix, canonical_points, hausdorff_icp
 from .pairwise import indexed_matrix, pairwise_matrix
 from .errors import TprlError
-from .cache import CacheStats, descriptor_key, mesh_key, open_cache, potentials_key, preprocess_key
+from .cache import CacheStats, descriptor_key, file_key, key, mesh_key, open_cache, potentials_key, preprocess_key
 from .geodesics import GeodesicSolver
 from .preprocess import PreprocessConfig, preprocess
 from .retrieval import RetrievalResult, paper_retrieval, retrieval_measures
@@ -55,6 +56,9 @@ PROTOCOLS = ("paper", "full")
 METRIC_NAMES = ("hausdorff", "indexed", "baseline_mesh_icp", "baseline_unipolar", "baseline_levels",
                 "baseline_radial")
 _BASELINES = METRIC_NAMES[2:]
+#: Fig. 4 shows at most this many queries and ranks (all of the paper's protocol: 6 queries of 4);
+#: report.json and report.md list every retrieval.
+FIG4_QUERIES, FIG4_RANKS = 6, 8
 
 
 @dataclass(frozen=True)
@@ -298,28 +302,55 @@ def _no_progress(description, total):
     return _NoProgress()
 
 
-def _describe_scan(scan, config: StudyConfig):
-    """Pre-process one scan and describe it every way the study needs, through the cache.
+def _source_key(data: FaceDataset, index: int):
+    """The cache key of scan ``index``'s content, and the scan if it had to be loaded for it.
 
-    Returns the pre-processed mesh, the descriptors by representation, and
-    what the cache did for this scan (:class:`~tprl.cache.CacheStats`).
+    A scan read from files is keyed on the bytes of its files and on the
+    reader (no parsing); a generated scan, on its mesh.
+    """
+    files = data.content_files(index)
+    if files:
+        return key("scan", data.reader, file_key(*files)), None
+    scan = data[index]
+    return mesh_key(scan.mesh), scan
+
+
+def _describe_scan(data: FaceDataset, index: int, config: StudyConfig):
+    """Pre-process scan ``index`` and describe it every way the study needs, through the cache.
+
+    The scan itself is loaded only when something must be computed: a re-run
+    of a study on files finds everything from the files' bytes.  Returns the
+    pre-processed mesh, the descriptors by representation, and what the cache
+    did for this scan (:class:`~tprl.cache.CacheStats`).
     """
     cache = open_cache(config.cache_dir, enabled=config.cache)
     pconfig = config.preprocess_config()
-    pre = preprocess_key(mesh_key(scan.mesh), pconfig)
-    mesh = cache.get_or_compute("preprocess", pre, lambda: preprocess(scan.mesh, pconfig).mesh)
-    potentials = {}  # this scan's potentials by key: shared by the representations with the same references
+    # without a cache nothing is looked up: any key will do, and the scan is loaded below
+    source, scan = _source_key(data, index) if config.cache else (key("uncached"), None)
+    pre = preprocess_key(source, pconfig)
+
+    def preprocessed():
+        return preprocess((scan or data[index]).mesh, pconfig).mesh
+
+    mesh = cache.get_or_compute("preprocess", pre, preprocessed)
+    solvers, potentials = {}, {}  # shared by this scan's representations: one factorization per method
+
+    def potentials_for(dconfig):
+        pk = potentials_key(pre, dconfig.geodesic, dconfig.heat_time_factor, dconfig.reference)
+        if pk not in potentials:
+            def compute():
+                how = (dconfig.geodesic, dconfig.heat_time_factor)
+                if how not in solvers:
+                    solvers[how] = GeodesicSolver(mesh.V, mesh.F, method=dconfig.geodesic,
+                                                  heat_time_factor=dconfig.heat_time_factor)
+                return solvers[how].distances(mesh.landmark_points(dconfig.reference)), dconfig.reference
+
+            potentials[pk] = cache.get_or_compute("potentials", pk, compute)[0]
+        return potentials[pk]
 
     def describe_with(dconfig):
-        def compute():
-            pk = potentials_key(pre, dconfig.geodesic, dconfig.heat_time_factor, dconfig.reference)
-            if pk not in potentials:
-                potentials[pk] = cache.get_or_compute("potentials", pk, lambda: (GeodesicSolver(
-                    mesh.V, mesh.F, method=dconfig.geodesic, heat_time_factor=dconfig.heat_time_factor,
-                ).distances(mesh.landmark_points(dconfig.reference)), dconfig.reference))[0]
-            return _descriptor_from_stages(describe_stages(mesh, dconfig, potentials=potentials[pk]))
-
-        return cache.get_or_compute("descriptor", descriptor_key(pre, dconfig), compute)
+        return cache.get_or_compute("descriptor", descriptor_key(pre, dconfig), lambda: _descriptor_from_stages(
+            describe_stages(mesh, dconfig, potentials=potentials_for(dconfig))))
 
     base = config.descriptor_config()
     out = {"3prl": describe_with(base)}
@@ -330,23 +361,33 @@ def _describe_scan(scan, config: StudyConfig):
     return mesh, out, cache.stats
 
 
-def _attempt(data, index, work):
-    """``work`` on scan ``index``, with a user-fixable failure returned rather than raised (for workers)."""
-    try:
-        return True, work(data[index], index)
-    except (TprlError, OSError, ValueError) as exc:
-        return False, exc
+def _attempt(data, indices, work, load):
+    """``work`` on each scan of ``indices``; a user-fixable failure is returned rather than raised (for workers)."""
+    outcomes = []
+    for i in indices:
+        try:
+            outcomes.append((True, work(data[i] if load else data, i)))
+        except (TprlError, OSError, ValueError) as exc:
+            outcomes.append((False, exc))
+    return outcomes
 
 
 def each_scan(data: FaceDataset, work: Callable, *, skip_bad: bool, progress: Callable = _no_progress,
-              description: str = "scans", jobs: int = 1):
-    """Load every scan of ``data`` and run ``work(scan, index)`` on it, in ``jobs`` processes.
+              description: str = "scans", jobs: int = 1, load: bool = True):
+    """Run ``work(scan, index)`` on every scan of ``data``, in ``jobs`` processes.
 
     A scan that cannot be read or worked on raises a TprlError naming it, or
     with ``skip_bad`` is logged and reported.  With ``jobs > 1`` the scans
-    are spread over joblib worker processes (``work`` and the dataset's
-    loader are pickled with cloudpickle); the results come back in order, so
-    they are the same as with one job.
+    are spread over joblib worker processes in chunks of a few scans (``work``
+    and the dataset's loader are pickled with cloudpickle, once per chunk);
+    the results come back in order, so they are the same as with one job.
+
+    Parameters
+    ----------
+    load : bool
+        Pass the loaded scan to ``work`` (default).  With False, ``work``
+        gets ``(data, index)`` and loads the scan itself only if it needs it
+        (the study does not, when the cache has everything).
 
     Returns
     -------
@@ -361,25 +402,31 @@ def each_scan(data: FaceDataset, work: Callable, *, skip_bad: bool, progress: Ca
         raise ValueError(f"jobs must be a positive integer, got {jobs!r}")
     skipped = [(str(path), reason) for path, reason in data.skipped]
     infos, results = [], []
+    n = len(data)
     if jobs == 1:
-        outcomes = (_attempt(data, i, work) for i in range(len(data)))
+        chunks = [[i] for i in range(n)]
+        outcomes = (_attempt(data, chunk, work, load) for chunk in chunks)
     else:
         from joblib import Parallel, delayed
 
+        size = max(1, min(16, math.ceil(n / (4 * jobs))))  # a few chunks per worker, for balance and progress
+        chunks = [list(range(i, min(n, i + size))) for i in range(0, n, size)]
         outcomes = Parallel(n_jobs=int(jobs), return_as="generator")(
-            delayed(_attempt)(data, i, work) for i in range(len(data)))
-    bar = progress(description, len(data))
+            delayed(_attempt)(data, chunk, work, load) for chunk in chunks)
+    bar = progress(description, n)
     try:
-        for info, (ok, value) in zip(data.infos, outcomes):
-            bar.update(1)
-            if ok:
-                infos.append(info)
-                results.append(value)
-                continue
-            if not skip_bad:
-                raise TprlError(f"{info.key} ({info.source}): {value}") from value
-            log.warning("skipping %s: %s", info.key, value)
-            skipped.append((info.key, str(value)))
+        for chunk, chunk_outcomes in zip(chunks, outcomes):
+            bar.update(len(chunk))
+            for i, (ok, value) in zip(chunk, chunk_outcomes):
+                info = data.infos[i]
+                if ok:
+                    infos.append(info)
+                    results.append(value)
+                    continue
+                if not skip_bad:
+                    raise TprlError(f"{info.key} ({info.source}): {value}") from value
+                log.warning("skipping %s: %s", info.key, value)
+                skipped.append((info.key, str(value)))
     finally:
         bar.close()
     return infos, results, skipped
@@ -412,9 +459,9 @@ def run_study(config: StudyConfig | None = None, *, dataset: FaceDataset | None 
     seconds = {}
     start = time.perf_counter()
     data = dataset if dataset is not None else load_source(config)
-    infos, results, skipped = each_scan(data, lambda scan, i: _describe_scan(scan, config),
+    infos, results, skipped = each_scan(data, functools.partial(_describe_scan, config=config),
                                         skip_bad=config.skip_bad, progress=progress,
-                                        description="describing faces", jobs=config.jobs)
+                                        description="describing faces", jobs=config.jobs, load=False)
     meshes = [mesh for mesh, _, _ in results]
     described = [descriptors for _, descriptors, _ in results]
     cache_stats = sum((stats for _, _, stats in results), CacheStats())
@@ -522,7 +569,8 @@ def write_study(result: StudyResult, out_dir, *, figures: bool = True) -> list:
             save_figure(plot_distance_matrix(result.matrices["hausdorff"], result.infos),
                         stage.path("fig3_distance_matrix.png"))
             save_figure(plot_retrieval_table(result.retrieval["hausdorff"], result.infos, result.meshes,
-                                             result.descriptors), stage.path("fig4_retrieval.png"))
+                                             result.descriptors, max_queries=FIG4_QUERIES, max_rank=FIG4_RANKS),
+                        stage.path("fig4_retrieval.png"))
         stage.path("report.md").write_text(_report_markdown(result))
         stage.path("report.json").write_text(json.dumps(result.report(), indent=2) + "\n")
     return stage.written

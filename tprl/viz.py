@@ -29,6 +29,7 @@ for notebooks; it needs the optional extra ``pip install 'tprl[viz]'``.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -69,6 +70,8 @@ _LANDMARK_LABELS = {
 _LIGHT = np.array([0.45, 0.35, 1.0]) / np.linalg.norm([0.45, 0.35, 1.0])
 _FACE_GRAY = 0.86
 _DPI = 100
+#: A distance matrix of more scans than this is labelled by subject, not by scan.
+_MAX_SCAN_TICKS = 60
 
 
 def _pyplot():
@@ -675,20 +678,30 @@ def plot_distance_matrix(matrix, infos, *, title: str | None = None):
     fig.colorbar(im, ax=ax, fraction=0.046, pad=0.04, label=f"{matrix.metric} distance")
     subjects = [i.subject for i in infos]
     starts = [k for k in range(n) if k == 0 or subjects[k] != subjects[k - 1]]
+    lw = 1.2 if len(starts) <= 30 else 0.3
     for s in starts[1:]:
-        ax.axhline(s - 0.5, color="white", lw=1.2)
-        ax.axvline(s - 0.5, color="white", lw=1.2)
-    ticks = [f"{i.subject} {i.expression}" for i in infos]
-    ax.set_xticks(range(n))
-    ax.set_yticks(range(n))
-    fontsize = max(3, min(8, int(240 / max(n, 1))))
+        ax.axhline(s - 0.5, color="white", lw=lw)
+        ax.axvline(s - 0.5, color="white", lw=lw)
+    if n <= _MAX_SCAN_TICKS:
+        ticks = [f"{i.subject} {i.expression}" for i in infos]
+        positions = range(n)
+        fontsize = max(3, min(8, int(240 / max(n, 1))))
+    else:  # a database-scale matrix: one tick per subject, at the middle of its block
+        blocks = list(zip(starts, starts[1:] + [n]))[:: max(1, math.ceil(len(starts) / _MAX_SCAN_TICKS))]
+        positions = [(first + end - 1) / 2 for first, end in blocks]
+        ticks = [subjects[first] for first, _ in blocks]
+        shown = blocks
+        fontsize = max(3, min(8, int(240 / max(len(shown), 1))))
+    ax.set_xticks(positions)
+    ax.set_yticks(positions)
     ax.set_xticklabels(ticks, rotation=90, fontsize=fontsize)
     ax.set_yticklabels(ticks, fontsize=fontsize)
     ax.set_title(title or f"Distance matrix ({matrix.metric}), {n} scans", fontsize=10)
     return fig
 
 
-def plot_retrieval_table(retrieval, infos, meshes, descriptors, *, title: str | None = None):
+def plot_retrieval_table(retrieval, infos, meshes, descriptors, *, title: str | None = None,
+                         max_queries: int | None = None, max_rank: int | None = None):
     """The paper's Fig. 4: one row per query, the query then its retrieved faces; wrong ones framed in red.
 
     Parameters
@@ -700,6 +713,10 @@ def plot_retrieval_table(retrieval, infos, meshes, descriptors, *, title: str | 
     descriptors : sequence of Descriptor
         Their descriptors (the frames give each face's frontal view).
     title : str, optional
+    max_queries, max_rank : int, optional
+        Show only the first queries / the first ranks of each (a full protocol
+        has 100 queries of 24); the title says what was left out.  The error
+        count in the title is always the whole retrieval's.
 
     Returns
     -------
@@ -710,13 +727,25 @@ def plot_retrieval_table(retrieval, infos, meshes, descriptors, *, title: str | 
     queries = retrieval.queries
     if not queries:
         raise ValueError("the retrieval has no query to show")
-    width = 1 + max(len(q.retrieved) for q in queries)
+    for name, value in (("max_queries", max_queries), ("max_rank", max_rank)):
+        if value is not None and (isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1):
+            raise ValueError(f"{name} must be a positive integer or None, got {value!r}")
+    depth = max(len(q.retrieved) for q in queries)
+    shown_queries = queries[:max_queries] if max_queries else queries
+    rank = min(depth, max_rank) if max_rank else depth
+    left_out = []
+    if len(shown_queries) < len(queries):
+        left_out.append(f"first {len(shown_queries)} of {len(queries)} queries")
+    if rank < depth:
+        left_out.append(f"ranks 1-{rank} of {depth}")
+    queries = shown_queries
+    width = 1 + rank
     fig = Figure(figsize=(1.5 * width, 1.7 * len(queries)), dpi=110, layout="constrained")
     axes = fig.subplots(len(queries), width, squeeze=False)
     for row, q in zip(axes, queries):
         for ax in row:
             ax.set_axis_off()
-        for col, k in enumerate((q.query, *q.retrieved)):
+        for col, k in enumerate((q.query, *q.retrieved[:rank])):
             ax = row[col]
             _draw_face(ax, meshes[k], descriptors[k].center, descriptors[k].frame)
             wrong = k in q.wrong
@@ -726,7 +755,8 @@ def plot_retrieval_table(retrieval, infos, meshes, descriptors, *, title: str | 
                 spine.set_linewidth(3 if wrong else 1)
             ax.set_title(("query " if col == 0 else "") + f"{infos[k].subject} {infos[k].expression}",
                          fontsize=7, color="red" if wrong else "black")
-    fig.suptitle(title or f"Retrieval: {retrieval.errors} wrong of {retrieval.retrievals}", fontsize=10)
+    note = f" ({'; '.join(left_out)} shown)" if left_out else ""
+    fig.suptitle(title or f"Retrieval: {retrieval.errors} wrong of {retrieval.retrievals}{note}", fontsize=10)
     return fig
 
 

@@ -51,8 +51,8 @@ class FolderDataset(FaceDataset):
     ``skipped`` but not ``excluded``.
     """
 
-    def __init__(self, infos, loader, *, name: str, root, skipped=(), excluded=()):
-        super().__init__(infos, loader, name=name, skipped=skipped)
+    def __init__(self, infos, loader, *, name: str, root, skipped=(), excluded=(), files=None):
+        super().__init__(infos, loader, name=name, skipped=skipped, files=files)
         self.root = Path(root)
         self.excluded = tuple(excluded)
 
@@ -89,6 +89,7 @@ def list_folder(
     skip_bad: bool,
     check: bool,
     sort_key: Optional[Callable[[ScanInfo], object]] = None,
+    files: Optional[Callable[[ScanInfo], tuple]] = None,
 ) -> FolderDataset:
     """List the scans among ``paths``.
 
@@ -110,6 +111,8 @@ def list_folder(
     check : bool
         Also load every scan once, so that bad meshes are found now.
     sort_key : callable ScanInfo -> sortable, optional
+    files : callable ScanInfo -> tuple of Path, optional
+        The files ``loader`` reads for a scan (see :class:`FaceDataset`).
     """
     infos, skipped, excluded = [], [], []
     for path in paths:
@@ -132,4 +135,4 @@ def list_folder(
         infos.sort(key=sort_key)
     if excluded:
         logger.info("%s: %d files not listed (see .excluded)", name, len(excluded))
-    return FolderDataset(infos, loader, name=name, root=root, skipped=skipped, excluded=excluded)
+    return FolderDataset(infos, loader, name=name, root=root, skipped=skipped, excluded=excluded, files=files)

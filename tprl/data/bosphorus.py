@@ -338,6 +338,10 @@ def _describe(path: Path) -> ScanInfo:
     return info
 
 
+def _files(info: ScanInfo) -> tuple:
+    return Path(info.source), Path(info.source).with_suffix(".lm3")
+
+
 def _load(info: ScanInfo) -> FaceScan:
     return read_bosphorus_scan(info.source)
 
@@ -375,4 +379,4 @@ def bosphorus_dataset(root, *, skip_bad: bool = False, check: bool = False) -> F
     """
     paths = database_files(root, (".bnt",))
     return list_folder(root, paths, _describe, _load, name=f"Bosphorus {root}",
-                       skip_bad=skip_bad, check=check, sort_key=_order)
+                       skip_bad=skip_bad, check=check, sort_key=_order, files=_files)

@@ -397,6 +397,10 @@ def _describe(path: Path) -> ScanInfo:
     return info
 
 
+def _files(info: ScanInfo) -> tuple:
+    return Path(info.source), Path(info.source).with_suffix(".bnd")
+
+
 def _load(info: ScanInfo) -> FaceScan:
     return read_bu3dfe_scan(info.source)
 
@@ -437,7 +441,7 @@ def bu3dfe_dataset(root, *, skip_bad: bool = False, check: bool = False) -> Fold
     """
     paths = database_files(root, (".wrl", ".vrml"))
     return list_folder(root, paths, _describe, _load, name=f"BU-3DFE {root}",
-                       skip_bad=skip_bad, check=check, sort_key=_order)
+                       skip_bad=skip_bad, check=check, sort_key=_order, files=_files)
 
 
 def write_bu3dfe(scans, root) -> list[Path]:

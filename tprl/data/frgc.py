@@ -200,6 +200,10 @@ def read_frgc_scan(path, *, max_edge_ratio: float | None = 5.0) -> FaceScan:
     return FaceScan(info, mesh.with_landmarks({"nose_tip": frgc_nose_tip(mesh)}))
 
 
+def _files(info: ScanInfo) -> tuple:
+    return (Path(info.source),)
+
+
 def _load(info: ScanInfo) -> FaceScan:
     return read_frgc_scan(info.source)
 
@@ -231,4 +235,4 @@ def frgc_dataset(root, *, skip_bad: bool = False, check: bool = False) -> Folder
     """
     paths = database_files(root, (".abs", ".abs.gz"))
     return list_folder(root, paths, _info, _load, name=f"FRGC {root}", skip_bad=skip_bad, check=check,
-                       sort_key=lambda info: (info.subject, info.source))
+                       sort_key=lambda info: (info.subject, info.source), files=_files)

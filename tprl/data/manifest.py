@@ -103,5 +103,8 @@ def manifest_dataset(path, *, skip_bad: bool = False, check: bool = False) -> Fo
         mesh = mesh.with_landmarks(read_landmarks(info.meta["landmarks"], mesh=mesh))
         return FaceScan(info, mesh)
 
+    def files(info: ScanInfo) -> tuple:
+        return Path(info.source), Path(info.meta["landmarks"])
+
     return list_folder(path, _rows(path), describe, load, name=f"manifest {path.name}",
-                       skip_bad=skip_bad, check=check)
+                       skip_bad=skip_bad, check=check, files=files)

@@ -9,6 +9,7 @@ demand, so that a 2,500-scan database is listed without loading 2,500 meshes.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Callable, Iterable, Iterator, Mapping, Sequence
 
 import numpy as np
@@ -118,17 +119,37 @@ class FaceDataset(Sequence[FaceScan]):
     skipped : sequence of (path, reason)
         Files the source could not list (e.g. with ``skip_bad=True``); kept
         by :meth:`select` and slicing, so that a report can say what was left out.
+    files : callable ScanInfo -> sequence of paths, optional
+        The files a scan is read from (a mesh and its landmark file).  A
+        cache can then key a scan on the bytes of those files
+        (:meth:`content_files`) without reading the mesh.  Generated
+        populations have none.
 
     Indexing or iterating loads scans; :attr:`infos`, :meth:`select` and
     ``len()`` do not.
     """
 
     def __init__(self, infos: Iterable[ScanInfo], loader: Callable[[ScanInfo], FaceScan], *, name: str = "dataset",
-                 skipped=()):
+                 skipped=(), files: Callable[[ScanInfo], Sequence] | None = None):
         self._infos = tuple(infos)
         self._loader = loader
+        self._files = files
         self.name = name
         self.skipped = tuple(skipped)
+
+    def _like(self, infos) -> "FaceDataset":
+        return FaceDataset(infos, self._loader, name=self.name, skipped=self.skipped, files=self._files)
+
+    @property
+    def reader(self) -> str:
+        """The qualified name of the function that loads the scans (e.g. ``tprl.data.bu3dfe._load``)."""
+        return f"{getattr(self._loader, '__module__', '?')}.{getattr(self._loader, '__qualname__', repr(self._loader))}"
+
+    def content_files(self, index: int) -> tuple[Path, ...] | None:
+        """The files scan ``index`` is read from, or None when it is generated (not read from files)."""
+        if self._files is None:
+            return None
+        return tuple(Path(p) for p in self._files(self._infos[index]))
 
     @property
     def infos(self) -> tuple[ScanInfo, ...]:
@@ -144,7 +165,7 @@ class FaceDataset(Sequence[FaceScan]):
 
     def __getitem__(self, index):
         if isinstance(index, slice):
-            return FaceDataset(self._infos[index], self._loader, name=self.name, skipped=self.skipped)
+            return self._like(self._infos[index])
         return self._loader(self._infos[index])
 
     def __iter__(self) -> Iterator[FaceScan]:
@@ -182,4 +203,4 @@ class FaceDataset(Sequence[FaceScan]):
         if intensities is not None:
             levels = {int(x) for x in np.atleast_1d(intensities)}
             infos = [i for i in infos if i.intensity in levels or i.intensity == 0]
-        return FaceDataset(infos, self._loader, name=self.name, skipped=self.skipped)
+        return self._like(infos)
