@@ -216,3 +216,21 @@ def test_cli_study_with_an_unreachable_scheduler_fails_fast(tmp_path, capsys):
     assert code == 2 and time.perf_counter() - start < 60
     assert f"cannot reach the Dask scheduler at tcp://127.0.0.1:{port}" in capsys.readouterr().err
     assert not (tmp_path / "out").exists()
+
+
+def test_a_chosen_metric_describes_only_what_it_needs(small_result, tmp_path):
+    r = run_study(StudyConfig(**SMALL, metrics="indexed", cache_dir=str(tmp_path / "cache")))
+    assert list(r.matrices) == list(r.measures) == ["indexed"] and r.primary == "indexed"
+    assert r.cache["writes"] == 3 * len(r.infos)          # mesh, potentials, one descriptor per scan
+    np.testing.assert_array_equal(r.matrices["indexed"].values, small_result.matrices["indexed"].values)
+    assert r.measures["indexed"] == small_result.measures["indexed"]
+    written = {p.name for p in write_study(r, tmp_path / "out")}
+    assert {"distances_indexed.npz", "fig3_distance_matrix.png", "fig4_retrieval.png"} <= written
+    assert "(indexed)" in (tmp_path / "out" / "report.md").read_text()
+    unipolar = run_study(StudyConfig(**SMALL, metrics=("baseline_unipolar", "hausdorff"), cache=False))
+    assert list(unipolar.matrices) == ["baseline_unipolar", "hausdorff"] and unipolar.primary == "hausdorff"
+    np.testing.assert_array_equal(unipolar.matrices["baseline_unipolar"].values,
+                                  small_result.matrices["baseline_unipolar"].values)
+    with pytest.raises(ValueError, match="metrics must be names from hausdorff, indexed, .* got 'icp'"):
+        StudyConfig(metrics="icp")
+    assert StudyConfig.from_dict(StudyConfig(metrics="indexed").to_dict()).metrics == ("indexed",)

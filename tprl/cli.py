@@ -151,7 +151,7 @@ def _add_study_options(p):
 
 _STUDY_FLAGS = ("source", "data_dir", "manifest", "subjects", "expressions", "intensity", "seed", "geodesic",
                 "levels", "lines", "extract", "alpha", "target_vertices", "baselines", "skip_bad", "protocol", "jobs",
-                "scheduler", "dask_local", "cache", "cache_dir")
+                "scheduler", "dask_local", "cache", "cache_dir", "metrics")
 
 
 def _toml(path, table: str) -> dict:
@@ -194,6 +194,8 @@ def _add_study(sub):
     _add_study_options(p)
     p.add_argument("--no-baselines", dest="baselines", action="store_false", default=None,
                    help="only the 3PRL metrics")
+    p.add_argument("--metrics", help="comma-separated metrics to compute, e.g. hausdorff,indexed "
+                                     "(default: hausdorff, indexed and the baselines)")
     p.add_argument("--protocol", choices=("paper", "full"),
                    help="paper (default): the expressions at one intensity; full: every scan of the subjects")
     p.add_argument("--jobs", type=int, help="worker processes for describing the faces and the ICP matrices "

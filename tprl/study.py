@@ -95,6 +95,12 @@ class StudyConfig:
         many vertices per face (the Hausdorff distance then uses every vertex).
     baselines : bool
         Also compute the baselines.
+    metrics : tuple of str, optional
+        Exactly these metrics and baselines (names from :data:`METRIC_NAMES`,
+        or a comma-separated string), instead of ``hausdorff`` and
+        ``indexed`` plus the baselines when ``baselines`` is True.  Only the
+        representations they need are described (``indexed`` alone is the
+        fastest full-protocol run).  Fig. 3 and Fig. 4 show the first one.
     skip_bad : bool
         Report and skip scans that cannot be read or described, instead of stopping.
     protocol : {"paper", "full"}
@@ -134,6 +140,7 @@ class StudyConfig:
     remesh_iterations: int = 5
     mesh_icp_points: int = 2000
     baselines: bool = True
+    metrics: tuple | None = None
     skip_bad: bool = False
     protocol: str = "paper"
     jobs: int = 1
@@ -159,6 +166,13 @@ class StudyConfig:
         object.__setattr__(self, "expressions", expressions)
         if self.intensity not in (1, 2, 3, 4):
             raise ValueError(f"intensity must be 1, 2, 3 or 4, got {self.intensity!r}")
+        if self.metrics is not None:
+            names = (self.metrics.split(",") if isinstance(self.metrics, str) else list(self.metrics))
+            names = tuple(dict.fromkeys(str(m).strip() for m in names))
+            bad = [m for m in names if m not in METRIC_NAMES]
+            if bad or not names:
+                raise ValueError(f"metrics must be names from {', '.join(METRIC_NAMES)}, got {self.metrics!r}")
+            object.__setattr__(self, "metrics", names)
         if self.protocol not in PROTOCOLS:
             raise ValueError(f"protocol must be one of {', '.join(PROTOCOLS)}; got {self.protocol!r}")
         if isinstance(self.jobs, bool) or not isinstance(self.jobs, (int, np.integer)) or self.jobs < 1:
@@ -180,9 +194,23 @@ class StudyConfig:
         return DescriptorConfig(levels=self.levels, lines=self.lines, geodesic=self.geodesic, extract=self.extract,
                                 alpha=self.alpha, **overrides)
 
+    def metric_names(self) -> tuple:
+        """The metrics the study computes, in order."""
+        if self.metrics is not None:
+            return self.metrics
+        return ("hausdorff", "indexed") + (_BASELINES if self.baselines else ())
+
+    def representations(self) -> tuple:
+        """The descriptors each scan needs for :meth:`metric_names` (``"3prl"`` also gives the frames)."""
+        metrics = self.metric_names()
+        needed = [m for m in ("baseline_levels", "baseline_radial", "baseline_unipolar") if m in metrics]
+        return ("3prl", *needed)
+
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
         d["expressions"] = list(self.expressions)
+        if self.metrics is not None:
+            d["metrics"] = list(self.metrics)
         return d
 
     @classmethod
@@ -192,8 +220,9 @@ class StudyConfig:
         if unknown:
             raise ValueError(f"unknown study option {unknown[0]!r} (known: {', '.join(sorted(known))})")
         d = dict(d)
-        if "expressions" in d and not isinstance(d["expressions"], str):
-            d["expressions"] = tuple(d["expressions"])
+        for name in ("expressions", "metrics"):
+            if d.get(name) is not None and not isinstance(d[name], str):
+                d[name] = tuple(d[name])
         return cls(**d)
 
 
@@ -269,6 +298,11 @@ class StudyResult:
     @property
     def labels(self) -> tuple:
         return tuple(i.key for i in self.infos)
+
+    @property
+    def primary(self) -> str:
+        """The metric of Fig. 3 and Fig. 4: ``hausdorff`` (the paper's) when computed, else the first."""
+        return "hausdorff" if "hausdorff" in self.matrices else next(iter(self.matrices))
 
     def report(self) -> dict:
         """The content of ``report.json``."""
@@ -353,11 +387,11 @@ def _describe_scan(data: FaceDataset, index: int, config: StudyConfig):
             describe_stages(mesh, dconfig, potentials=potentials_for(dconfig))))
 
     base = config.descriptor_config()
-    out = {"3prl": describe_with(base)}
-    if config.baselines:
-        out["baseline_levels"] = describe_with(dataclasses.replace(base, representation="levels"))
-        out["baseline_radial"] = describe_with(dataclasses.replace(base, representation="radial"))
-        out["baseline_unipolar"] = describe_with(config.descriptor_config(reference=("nose_tip",), axis="surface"))
+    configs = {"3prl": base,
+               "baseline_levels": dataclasses.replace(base, representation="levels"),
+               "baseline_radial": dataclasses.replace(base, representation="radial"),
+               "baseline_unipolar": config.descriptor_config(reference=("nose_tip",), axis="surface")}
+    out = {name: describe_with(configs[name]) for name in config.representations()}
     return mesh, out, cache.stats
 
 
@@ -479,12 +513,12 @@ def run_study(config: StudyConfig | None = None, *, dataset: FaceDataset | None 
     subjects = np.array([i.subject for i in infos])
     is_query = np.array([i.expression == "NE" for i in infos])
 
-    tasks = {"hausdorff": ("3prl", "hausdorff"), "indexed": ("3prl", "indexed")}
-    if config.baselines:
-        tasks.update({name: (name, "hausdorff") for name in _BASELINES if name != "baseline_mesh_icp"})
-        tasks["baseline_mesh_icp"] = ("surface", functools.partial(hausdorff_icp, icp_points=config.mesh_icp_points))
+    all_tasks = {"hausdorff": ("3prl", "hausdorff"), "indexed": ("3prl", "indexed"),
+                 **{name: (name, "hausdorff") for name in ("baseline_unipolar", "baseline_levels", "baseline_radial")},
+                 "baseline_mesh_icp": ("surface", functools.partial(hausdorff_icp, icp_points=config.mesh_icp_points))}
+    tasks = {name: all_tasks[name] for name in config.metric_names()}
     items = {rep: [d[rep] for d in described] for rep, _ in tasks.values() if rep != "surface"}
-    if config.baselines:
+    if "baseline_mesh_icp" in tasks:
         items["surface"] = [canonical_points(m.V, d["3prl"].center, d["3prl"].frame) for m, d in zip(meshes, described)]
     n_pairs = len(infos) * (len(infos) - 1) // 2
     matrices = {}
@@ -510,7 +544,7 @@ def run_study(config: StudyConfig | None = None, *, dataset: FaceDataset | None 
             seconds[f"distances_{name}"] = time.perf_counter() - start
 
     measures, retrieval = {}, {}
-    for name in METRIC_NAMES:
+    for name in config.metric_names():
         if name in matrices:
             retrieval[name] = paper_retrieval(matrices[name].values, subjects, is_query)
             measures[name] = retrieval_measures(matrices[name].values, subjects, is_query)
@@ -533,9 +567,9 @@ def _report_markdown(result: StudyResult) -> str:
         lines.append(f"| {name} | {m['retrieval_errors']} | {m['retrieval_queries']} | {m['precision']:.3f} | "
                      f"{m['rank1']:.3f} | {m['map']:.3f} | {m['eer']:.3f} |")
     labels = result.labels
-    lines += ["", "## Retrieval with the neutral faces as queries (hausdorff)", "",
+    lines += ["", f"## Retrieval with the neutral faces as queries ({result.primary})", "",
               "| query | retrieved (wrong in **bold**) |", "| --- | --- |"]
-    for q in result.retrieval.get("hausdorff", RetrievalResult(())).queries:
+    for q in result.retrieval.get(result.primary, RetrievalResult(())).queries:
         shown = [f"**{labels[r]}**" if r in q.wrong else labels[r] for r in q.retrieved]
         lines.append(f"| {labels[q.query]} | {', '.join(shown)} |")
     if result.skipped:
@@ -566,9 +600,9 @@ def write_study(result: StudyResult, out_dir, *, figures: bool = True) -> list:
         if figures:
             from .viz import plot_distance_matrix, plot_retrieval_table, save_figure
 
-            save_figure(plot_distance_matrix(result.matrices["hausdorff"], result.infos),
+            save_figure(plot_distance_matrix(result.matrices[result.primary], result.infos),
                         stage.path("fig3_distance_matrix.png"))
-            save_figure(plot_retrieval_table(result.retrieval["hausdorff"], result.infos, result.meshes,
+            save_figure(plot_retrieval_table(result.retrieval[result.primary], result.infos, result.meshes,
                                              result.descriptors, max_queries=FIG4_QUERIES, max_rank=FIG4_RANKS),
                         stage.path("fig4_retrieval.png"))
         stage.path("report.md").write_text(_report_markdown(result))
