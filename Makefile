@@ -4,7 +4,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.tprl-installed
 OUT    ?= out
 
-.PHONY: study geodesics-check figures test test-all bench setup clean
+.PHONY: study geodesics-check figures test test-all bench bench-scale setup clean
 
 $(STAMP): pyproject.toml tools/setup.sh
 	bash tools/setup.sh
@@ -34,11 +34,16 @@ test: $(STAMP)
 test-all: $(STAMP)
 	$(PY) -m pytest --doctest-modules tprl tests
 
-## Speed figures (not tests): prints a table.
+## Speed figures (not tests): prints tables (about 5 min).
 bench: $(STAMP)
 	$(PY) benchmarks/bench_foundation.py
 	$(PY) benchmarks/bench_describe.py
 	$(PY) benchmarks/bench_study.py
+	$(PY) benchmarks/bench_pairwise.py
+
+## Database scale: throughput, pairs/s per metric, the full protocol at 100, 500 and 2,500 scans (about 30 min).
+bench-scale: $(STAMP)
+	$(PY) benchmarks/bench_scale.py
 
 clean:
 	rm -rf $(VENV) $(OUT) .pytest_cache

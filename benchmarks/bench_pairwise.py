@@ -7,7 +7,9 @@ about 3% of the points masked; seeded.
     python benchmarks/bench_pairwise.py [--sizes 500 2500] [--icp-items 40] [--jobs 1 2]
 
 Targets on a 2-core machine (issue 6): the ``indexed`` 2,500 x 2,500 matrix
-in <= 60 s; ICP + Hausdorff at >= 500 pairs/s with 2 jobs.
+in <= 60 s; ICP + Hausdorff at >= 500 pairs/s with 2 jobs.  ICP converges
+faster on these random sets (half of them start aligned) than on real
+faces: ``bench_scale.py`` measures the pair rates on the built-in faces.
 """
 
 from __future__ import annotations

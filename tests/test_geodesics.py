@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from tprl import surfaces
-from tprl.errors import LandmarkError, UnreachableVerticesError
+from tprl.errors import LandmarkError, TprlError, UnreachableVerticesError
 from tprl.geodesic_check import builtin_case, geodesics_check, relative_errors
 from tprl.geodesics import METHODS, GeodesicSolver, geodesic_distances
 
@@ -190,3 +190,57 @@ def test_several_points_in_one_triangle_and_on_its_edges(disk):
     D = geodesic_distances(V, F, P, method="exact")
     truth = np.linalg.norm(V[None] - P[:, None], axis=2)
     np.testing.assert_allclose(D, truth, rtol=1e-9, atol=1e-9)
+
+
+def test_a_failed_heat_factorization_is_retried_on_a_renumbered_copy(disk, monkeypatch, caplog):
+    # libigl's factorization fails on a few clean meshes for their own vertex numbering only
+    import igl
+
+    import tprl.geodesics as geodesics
+
+    V, F = disk
+    sources = np.array([0, 17, 400])
+    expected = GeodesicSolver(V, F).distances(sources)
+    real = igl.heat_geodesics_precompute
+    calls = []
+
+    def fails_first(Vp, Fp, t, data):
+        calls.append(Vp)
+        if len(calls) == 1:
+            raise RuntimeError("heat_geodesics: Precomputation failed.")
+        return real(Vp, Fp, t, data)
+
+    monkeypatch.setattr(geodesics.igl, "heat_geodesics_precompute", fails_first)
+    with caplog.at_level("INFO", logger="tprl.geodesics"):
+        D = GeodesicSolver(V, F).distances(sources)
+    assert len(calls) == 2 and not np.array_equal(calls[1], V)     # the second try is renumbered
+    np.testing.assert_allclose(D, expected, rtol=0, atol=1e-9 * expected.max())
+    assert "renumbering 1 of the same mesh" in caplog.text
+
+
+def test_a_heat_factorization_that_always_fails_is_a_clear_error(disk, monkeypatch):
+    import tprl.geodesics as geodesics
+    from tprl.errors import GeodesicError
+
+    def fails(*args):
+        raise RuntimeError("heat_geodesics: Precomputation failed.")
+
+    monkeypatch.setattr(geodesics.igl, "heat_geodesics_precompute", fails)
+    V, F = disk
+    with pytest.raises(GeodesicError, match=r"could not factorize .* \(3823 vertices, .* smallest angle .* "
+                                            r"with its own vertex numbering or 3 others: .* try the dijkstra"):
+        GeodesicSolver(V, F).distances(np.array([0]))
+    assert isinstance(GeodesicError("x"), TprlError)
+
+
+@pytest.mark.slow
+def test_the_built_in_face_whose_own_numbering_fails_is_described():
+    # F0038_FE03 of the built-in population (seed 0) is one of the faces on which libigl's
+    # factorization failed with the mesh's own numbering (pymeshlab 2025.7, libigl 2.6.3)
+    from tprl.study import StudyConfig, _describe_scan, load_source
+
+    config = StudyConfig(protocol="full", subjects=38, metrics="hausdorff", cache=False)
+    data = load_source(config)
+    index = [i.key for i in data.infos].index("F0038_FE03")
+    _, described, _ = _describe_scan(data, index, config)
+    assert described["3prl"].mask.all()

@@ -234,3 +234,18 @@ def test_a_chosen_metric_describes_only_what_it_needs(small_result, tmp_path):
     with pytest.raises(ValueError, match="metrics must be names from hausdorff, indexed, .* got 'icp'"):
         StudyConfig(metrics="icp")
     assert StudyConfig.from_dict(StudyConfig(metrics="indexed").to_dict()).metrics == ("indexed",)
+
+
+def test_a_corrupt_cache_entry_is_recomputed_and_reported(tmp_path):
+    config = StudyConfig(**SMALL, metrics="hausdorff", cache_dir=str(tmp_path / "cache"))
+    first = run_study(config)
+    entries = sorted((tmp_path / "cache" / "descriptor").rglob("*.npz"))
+    assert len(entries) == len(first.infos)
+    entries[2].write_bytes(entries[2].read_bytes()[:100])          # a truncated entry
+    again = run_study(config)
+    assert again.cache["corrupt"] == 1 and again.cache["writes"] == 1
+    np.testing.assert_array_equal(again.matrices["hausdorff"].values, first.matrices["hausdorff"].values)
+    write_study(again, tmp_path / "out", figures=False)
+    assert json.loads((tmp_path / "out" / "report.json").read_text())["cache"]["corrupt"] == 1
+    assert "1 corrupt entries (detected, recomputed and rewritten)" in (tmp_path / "out" / "report.md").read_text()
+    assert run_study(config).cache["corrupt"] == 0                 # rewritten

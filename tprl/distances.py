@@ -21,6 +21,7 @@ ICP from open3d stays in this module: the rest of tprl sees numpy arrays.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io as _io
 from dataclasses import dataclass, field
@@ -136,6 +137,26 @@ def icp_align(source, target, *, max_distance: float = ICP_MAX_DISTANCE,
     return T[:3, :3].copy(), T[:3, 3].copy()
 
 
+@contextlib.contextmanager
+def open3d_threads(n: int | None):
+    """Run open3d (ICP) on at most ``n`` threads inside the block (None: leave its setting).
+
+    open3d ignores ``OMP_NUM_THREADS``, so worker processes that each use
+    one core must say so, or every worker starts one thread per core.
+    """
+    if n is None:
+        yield
+        return
+    import open3d as o3d
+
+    before = o3d.utility.get_max_threads()
+    o3d.utility.set_max_threads(int(n))
+    try:
+        yield
+    finally:
+        o3d.utility.set_max_threads(before)
+
+
 def canonical_points(points, center, frame):
     """Points expressed in a face's own radial frame: ``(p - C_e) @ frame.T``.
 
@@ -154,17 +175,46 @@ def hausdorff_icp(A, B, *, normalized: bool = False, max_distance: float = ICP_M
     uses an evenly strided subset of at most that many points of each set
     (deterministic), and the Hausdorff distance still uses every point.
     """
-    A = np.asarray(A, dtype=np.float64)
-    B = np.asarray(B, dtype=np.float64)
+    return _cloud_distance(_Cloud.of(A), _Cloud.of(B), normalized=normalized, max_distance=max_distance,
+                           icp_points=icp_points)
+
+
+@dataclass(frozen=True, eq=False)
+class _Cloud:
+    """A point set ready for ICP + Hausdorff against many others: its points and their KD-tree.
+
+    A distance matrix builds each item's cloud once per block of pairs
+    (:mod:`tprl.pairwise`) instead of once per pair.
+    """
+
+    points: np.ndarray
+    tree: cKDTree
+
+    @classmethod
+    def of(cls, points) -> "_Cloud":
+        points = np.ascontiguousarray(points, dtype=np.float64)
+        if len(points) == 0:
+            raise ValueError("Hausdorff distance of an empty set")
+        return cls(points, cKDTree(points))
+
+
+def _cloud_distance(a: _Cloud, b: _Cloud, *, normalized=False, max_distance=ICP_MAX_DISTANCE, icp_points=None):
+    """ICP-align ``a`` onto ``b``, then the symmetric Hausdorff distance, with the clouds' own trees.
+
+    With ``A' = A R^T + t`` the aligned ``A``: ``|a' - b| = |a - R^T (b - t)|``, so
+    the distances from ``B`` to ``A'`` are those from ``(B - t) R`` to ``A``,
+    and ``A``'s tree serves every pair.
+    """
+    A, B = a.points, b.points
     if icp_points is not None and max(len(A), len(B)) > icp_points:
         R, t = icp_align(_strided(A, icp_points), _strided(B, icp_points), max_distance=max_distance)
     else:
         R, t = icp_align(A, B, max_distance=max_distance)
-    A = A @ R.T + t
-    h = hausdorff_distance(A, B)
+    moved = A @ R.T + t
+    h = float(max(b.tree.query(moved)[0].max(), a.tree.query((B - t) @ R)[0].max()))
     if not normalized:
         return h
-    both = np.concatenate([A, B])
+    both = np.concatenate([moved, B])
     diagonal = float(np.linalg.norm(both.max(axis=0) - both.min(axis=0)))
     return h / diagonal if diagonal > 0 else 0.0
 
@@ -174,12 +224,16 @@ def _strided(P, n):
     return P[::step]
 
 
+def _descriptor_cloud(d) -> _Cloud:
+    """A descriptor's points in its own radial frame, ready for ICP + Hausdorff."""
+    points = canonical_points(d.points_valid(), d.center, d.frame)
+    if len(points) == 0:
+        raise TprlError("a descriptor has no point (0 points found)")
+    return _Cloud.of(points)
+
+
 def _hausdorff(a, b, *, normalized=False):
-    A = canonical_points(a.points_valid(), a.center, a.frame)
-    B = canonical_points(b.points_valid(), b.center, b.frame)
-    if len(A) == 0 or len(B) == 0:
-        raise TprlError(f"a descriptor has no point ({len(A)} and {len(B)} points found)")
-    return hausdorff_icp(A, B, normalized=normalized)
+    return _cloud_distance(_descriptor_cloud(a), _descriptor_cloud(b), normalized=normalized)
 
 
 def _indexed(a, b):
@@ -198,6 +252,13 @@ METRICS: dict[str, Callable] = {
     "hausdorff": _hausdorff,
     "hausdorff_normalized": lambda a, b: _hausdorff(a, b, normalized=True),
     "indexed": _indexed,
+}
+
+#: The metrics that can prepare each item once for many pairs: name -> (prepare, compare), with
+#: ``METRICS[name](a, b) == compare(prepare(a), prepare(b))`` exactly (the same arithmetic).
+PREPARED_METRICS: dict[str, tuple[Callable, Callable]] = {
+    "hausdorff": (_descriptor_cloud, _cloud_distance),
+    "hausdorff_normalized": (_descriptor_cloud, lambda a, b: _cloud_distance(a, b, normalized=True)),
 }
 
 

@@ -13,6 +13,7 @@ __all__ = [
     "TprlError",
     "MeshFormatError",
     "LandmarkError",
+    "GeodesicError",
     "MissingLandmarkError",
     "UnreachableVerticesError",
     "PreprocessError",
@@ -66,6 +67,10 @@ class UnreachableVerticesError(TprlError):
     def __init__(self, message: str, unreachable):
         self.unreachable = unreachable
         super().__init__(message)
+
+
+class GeodesicError(TprlError):
+    """A geodesic solver failed on a mesh (e.g. the heat method's factorization on degenerate triangles)."""
 
 
 class PreprocessError(TprlError):

@@ -40,7 +40,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse import csgraph
 
-from .errors import LandmarkError, UnreachableVerticesError
+from .errors import GeodesicError, LandmarkError, UnreachableVerticesError
 from .mesh import connected_components, edge_lengths, mesh_edges, validate_mesh
 
 __all__ = ["METHODS", "GeodesicSolver", "geodesic_distances", "SurfacePoints", "locate_on_surface"]
@@ -301,8 +301,7 @@ class GeodesicSolver:
             ids, Fc, data = self._part(self.labels[s])
             local = int(np.searchsorted(ids, s))
             if self.method == "heat":
-                d = igl.heat_geodesics_solve(data, np.array([local], dtype=np.int64))
-                d = np.maximum(d, 0.0)
+                d = data.solve(local)
             else:
                 d = igl.exact_geodesic(
                     V=np.ascontiguousarray(self.V[ids]), F=Fc,
@@ -333,8 +332,7 @@ class GeodesicSolver:
             if self.method == "heat":
                 Vc = np.ascontiguousarray(self.V[ids])
                 h = float(edge_lengths(Vc, mesh_edges(Fc)).mean())
-                data = igl.HeatGeodesicsData()
-                igl.heat_geodesics_precompute(Vc, Fc, self.heat_time_factor * h * h, data)
+                data = _HeatFactorization.of(Vc, Fc, self.heat_time_factor * h * h)
             self._parts[label] = (ids, Fc, data)
         return self._parts[label]
 
@@ -347,6 +345,70 @@ class GeodesicSolver:
             for label in range(self.n_components):
                 self._part(label)
         return self
+
+
+#: Renumberings of a mesh tried when libigl's factorization fails on its own numbering.
+HEAT_RENUMBERINGS = 3
+
+
+@dataclass(frozen=True, eq=False)
+class _HeatFactorization:
+    """libigl's heat-method precomputation of one mesh, possibly of a renumbered copy of it.
+
+    On some clean meshes (good triangles, manifold, one component: 3 of the
+    2,500 built-in faces of the full protocol) libigl's factorization fails for the
+    mesh's own vertex numbering, and succeeds for another numbering of the
+    same mesh, or after a rigid shift: a pivot that is numerically zero for
+    one elimination order.  The operators do not depend on the numbering, so
+    the distances of a renumbered copy are the same distances (to rounding).
+    ``order[k]`` is the original vertex at position k of the copy (None: the
+    mesh as given).
+    """
+
+    data: object
+    order: np.ndarray | None
+    rank: np.ndarray | None  # rank[v]: position of original vertex v in the copy
+
+    @classmethod
+    def of(cls, V, F, t: float) -> "_HeatFactorization":
+        rng = np.random.default_rng(0)  # the renumberings are seeded: the same mesh gives the same distances
+        error = None
+        for attempt in range(1 + HEAT_RENUMBERINGS):
+            order = None if attempt == 0 else rng.permutation(len(V))
+            rank = None if order is None else np.argsort(order)
+            Vp, Fp = (V, F) if order is None else (np.ascontiguousarray(V[order]), np.ascontiguousarray(rank[F]))
+            data = igl.HeatGeodesicsData()
+            try:
+                igl.heat_geodesics_precompute(Vp, Fp, t, data)
+            except RuntimeError as exc:
+                error = exc
+                continue
+            if order is not None:
+                log.info("heat geodesics: libigl's factorization failed on the mesh's own vertex numbering; "
+                         "used renumbering %d of the same mesh", attempt)
+            return cls(data, order, rank)
+        raise GeodesicError(
+            f"heat geodesics: libigl could not factorize the operators of this mesh ({len(V)} vertices, "
+            f"{len(F)} faces; {_degeneracy(V, F)}), with its own vertex numbering or {HEAT_RENUMBERINGS} "
+            f"others: {error}; try the dijkstra or exact method")
+
+    def solve(self, source: int) -> np.ndarray:
+        """Distances from local vertex ``source`` to every vertex, in the mesh's own numbering."""
+        s = source if self.rank is None else int(self.rank[source])
+        d = np.maximum(igl.heat_geodesics_solve(self.data, np.array([s], dtype=np.int64)), 0.0)
+        return d if self.rank is None else d[self.rank]
+
+
+def _degeneracy(V, F) -> str:
+    """What may make a mesh's Laplacian singular: its smallest triangle area and angle."""
+    area = igl.doublearea(V, F) / 2.0
+    e = [np.linalg.norm(V[F[:, (k + 1) % 3]] - V[F[:, k]], axis=1) for k in range(3)]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        # the angle opposite each edge, by the law of cosines
+        cos = [np.clip((e[(k + 1) % 3] ** 2 + e[(k + 2) % 3] ** 2 - e[k] ** 2) / (2 * e[(k + 1) % 3] * e[(k + 2) % 3]),
+                       -1, 1) for k in range(3)]
+    angle = np.degrees(np.nanmin(np.arccos(cos))) if len(F) else float("nan")
+    return f"smallest triangle area {area.min():.3g}, smallest angle {angle:.3g} degrees"
 
 
 def _parse_sources(sources, n_vertices):

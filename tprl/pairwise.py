@@ -34,7 +34,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from .distances import METRICS
+from .distances import METRICS, PREPARED_METRICS, open3d_threads
 from .errors import TprlError
 
 __all__ = ["local_dask_cluster", 
@@ -312,16 +312,38 @@ def _tile_pairs(rows, cols):
     return [(i, j) for i in range(*rows) for j in range(*cols) if i < j]
 
 
-def _tile(metric, rows, cols, row_items, col_items):
-    """The distances of the pairs i < j of one tile, in row-major order (runs on a worker)."""
-    fn = METRICS[metric] if isinstance(metric, str) else metric
+def _tile(metric, rows, cols, row_items, col_items, threads=None):
+    """The distances of the pairs i < j of one tile, in row-major order (runs on a worker).
+
+    A metric of :data:`~tprl.distances.PREPARED_METRICS` prepares each item
+    of the tile once (its points in its frame and their KD-tree), not once per
+    pair.  ``threads`` caps open3d's threads (1 in a worker process: one per core).
+    """
+    if isinstance(metric, str) and metric in PREPARED_METRICS:
+        prepare, compare = PREPARED_METRICS[metric]
+        prepared = {}
+
+        def item(k, items, first):
+            if k not in prepared:
+                prepared[k] = prepare(items[k - first])
+            return prepared[k]
+
+        def fn(i, j):
+            return compare(item(i, row_items, rows[0]), item(j, col_items, cols[0]))
+    else:
+        metric_fn = METRICS[metric] if isinstance(metric, str) else metric
+
+        def fn(i, j):
+            return metric_fn(row_items[i - rows[0]], col_items[j - cols[0]])
+
     pairs = _tile_pairs(rows, cols)
     values = np.empty(len(pairs))
-    for p, (i, j) in enumerate(pairs):
-        try:
-            values[p] = fn(row_items[i - rows[0]], col_items[j - cols[0]])
-        except TprlError as exc:
-            raise TprlError(f"pair ({i}, {j}): {exc}") from exc
+    with open3d_threads(threads):
+        for p, (i, j) in enumerate(pairs):
+            try:
+                values[p] = fn(i, j)
+            except TprlError as exc:
+                raise TprlError(f"pair ({i}, {j}): {exc}") from exc
     return values
 
 
@@ -340,7 +362,7 @@ def _run_joblib(items, metric, tiles, jobs):
 
     # Each task gets only the items of its tile (2 sqrt(block) of them); numpy
     # arrays above joblib's threshold are memory-mapped rather than copied.
-    tasks = (delayed(_tile)(metric, rows, cols, items[rows[0]:rows[1]], items[cols[0]:cols[1]])
+    tasks = (delayed(_tile)(metric, rows, cols, items[rows[0]:rows[1]], items[cols[0]:cols[1]], threads=1)
              for rows, cols in tiles)
     results = Parallel(n_jobs=jobs, backend="loky", return_as="generator")(tasks)
     yield from zip(tiles, results)
@@ -393,7 +415,7 @@ def _dask_tiles(distributed, client, items, metric, tiles):
     tasks = {}
     for rows, cols in tiles:
         task = client.submit(_tile, metric, rows, cols, futures[rows[0]:rows[1]], futures[cols[0]:cols[1]],
-                             pure=False)
+                             threads=1, pure=False)
         tasks[task] = (rows, cols)
     try:
         for task, values in distributed.as_completed(list(tasks), loop=client.loop, with_results=True):

@@ -552,12 +552,18 @@ def run_study(config: StudyConfig | None = None, *, dataset: FaceDataset | None 
                        [d["3prl"] for d in described], seconds, cache_stats.to_dict())
 
 
+def _selection(c: StudyConfig) -> str:
+    if c.protocol == "full":
+        return "full protocol: every expression and intensity"
+    return f"expressions {', '.join(c.expressions)}, intensity {c.intensity}"
+
+
 def _report_markdown(result: StudyResult) -> str:
     c = result.config
     lines = [
         "# tprl study report", "",
         f"Source: `{c.source}`, {len(result.infos)} scans of {len(set(i.subject for i in result.infos))} subjects "
-        f"(expressions {', '.join(c.expressions)}, intensity {c.intensity}, seed {c.seed}); "
+        f"({_selection(c)}, seed {c.seed}); "
         f"K={c.levels} levels, M={c.lines} radial curves, {c.geodesic} geodesics, {c.extract} extraction, "
         f"alpha={c.alpha}; tprl {__version__}.", "",
         "| metric | wrong retrievals | retrievals | precision | rank-1 | mAP | EER |",
@@ -572,6 +578,10 @@ def _report_markdown(result: StudyResult) -> str:
     for q in result.retrieval.get(result.primary, RetrievalResult(())).queries:
         shown = [f"**{labels[r]}**" if r in q.wrong else labels[r] for r in q.retrieved]
         lines.append(f"| {labels[q.query]} | {', '.join(shown)} |")
+    if c.cache:
+        k = result.cache
+        lines += ["", f"Cache: {k['hits']} hits, {k['misses']} misses, {k['corrupt']} corrupt entries "
+                      f"(detected, recomputed and rewritten), {k['writes']} writes, {k['write_errors']} failed writes."]
     if result.skipped:
         lines += ["", "## Skipped", ""] + [f"- {item}: {reason}" for item, reason in result.skipped]
     return "\n".join(lines) + "\n"
