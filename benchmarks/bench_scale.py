@@ -27,6 +27,7 @@ cache folder, deleted at the end.
 from __future__ import annotations
 
 import argparse
+import functools
 import os
 import shutil
 import tempfile
@@ -106,8 +107,15 @@ def throughput(args, cache_root):
     return described
 
 
+def _start_workers(items, metric, jobs: int) -> None:
+    """Start joblib's workers and their imports (open3d) before a timing, as a long run amortizes them."""
+    if jobs > 1:
+        pairwise_matrix(items[:6], metric, jobs=jobs, block=1)
+
+
 def pair_rates(args, described):
-    print("\n2. Pairs per second, per metric (built-in descriptors: K=20, M=36; 8,000-vertex surfaces)")
+    print("\n2. Pairs per second, per metric (built-in descriptors: K=20, M=36; 8,000-vertex surfaces;")
+    print("   worker processes started before the timing)")
     print(f"{'metric':<22} {'items':>6} {'pairs':>7} {'jobs':>5} {'time [s]':>9} {'pairs/s':>9}  target")
     reps = {name: [d[name] for _, d, _ in described]
             for name in ("3prl", "baseline_levels", "baseline_radial", "baseline_unipolar")}
@@ -122,10 +130,12 @@ def pair_rates(args, described):
              ("baseline_levels", reps["baseline_levels"], "hausdorff"),
              ("baseline_radial", reps["baseline_radial"], "hausdorff"),
              ("baseline_unipolar", reps["baseline_unipolar"], "hausdorff"),
-             ("baseline_mesh_icp", surfaces[:args.mesh_items], hausdorff_icp)]
+             ("baseline_mesh_icp", surfaces[:args.mesh_items],
+              functools.partial(hausdorff_icp, icp_points=StudyConfig().mesh_icp_points))]
     for name, items, metric in cases:
         pairs = len(items) * (len(items) - 1) // 2
         for jobs in args.jobs_list:
+            _start_workers(items, metric, jobs)
             start = time.perf_counter()
             pairwise_matrix(items, metric, jobs=jobs)
             seconds = time.perf_counter() - start
