@@ -107,10 +107,11 @@ class PreprocessConfig:
         Let MeshLab refuse every remeshing operation that would move the
         surface by more than 1 % of the bounding-box diagonal (its
         ``checksurfdist``).  Off by default: the vertices are reprojected onto
-        the input surface after every iteration anyway, the remeshed built-in
-        and Surrey faces are identical with and without the check, and the
-        check costs about 40 % of the pre-processing.  Turn it on for scans
-        with sharp creases or spikes.
+        the input surface after every iteration anyway, and the check costs
+        about 40 % of the pre-processing.  The remeshed built-in faces are
+        identical with and without it; on Surrey faces the two meshes lie
+        within 0.15 mm of each other and as close to the input (0.02 mm on
+        average).  Turn it on for scans with sharp creases or spikes.
     crop_radius : float or None
         Keep only the faces whose three vertices are within this distance of
         the landmark ``"nose_tip"`` (then the component holding the nose tip).
