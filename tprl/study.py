@@ -364,7 +364,7 @@ def _describe_scan(data: FaceDataset, index: int, config: StudyConfig):
     pre = preprocess_key(source, pconfig)
 
     def preprocessed():
-        return preprocess((scan or data[index]).mesh, pconfig).mesh
+        return preprocess((scan if scan is not None else data[index]).mesh, pconfig).mesh
 
     mesh = cache.get_or_compute("preprocess", pre, preprocessed)
     solvers, potentials = {}, {}  # shared by this scan's representations: one factorization per method
