@@ -361,13 +361,12 @@ class _HeatFactorization:
     same mesh, or after a rigid shift: a pivot that is numerically zero for
     one elimination order.  The operators do not depend on the numbering, so
     the distances of a renumbered copy are the same distances (to rounding).
-    ``order[k]`` is the original vertex at position k of the copy (None: the
+    ``rank[v]`` is the position of original vertex v in the copy (None: the
     mesh as given).
     """
 
     data: object
-    order: np.ndarray | None
-    rank: np.ndarray | None  # rank[v]: position of original vertex v in the copy
+    rank: np.ndarray | None
 
     @classmethod
     def of(cls, V, F, t: float) -> "_HeatFactorization":
@@ -386,7 +385,7 @@ class _HeatFactorization:
             if order is not None:
                 log.info("heat geodesics: libigl's factorization failed on the mesh's own vertex numbering; "
                          "used renumbering %d of the same mesh", attempt)
-            return cls(data, order, rank)
+            return cls(data, rank)
         raise GeodesicError(
             f"heat geodesics: libigl could not factorize the operators of this mesh ({len(V)} vertices, "
             f"{len(F)} faces; {_degeneracy(V, F)}), with its own vertex numbering or {HEAT_RENUMBERINGS} "

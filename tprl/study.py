@@ -100,7 +100,8 @@ class StudyConfig:
         or a comma-separated string), instead of ``hausdorff`` and
         ``indexed`` plus the baselines when ``baselines`` is True.  Only the
         representations they need are described (``indexed`` alone is the
-        fastest full-protocol run).  Fig. 3 and Fig. 4 show the first one.
+        fastest full-protocol run).  Fig. 3 and Fig. 4 show ``hausdorff``
+        when it is computed, else the first.
     skip_bad : bool
         Report and skip scans that cannot be read or described, instead of stopping.
     protocol : {"paper", "full"}

@@ -690,8 +690,7 @@ def plot_distance_matrix(matrix, infos, *, title: str | None = None):
         blocks = list(zip(starts, starts[1:] + [n]))[:: max(1, math.ceil(len(starts) / _MAX_SCAN_TICKS))]
         positions = [(first + end - 1) / 2 for first, end in blocks]
         ticks = [subjects[first] for first, _ in blocks]
-        shown = blocks
-        fontsize = max(3, min(8, int(240 / max(len(shown), 1))))
+        fontsize = max(3, min(8, int(240 / max(len(blocks), 1))))
     ax.set_xticks(positions)
     ax.set_yticks(positions)
     ax.set_xticklabels(ticks, rotation=90, fontsize=fontsize)
