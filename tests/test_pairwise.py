@@ -10,9 +10,10 @@ import numpy as np
 import pytest
 
 from tprl.descriptor import Descriptor, DescriptorConfig
-from tprl.distances import distance_matrix, hausdorff_icp
+from tprl.distances import METRICS, distance_matrix, hausdorff_icp
 from tprl.errors import TprlError
-from tprl.pairwise import _indexed_pairs, _stack_descriptors, _tiles, indexed_matrix, pairwise_matrix
+from tprl.pairwise import (_indexed_pairs, _stack_descriptors, _tiles, cross_indexed_matrix, cross_matrix,
+                           indexed_matrix, pairwise_matrix)
 
 
 def _rotation(rng):
@@ -183,3 +184,39 @@ def test_unreachable_scheduler_fails_within_seconds(small):
     with pytest.raises(TprlError, match=f"cannot reach the Dask scheduler at {address} within 5 s"):
         pairwise_matrix(small, "hausdorff", scheduler=address)
     assert time.perf_counter() - start < 30  # 5 s timeout; generous for a loaded CI machine, far from a hang
+
+
+# ------------------------------------------------------------------ gallery x probe (rectangular)
+
+@pytest.mark.parametrize("block", [1, 4, 64])
+def test_cross_matrix_is_the_block_of_the_square_matrix(small, hausdorff_serial, block):
+    # ICP aligns the first item onto the second, so only pairs i < j are the square matrix's own values
+    rows, cols = [0, 1], [2, 3, 5]
+    D = cross_matrix([small[i] for i in rows], [small[j] for j in cols], "hausdorff", block=block)
+    np.testing.assert_array_equal(D, hausdorff_serial[np.ix_(rows, cols)])
+    D = cross_matrix(small[4:], small[:2], "hausdorff", block=block)
+    np.testing.assert_array_equal(D, [[METRICS["hausdorff"](a, b) for b in small[:2]] for a in small[4:]])
+
+
+def test_cross_matrix_with_two_jobs_is_identical(small, hausdorff_serial):
+    D = cross_matrix(small[:2], small[2:], "hausdorff", jobs=2, block=4)
+    np.testing.assert_array_equal(D, hausdorff_serial[:2, 2:])
+
+
+def test_cross_matrix_takes_a_callable_and_an_empty_side(small):
+    points = [np.random.default_rng(i).normal(size=(50, 3)) for i in range(3)]
+    metric = functools.partial(hausdorff_icp, icp_points=20)
+    D = cross_matrix(points[:1], points, metric)
+    assert D.shape == (1, 3) and D[0, 0] < 1e-6 < D[0, 1]
+    assert cross_matrix([], small, "hausdorff").shape == (0, len(small))
+
+
+def test_cross_indexed_matrix_equals_the_square_one():
+    ds = _descriptors(9, levels=6, lines=10, seed=4)
+    full = indexed_matrix(ds)
+    np.testing.assert_allclose(cross_indexed_matrix(ds[:3], ds[3:]), full[:3, 3:], rtol=1e-9, atol=1e-9)
+
+
+def test_cross_matrix_bad_metric():
+    with pytest.raises(ValueError, match="unknown metric"):
+        cross_matrix([], [], "nope")

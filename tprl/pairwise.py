@@ -37,9 +37,12 @@ import numpy as np
 from .distances import METRICS, PREPARED_METRICS, open3d_threads
 from .errors import TprlError
 
-__all__ = ["local_dask_cluster", 
+__all__ = [
     "SCHEDULER_TIMEOUT",
+    "cross_indexed_matrix",
+    "cross_matrix",
     "indexed_matrix",
+    "local_dask_cluster",
     "pairwise_matrix",
 ]
 
@@ -100,6 +103,40 @@ def indexed_matrix(descriptors: Sequence, *, block: int = 256) -> np.ndarray:
     block = _check_positive_int("block", block)
     X, W = _stack_descriptors(descriptors)
     return _indexed_matrix(X, W, block)
+
+
+def cross_indexed_matrix(rows: Sequence, cols: Sequence, *, block: int = 256) -> np.ndarray:
+    """The ``indexed`` distance of every descriptor of ``rows`` to every one of ``cols``, vectorized.
+
+    The rectangular counterpart of :func:`indexed_matrix` (a gallery against
+    probes): the same definition, computed by applying each pair's Kabsch
+    rotation, ``block`` pairs at a time.
+
+    Returns
+    -------
+    D : (len(rows), len(cols)) float64
+
+    Examples
+    --------
+    >>> from types import SimpleNamespace
+    >>> rng = np.random.default_rng(0)
+    >>> P = rng.normal(size=(2, 3, 3))
+    >>> d = lambda points: SimpleNamespace(points=points, mask=np.ones(points.shape[:2], bool))
+    >>> D = cross_indexed_matrix([d(P)], [d(P), d(P + 5.0)])
+    >>> bool(np.allclose(D, 0.0, atol=1e-9))
+    True
+    """
+    block = _check_positive_int("block", block)
+    rows, cols = list(rows), list(cols)
+    X, W = _stack_descriptors(rows + cols)
+    n_rows, n_cols = len(rows), len(cols)
+    if n_rows == 0 or n_cols == 0:
+        return np.zeros((n_rows, n_cols))
+    I, J = np.meshgrid(np.arange(n_rows), n_rows + np.arange(n_cols), indexing="ij")
+    D = _indexed_pairs(X, W, I.ravel(), J.ravel(), block=block).reshape(n_rows, n_cols)
+    if not np.isfinite(D).all():
+        raise TprlError("the indexed distance matrix has non-finite values")
+    return D
 
 
 def _stack_descriptors(descriptors):
@@ -255,45 +292,94 @@ def pairwise_matrix(items: Sequence, metric: str | Callable = "hausdorff", *, jo
         The scheduler does not answer within :data:`SCHEDULER_TIMEOUT` seconds,
         the metric fails on a pair (the pair is named), or a value is not finite.
     """
-    if isinstance(metric, str):
-        if metric not in METRICS:
-            raise ValueError(f"unknown metric {metric!r}; choose from {', '.join(METRICS)}")
-        name = metric
-    elif callable(metric):
-        name = getattr(metric, "__name__", "custom")
-    else:
-        raise TypeError(f"metric must be a name or a callable, got {type(metric).__name__}")
+    name = _metric_name(metric)
     jobs = _check_positive_int("jobs", jobs)
     block = _check_positive_int("block", block)
-    if scheduler is not None and dask_local is not None:
-        raise ValueError(f"give either scheduler or dask_local, not both (got {scheduler!r} and {dask_local!r})")
-    if dask_local is not None:
-        dask_local = _check_positive_int("dask_local", dask_local)
-    if scheduler is not None and not isinstance(scheduler, str):
-        raise TypeError(f"scheduler must be an address string, got {type(scheduler).__name__}")
+    dask_local = _check_dask(scheduler, dask_local)
 
     items = list(items)
     n = len(items)
-    tiles = _tiles(n, block)
     D = np.zeros((n, n))
+    _fill(D, items, items, metric, _tiles(n, block), jobs, scheduler, dask_local, progress, upper=True)
+    if not np.isfinite(D).all():
+        raise TprlError(f"the {name} distance matrix has non-finite values")
+    return D
+
+
+def cross_matrix(rows: Sequence, cols: Sequence, metric: str | Callable = "hausdorff", *, jobs: int = 1,
+                 block: int = 64, scheduler: str | None = None, dask_local: int | None = None,
+                 progress: Callable | None = None) -> np.ndarray:
+    """The distance of every item of ``rows`` to every item of ``cols`` (a gallery against probes).
+
+    The rectangular counterpart of :func:`pairwise_matrix`, with the same
+    parameters, tiles, parallelism and guarantees: each entry ``(i, j)`` is
+    ``metric(rows[i], cols[j])``, whatever the parallelism.  An identification
+    protocol needs only these distances, ``len(cols) / len(rows)`` times fewer
+    than every pair of the whole set when the gallery holds one scan a subject.
+
+    Returns
+    -------
+    D : (len(rows), len(cols)) float64
+
+    Raises
+    ------
+    ValueError, TypeError, ImportError, TprlError
+        As :func:`pairwise_matrix`.
+    """
+    name = _metric_name(metric)
+    jobs, block = _check_positive_int("jobs", jobs), _check_positive_int("block", block)
+    dask_local = _check_dask(scheduler, dask_local)
+    rows, cols = list(rows), list(cols)
+    D = np.zeros((len(rows), len(cols)))
+    _fill(D, rows, cols, metric, _rectangle_tiles(len(rows), len(cols), block), jobs, scheduler, dask_local,
+          progress, upper=False)
+    if not np.isfinite(D).all():
+        raise TprlError(f"the {name} distance matrix has non-finite values")
+    return D
+
+
+def _metric_name(metric) -> str:
+    if isinstance(metric, str):
+        if metric not in METRICS:
+            raise ValueError(f"unknown metric {metric!r}; choose from {', '.join(METRICS)}")
+        return metric
+    if callable(metric):
+        return getattr(metric, "__name__", "custom")
+    raise TypeError(f"metric must be a name or a callable, got {type(metric).__name__}")
+
+
+def _check_dask(scheduler, dask_local):
+    if scheduler is not None and dask_local is not None:
+        raise ValueError(f"give either scheduler or dask_local, not both (got {scheduler!r} and {dask_local!r})")
+    if scheduler is not None and not isinstance(scheduler, str):
+        raise TypeError(f"scheduler must be an address string, got {type(scheduler).__name__}")
+    return None if dask_local is None else _check_positive_int("dask_local", dask_local)
+
+
+def _fill(D, row_items, col_items, metric, tiles, jobs, scheduler, dask_local, progress, *, upper):
+    """Compute ``tiles`` of ``metric`` over ``row_items`` x ``col_items`` into ``D`` (mirrored when ``upper``)."""
     start = time.perf_counter()
     if not tiles:
         pass
     elif scheduler is not None or dask_local is not None:
-        for (rows, cols), values in _run_dask(items, metric, tiles, scheduler, dask_local):
-            _store(D, rows, cols, values, progress)
+        for (rows, cols), values in _run_dask(row_items, col_items, metric, tiles, scheduler, dask_local, upper):
+            _store(D, rows, cols, values, progress, upper)
     elif jobs == 1 or len(tiles) == 1:
         for rows, cols in tiles:
-            values = _tile(metric, rows, cols, [items[i] for i in range(rows[0], rows[1])],
-                           [items[j] for j in range(cols[0], cols[1])])
-            _store(D, rows, cols, values, progress)
+            values = _tile(metric, rows, cols, row_items[rows[0]:rows[1]], col_items[cols[0]:cols[1]], upper=upper)
+            _store(D, rows, cols, values, progress, upper)
     else:
-        for (rows, cols), values in _run_joblib(items, metric, tiles, jobs):
-            _store(D, rows, cols, values, progress)
-    log.debug("%s matrix of %d items: %d tiles in %.2f s", name, n, len(tiles), time.perf_counter() - start)
-    if not np.isfinite(D).all():
-        raise TprlError(f"the {name} distance matrix has non-finite values")
-    return D
+        for (rows, cols), values in _run_joblib(row_items, col_items, metric, tiles, jobs, upper):
+            _store(D, rows, cols, values, progress, upper)
+    log.debug("%s matrix %s: %d tiles in %.2f s", _metric_name(metric), D.shape, len(tiles),
+              time.perf_counter() - start)
+
+
+def _rectangle_tiles(n_rows, n_cols, block):
+    """Tiles ((r0, r1), (c0, c1)) covering every (i, j) of an n_rows x n_cols rectangle, row-major."""
+    side = math.isqrt(block - 1) + 1
+    return [((r0, min(n_rows, r0 + side)), (c0, min(n_cols, c0 + side)))
+            for r0 in range(0, n_rows, side) for c0 in range(0, n_cols, side)]
 
 
 def _tiles(n, block):
@@ -308,12 +394,14 @@ def _tiles(n, block):
     return tiles
 
 
-def _tile_pairs(rows, cols):
-    return [(i, j) for i in range(*rows) for j in range(*cols) if i < j]
+def _tile_pairs(rows, cols, upper=True):
+    return [(i, j) for i in range(*rows) for j in range(*cols) if i < j or not upper]
 
 
-def _tile(metric, rows, cols, row_items, col_items, threads=None):
-    """The distances of the pairs i < j of one tile, in row-major order (runs on a worker).
+def _tile(metric, rows, cols, row_items, col_items, threads=None, upper=True):
+    """The distances of the pairs of one tile, in row-major order (runs on a worker).
+
+    ``upper``: only the pairs i < j (a square matrix's upper triangle); else every pair.
 
     A metric of :data:`~tprl.distances.PREPARED_METRICS` prepares each item
     of the tile once (its points in its frame and their KD-tree), not once per
@@ -321,22 +409,24 @@ def _tile(metric, rows, cols, row_items, col_items, threads=None):
     """
     if isinstance(metric, str) and metric in PREPARED_METRICS:
         prepare, compare = PREPARED_METRICS[metric]
-        prepared = {}
+        # in a square matrix row k and column k are the same item: prepare it once
+        row_prepared = {}
+        col_prepared = row_prepared if upper else {}
 
-        def item(k, items, first):
+        def item(k, items, first, prepared):
             if k not in prepared:
                 prepared[k] = prepare(items[k - first])
             return prepared[k]
 
         def fn(i, j):
-            return compare(item(i, row_items, rows[0]), item(j, col_items, cols[0]))
+            return compare(item(i, row_items, rows[0], row_prepared), item(j, col_items, cols[0], col_prepared))
     else:
         metric_fn = METRICS[metric] if isinstance(metric, str) else metric
 
         def fn(i, j):
             return metric_fn(row_items[i - rows[0]], col_items[j - cols[0]])
 
-    pairs = _tile_pairs(rows, cols)
+    pairs = _tile_pairs(rows, cols, upper)
     values = np.empty(len(pairs))
     with open3d_threads(threads):
         for p, (i, j) in enumerate(pairs):
@@ -347,22 +437,24 @@ def _tile(metric, rows, cols, row_items, col_items, threads=None):
     return values
 
 
-def _store(D, rows, cols, values, progress):
-    pairs = _tile_pairs(rows, cols)
+def _store(D, rows, cols, values, progress, upper=True):
+    pairs = _tile_pairs(rows, cols, upper)
     if len(pairs):
         I, J = np.array(pairs).T
         D[I, J] = values
-        D[J, I] = values
+        if upper:
+            D[J, I] = values
     if progress is not None:
         progress(len(pairs))
 
 
-def _run_joblib(items, metric, tiles, jobs):
+def _run_joblib(row_items, col_items, metric, tiles, jobs, upper):
     from joblib import Parallel, delayed
 
     # Each task gets only the items of its tile (2 sqrt(block) of them); numpy
     # arrays above joblib's threshold are memory-mapped rather than copied.
-    tasks = (delayed(_tile)(metric, rows, cols, items[rows[0]:rows[1]], items[cols[0]:cols[1]], threads=1)
+    tasks = (delayed(_tile)(metric, rows, cols, row_items[rows[0]:rows[1]], col_items[cols[0]:cols[1]],
+                            threads=1, upper=upper)
              for rows, cols in tiles)
     results = Parallel(n_jobs=jobs, backend="loky", return_as="generator")(tasks)
     yield from zip(tiles, results)
@@ -399,23 +491,24 @@ def local_dask_cluster(n_workers: int):
         yield cluster.scheduler_address
 
 
-def _run_dask(items, metric, tiles, scheduler, dask_local):
+def _run_dask(row_items, col_items, metric, tiles, scheduler, dask_local, upper):
     distributed = _import_distributed()
     if dask_local is not None:
         with local_dask_cluster(dask_local) as address, _connect(distributed, address) as client:
-            yield from _dask_tiles(distributed, client, items, metric, tiles)
+            yield from _dask_tiles(distributed, client, row_items, col_items, metric, tiles, upper)
     else:
         with _connect(distributed, scheduler) as client:
-            yield from _dask_tiles(distributed, client, items, metric, tiles)
+            yield from _dask_tiles(distributed, client, row_items, col_items, metric, tiles, upper)
 
 
-def _dask_tiles(distributed, client, items, metric, tiles):
+def _dask_tiles(distributed, client, row_items, col_items, metric, tiles, upper):
     # Scatter every item once; a task refers to its tile's items by future.
-    futures = client.scatter(items, hash=False)
+    row_futures = client.scatter(row_items, hash=False)
+    col_futures = row_futures if col_items is row_items else client.scatter(col_items, hash=False)
     tasks = {}
     for rows, cols in tiles:
-        task = client.submit(_tile, metric, rows, cols, futures[rows[0]:rows[1]], futures[cols[0]:cols[1]],
-                             threads=1, pure=False)
+        task = client.submit(_tile, metric, rows, cols, row_futures[rows[0]:rows[1]],
+                             col_futures[cols[0]:cols[1]], threads=1, upper=upper, pure=False)
         tasks[task] = (rows, cols)
     try:
         for task, values in distributed.as_completed(list(tasks), loop=client.loop, with_results=True):
