@@ -14,7 +14,7 @@ setup: $(STAMP)
 
 ## The main job: the paper's 30-face study on the built-in synthetic faces (Fig. 3, Fig. 4, report).
 study: $(STAMP)
-	$(VENV)/bin/tprl study --config experiments/configs/paper_synthetic.toml --out $(OUT)/paper
+	$(VENV)/bin/tprl study --config experiments/configs/study_synthetic.toml --out $(OUT)/paper
 
 ## The geodesics cross-check on the built-in surfaces with known geodesics.
 geodesics-check: $(STAMP)

@@ -1,6 +1,6 @@
 """Reproduce the paper's study: Fig. 3 (the 30x30 distance matrix) and Fig. 4 (the retrieval table).
 
-    python experiments/reproduce_paper.py [--config experiments/configs/paper_synthetic.toml] [--out results/paper]
+    python experiments/reproduce_paper.py [--config experiments/configs/study_synthetic.toml] [--out results/paper]
 
 A thin call of the library: the config file holds every option (see
 ``tprl.study.StudyConfig``); the results, the figures and the resolved config
@@ -20,7 +20,7 @@ HERE = Path(__file__).resolve().parent
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--config", type=Path, default=HERE / "configs" / "paper_synthetic.toml")
+    parser.add_argument("--config", type=Path, default=HERE / "configs" / "study_synthetic.toml")
     parser.add_argument("--out", type=Path, default=Path("results") / "paper")
     parser.add_argument("--data-dir", help="the SFM folder or the BU-3DFE root, for those configs")
     args = parser.parse_args(argv)

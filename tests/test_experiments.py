@@ -8,6 +8,7 @@ from pathlib import Path
 import pytest
 
 from tprl.ablation import AblationConfig
+from tprl.benchmark import load_benchmark_config
 from tprl.study import StudyConfig
 
 CONFIGS = sorted((Path(__file__).resolve().parents[1] / "experiments" / "configs").glob("*.toml"))
@@ -21,5 +22,7 @@ def test_config_parses(path):
         StudyConfig.from_dict(data["study"])
     if "ablation" in data:
         AblationConfig.from_dict(data["ablation"])
-    known = {"study", "ablation", "robustness"}
+    if "benchmark" in data:
+        load_benchmark_config(path)
+    known = {"study", "ablation", "robustness", "benchmark"}
     assert set(data) <= known, f"{path.name}: unknown tables {set(data) - known}"

@@ -249,3 +249,103 @@ def test_a_corrupt_cache_entry_is_recomputed_and_reported(tmp_path):
     assert json.loads((tmp_path / "out" / "report.json").read_text())["cache"]["corrupt"] == 1
     assert "1 corrupt entries (detected, recomputed and rewritten)" in (tmp_path / "out" / "report.md").read_text()
     assert run_study(config).cache["corrupt"] == 0                 # rewritten
+
+
+# ------------------------------------------------------------------ the identification protocol
+
+IDENT = dict(subjects=3, expressions=("NE", "HA", "SU"), intensity=(2, 4), target_vertices=3000, levels=8, lines=12,
+             protocol="identification", metrics=("hausdorff", "indexed", "baseline_mesh_icp"),
+             bootstrap_resamples=200)
+
+
+@pytest.fixture(scope="module")
+def ident_result():
+    return run_study(StudyConfig(**IDENT, distractors=1))
+
+
+def test_identification_gallery_and_probes(ident_result):
+    r = ident_result
+    gallery = [r.infos[i] for i in r.split.gallery]
+    probes = [r.infos[j] for j in r.split.probes]
+    assert [g.expression for g in gallery] == ["NE"] * 4          # 3 subjects + 1 distractor, one neutral each
+    assert len({g.subject for g in gallery}) == 4
+    assert len(probes) == 3 * 2 * 2                                # 3 subjects x (HA, SU) x intensities 2, 4
+    assert {p.intensity for p in probes} == {2, 4} and all(p.expression != "NE" for p in probes)
+    distractor = (set(g.subject for g in gallery) - set(p.subject for p in probes)).pop()
+    assert sum(i.subject == distractor for i in r.infos) == 1      # only its neutral scan was described
+    for name, matrix in r.matrices.items():
+        assert matrix.values.shape == (4, 12)
+        assert matrix.labels == tuple(g.key for g in gallery) and matrix.column_labels == tuple(p.key for p in probes)
+
+
+def test_identification_matrix_entries_are_the_pairs_distances(ident_result):
+    from tprl.distances import METRICS
+
+    r = ident_result
+    g, p = r.split.gallery[1], r.split.probes[5]
+    D = r.matrices["hausdorff"].values
+    assert D[1, 5] == METRICS["hausdorff"](r.descriptors[g], r.descriptors[p])
+    assert np.isclose(r.matrices["indexed"].values[1, 5], METRICS["indexed"](r.descriptors[g], r.descriptors[p]))
+
+
+def test_identification_measures_and_report(ident_result, tmp_path):
+    r = ident_result
+    for name, m in r.measures.items():
+        assert m["n_probes"] == 12 and m["n_gallery"] == 4 and m["open_set_misses"] == 0
+        assert m["rank1_ci"][0] <= m["rank1"] <= m["rank1_ci"][1]
+        assert set(m["per_expression"]) == {"HA", "SU"} and set(m["per_intensity"]) == {"2", "4"}
+        assert len(m["cmc"]) == 20 and m["cmc"][-1] == 1.0          # 4 gallery subjects: rank 4 finds everyone
+    written = {p.name for p in write_study(r, tmp_path / "out")}
+    assert {"cmc.png", "roc.png", "rank1_breakdown.png", "report.json", "report.md",
+            "distances_hausdorff.csv"} <= written and "fig4_retrieval.png" not in written
+    report = json.loads((tmp_path / "out" / "report.json").read_text())
+    assert len(report["gallery"]) == 4 and len(report["probes"]) == 12
+    assert "rank-1 [95% CI]" in (tmp_path / "out" / "report.md").read_text()
+    from tprl.distances import load_distance_matrix
+
+    back = load_distance_matrix(tmp_path / "out" / "distances_indexed.npz")
+    assert back.column_labels == r.matrices["indexed"].column_labels
+    np.testing.assert_array_equal(back.values, r.matrices["indexed"].values)
+
+
+def test_identification_split_fallbacks():
+    from tprl.data.scan import ScanInfo
+    from tprl.study import identification_split
+
+    infos = [ScanInfo("a", "NE", 0, "x"), ScanInfo("a", "HA", 4, "x"), ScanInfo("b", "SU", 2, "x"),
+             ScanInfo("b", "HA", 2, "x"), ScanInfo("c", "NE", 0, "x")]
+    first = identification_split(infos, probe_subjects={"a", "b"})
+    assert first.gallery == (0, 2, 4) and first.probes == (1, 3) and "b_SU02" in first.notes[0]
+    skip = identification_split(infos, probe_subjects={"a", "b"}, fallback="skip")
+    assert skip.gallery == (0, 4) and skip.probes == (1, 2, 3) and "open-set" in skip.notes[0]
+    with pytest.raises(TprlError, match="subject b has no neutral scan"):
+        identification_split(infos, fallback="error")
+    with pytest.raises(TprlError, match="no probe"):
+        identification_split([infos[0], infos[4]])
+
+
+def test_identification_open_set_probe_is_counted():
+    from tprl.evaluation import recognition_measures
+
+    D = np.array([[1.0, 5.0], [5.0, 1.0]])
+    m = recognition_measures(D, ["a", "b"], ["a", "z"], n_resamples=50).to_dict()
+    assert m["open_set_misses"] == 1 and m["rank1"] == 0.5
+
+
+@pytest.mark.parametrize("options, message", [
+    (dict(intensity=5), "intensity must be 1, 2, 3 or 4"),
+    (dict(intensity="2,x"), "comma-separated"),
+    (dict(distractors=2), "distractors are for the identification protocol"),
+    (dict(protocol="identification", gallery_fallback="maybe"), "gallery_fallback must be one of"),
+    (dict(protocol="identification", bootstrap_resamples=0), "bootstrap_resamples must be a positive"),
+])
+def test_identification_bad_options(options, message):
+    with pytest.raises(ValueError, match=message):
+        StudyConfig(**options)
+
+
+def test_intensity_list_round_trips():
+    c = StudyConfig(protocol="identification", intensity="4,2")
+    assert c.intensity == (2, 4) and c.intensities == (2, 4)
+    assert StudyConfig.from_dict(json.loads(json.dumps(c.to_dict()))) == c
+    assert StudyConfig(intensity=[3]).intensity == 3

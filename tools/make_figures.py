@@ -8,7 +8,7 @@
   their sum ``U3`` with its level curves, on the built-in average face (the paper's Fig. 1);
 - ``fig2_description.png``: the level curves, radial curves and 3PRL points (Fig. 2);
 - ``fig3_distance_matrix.png`` and ``fig4_retrieval.png``: the 30-face study of
-  ``experiments/configs/paper_synthetic.toml`` (Fig. 3 and Fig. 4), 3PRL metric only.
+  ``experiments/configs/study_synthetic.toml`` (Fig. 3 and Fig. 4), 3PRL metric only.
 
 The study takes about a minute on two cores; ``--quick`` runs a small one
 (2 subjects x 3 expressions) to try the script.
@@ -23,7 +23,7 @@ import tomllib
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-CONFIG = REPO / "experiments" / "configs" / "paper_synthetic.toml"
+CONFIG = REPO / "experiments" / "configs" / "study_synthetic.toml"
 #: PNG resolution: keeps every picture under 300 KB.
 DPI = 85
 

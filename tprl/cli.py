@@ -114,6 +114,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_data_commands(sub)
     _add_study(sub)
+    _add_benchmark(sub)
     _add_ablate(sub)
     from .cache import add_cache_command
 
@@ -136,7 +137,8 @@ def _add_study_options(p):
     p.add_argument("--manifest", help="a CSV with columns mesh,landmarks,subject,expression")
     p.add_argument("--subjects", type=int, help="the first N subjects (default 6)")
     p.add_argument("--expressions", help="comma-separated BU-3DFE codes (default NE,HA,SU,AN,DI)")
-    p.add_argument("--intensity", type=int, help="intensity of the expressive scans, 1-4 (default 4)")
+    p.add_argument("--intensity", help="intensity of the expressive scans, 1-4, or several for the "
+                                       "identification protocol, e.g. 2,4 (default 4)")
     p.add_argument("--seed", type=int, help="seed of the generated populations (default 0)")
     p.add_argument("--geodesic", choices=METHODS, help="geodesic method (default heat)")
     p.add_argument("--levels", type=int, help="K (default 20)")
@@ -196,8 +198,9 @@ def _add_study(sub):
                    help="only the 3PRL metrics")
     p.add_argument("--metrics", help="comma-separated metrics to compute, e.g. hausdorff,indexed "
                                      "(default: hausdorff, indexed and the baselines)")
-    p.add_argument("--protocol", choices=("paper", "full"),
-                   help="paper (default): the expressions at one intensity; full: every scan of the subjects")
+    p.add_argument("--protocol", choices=("paper", "full", "identification"),
+                   help="paper (default): the expressions at one intensity; full: every scan of the subjects; "
+                        "identification: a neutral gallery against every other scan (see tprl benchmark)")
     p.add_argument("--jobs", type=int, help="worker processes for describing the faces and the ICP matrices "
                                             "(default 1)")
     where = p.add_mutually_exclusive_group()
@@ -207,6 +210,47 @@ def _add_study(sub):
                                        "(default $TPRL_CACHE_DIR, else the user's cache folder)")
     p.add_argument("--no-cache", dest="cache", action="store_false", default=None, help="do not use the cache")
     p.set_defaults(run=_run_study)
+
+
+def _add_benchmark(sub):
+    p = sub.add_parser(
+        "benchmark",
+        help="the recognition benchmark: identification and verification with 95%% intervals",
+        description="Run a suite of identification studies (a TOML file: runs, seeds; experiments/configs/"
+                    "benchmark_*.toml): a gallery of one neutral scan per subject, every other scan a probe. "
+                    "Prints run x metric -> rank-1, VR at FAR 0.1%%, EER with 95%% bootstrap intervals, and "
+                    "writes report.json, report.md, cmc.png, roc.png and rank1_breakdown.png.",
+    )
+    p.add_argument("--config", type=Path, required=True, help="the suite (a TOML file with a [benchmark] table)")
+    p.add_argument("--seeds", help="comma-separated seeds, instead of the file's (e.g. 0,1,2)")
+    p.add_argument("--subjects", type=int, help="probe subjects in every run, instead of the file's")
+    p.add_argument("--data-dir", help="the SFM folder (else TPRL_SFM_DIR), or a database root, for every run")
+    p.add_argument("--jobs", type=int, help="worker processes (default 1)")
+    p.add_argument("--skip-bad", action="store_true", default=None,
+                   help="report and skip scans that cannot be read or described")
+    p.add_argument("--cache-dir", help="where cached meshes, potentials and descriptors live")
+    p.add_argument("--no-cache", dest="cache", action="store_false", default=None, help="do not use the cache")
+    p.add_argument("--out", type=Path, required=True, help="output folder")
+    p.set_defaults(run=_run_benchmark)
+
+
+def _run_benchmark(args):
+    import dataclasses
+
+    from .benchmark import load_benchmark_config, run_benchmark, write_benchmark
+
+    overrides = {name: getattr(args, name) for name in ("subjects", "data_dir", "jobs", "skip_bad", "cache_dir",
+                                                        "cache") if getattr(args, name) is not None}
+    config = load_benchmark_config(args.config, overrides=overrides)
+    if args.seeds:
+        config = dataclasses.replace(config, seeds=tuple(_int_list(args.seeds)))
+    result = run_benchmark(config, progress=_progress_bars, announce=lambda line: print(line, file=sys.stderr))
+    written = write_benchmark(result, args.out)
+    n = sum(v["n_gallery"] + v["n_probes"] for run in result.studies.values() for v in run.values())
+    print(f"{len(config.runs)} runs x {len(config.seeds)} seeds, {n} gallery and probe scans, "
+          f"{result.seconds:.1f} s; wrote {len(written)} files to {args.out}")
+    print(result.table())
+    return 0
 
 
 def _study_config(args):
@@ -268,10 +312,17 @@ def _run_study(args):
     written = write_study(result, args.out)
     print(f"{len(result.infos)} scans of {len(set(i.subject for i in result.infos))} subjects "
           f"({config.source}), {time.perf_counter() - start:.1f} s; wrote {len(written)} files to {args.out}")
-    print(f"{'metric':<20} {'wrong/retrieved':>15} {'rank-1':>7} {'mAP':>6} {'EER':>6}")
-    for name, m in result.measures.items():
-        print(f"{name:<20} {m['retrieval_errors']:>7d}/{m['retrieval_queries']:<7d} {m['rank1']:7.3f} "
-              f"{m['map']:6.3f} {m['eer']:6.3f}")
+    if result.split is not None:
+        print(f"{len(result.split.gallery)} gallery scans, {len(result.split.probes)} probes (95% intervals)")
+        print(f"{'metric':<20} {'rank-1':>22} {'VR@0.1%FAR':>22} {'EER':>22}")
+        for name, m in result.measures.items():
+            print(f"{name:<20} " + " ".join(f"{m[v]:.3f} [{m[ci][0]:.3f}, {m[ci][1]:.3f}]".rjust(22) for v, ci in
+                                            (("rank1", "rank1_ci"), ("vr_far_0.001", "vr_ci"), ("eer", "eer_ci"))))
+    else:
+        print(f"{'metric':<20} {'wrong/retrieved':>15} {'rank-1':>7} {'mAP':>6} {'EER':>6}")
+        for name, m in result.measures.items():
+            print(f"{name:<20} {m['retrieval_errors']:>7d}/{m['retrieval_queries']:<7d} {m['rank1']:7.3f} "
+                  f"{m['map']:6.3f} {m['eer']:6.3f}")
     if result.skipped:
         print(f"skipped {len(result.skipped)}: see report.md")
     if config.cache:

@@ -271,36 +271,46 @@ def descriptor_distance(a, b, metric: str = "hausdorff") -> float:
 
 @dataclass(frozen=True, eq=False)
 class DistanceMatrix:
-    """A symmetric matrix of distances between labelled items.
+    """A matrix of distances between labelled items: all pairs (square), or a gallery against probes.
 
     Attributes
     ----------
-    values : (n, n) float64
-        Symmetric, zero on the diagonal.
+    values : (n, n) or (n, m) float64
+        All pairs: symmetric, zero on the diagonal.  Gallery x probes: row i
+        is gallery item i, column j probe j.
     labels : tuple of str
         One per row, e.g. ``"F0001_HA04"``.
     metric : str
     meta : dict
+    column_labels : tuple of str, optional
+        One per column when they are not the rows (a gallery x probe matrix).
     """
 
     values: np.ndarray
     labels: tuple
     metric: str
     meta: dict = field(default_factory=dict)
+    column_labels: tuple | None = None
+
+    @property
+    def columns(self) -> tuple:
+        """The column labels (the row labels of a square matrix)."""
+        return self.labels if self.column_labels is None else self.column_labels
 
     def save_npz(self, path) -> None:
         from .io import atomic_write
 
+        extra = {} if self.column_labels is None else {"column_labels": np.array(self.column_labels, dtype=str)}
         with atomic_write(path) as handle:
             np.savez(handle, values=self.values, labels=np.array(self.labels, dtype=str),
-                     metric=np.array(self.metric))
+                     metric=np.array(self.metric), **extra)
 
     def save_csv(self, path) -> None:
         from .io import write_text_atomic
 
         out = _io.StringIO()
         writer = csv.writer(out)
-        writer.writerow(["", *self.labels])
+        writer.writerow(["", *self.columns])
         for label, row in zip(self.labels, self.values):
             writer.writerow([label, *(f"{v:.9g}" for v in row)])
         write_text_atomic(path, out.getvalue())
@@ -311,7 +321,9 @@ def load_distance_matrix(path) -> DistanceMatrix:
     path = Path(path)
     try:
         with np.load(path, allow_pickle=False) as data:
-            return DistanceMatrix(data["values"], tuple(str(s) for s in data["labels"]), str(data["metric"]))
+            columns = tuple(str(s) for s in data["column_labels"]) if "column_labels" in data else None
+            return DistanceMatrix(data["values"], tuple(str(s) for s in data["labels"]), str(data["metric"]),
+                                  column_labels=columns)
     except (KeyError, ValueError, OSError) as exc:
         if isinstance(exc, FileNotFoundError):
             raise

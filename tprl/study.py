@@ -38,7 +38,8 @@ import numpy as np
 from . import __version__
 from .descriptor import DescriptorConfig, _descriptor_from_stages, describe_stages
 from .distances import DistanceMatrix, canonical_points, hausdorff_icp
-from .pairwise import indexed_matrix, pairwise_matrix
+from .evaluation import recognition_measures
+from .pairwise import cross_indexed_matrix, cross_matrix, indexed_matrix, pairwise_matrix
 from .errors import TprlError
 from .cache import CacheStats, descriptor_key, file_key, key, mesh_key, open_cache, potentials_key, preprocess_key
 from .geodesics import GeodesicSolver
@@ -52,10 +53,13 @@ __all__ = ["SOURCES", "METRIC_NAMES", "StudyConfig", "StudyResult", "load_source
 log = logging.getLogger("tprl.study")
 
 SOURCES = ("synthetic", "sfm", "bu3dfe", "bosphorus", "manifest")
-PROTOCOLS = ("paper", "full")
-METRIC_NAMES = ("hausdorff", "indexed", "baseline_mesh_icp", "baseline_unipolar", "baseline_levels",
-                "baseline_radial")
-_BASELINES = METRIC_NAMES[2:]
+PROTOCOLS = ("paper", "full", "identification")
+#: What the identification protocol does with a gallery subject that has no neutral scan.
+GALLERY_FALLBACKS = ("first", "skip", "error")
+METRIC_NAMES = ("hausdorff", "indexed", "hausdorff_normalized", "baseline_mesh_icp", "baseline_region_icp",
+                "baseline_unipolar", "baseline_levels", "baseline_radial")
+#: The baselines ``baselines=True`` adds to ``hausdorff`` and ``indexed``.
+_BASELINES = ("baseline_mesh_icp", "baseline_unipolar", "baseline_levels", "baseline_radial")
 #: Fig. 4 shows at most this many queries and ranks (all of the paper's protocol: 6 queries of 4);
 #: report.json and report.md list every retrieval.
 FIG4_QUERIES, FIG4_RANKS = 6, 8
@@ -79,8 +83,9 @@ class StudyConfig:
         The first N subjects.
     expressions : tuple of str
         BU-3DFE codes; the paper: neutral, happiness, surprise, anger, disgust.
-    intensity : int
-        Intensity of the non-neutral scans (1-4).
+    intensity : int or tuple of int
+        Intensity of the non-neutral scans (1-4); the identification
+        protocol takes several (``(2, 4)`` or ``"2,4"``).
     seed : int
         Seeds the generated populations.
     geodesic, levels, lines, extract, alpha
@@ -104,11 +109,26 @@ class StudyConfig:
         when it is computed, else the first.
     skip_bad : bool
         Report and skip scans that cannot be read or described, instead of stopping.
-    protocol : {"paper", "full"}
+    protocol : {"paper", "full", "identification"}
         ``"paper"``: the expressions at one intensity (with the neutral
         scans); ``"full"``: every scan of the selected subjects, all
         expressions and intensities (``expressions`` and ``intensity`` are
         then not used).  Either way the neutral scans are the queries.
+        ``"identification"``: closed-set identification and verification
+        (:mod:`tprl.evaluation`): the gallery is the first neutral scan of
+        each subject, the probes every other selected scan (``expressions``
+        at the ``intensity`` levels); only gallery x probe distances are
+        computed.
+    distractors : int
+        Identification: this many more subjects (the next ones of the
+        source) join the gallery with their neutral scan only.
+    gallery_fallback : {"first", "skip", "error"}
+        Identification: a subject with no neutral scan gets its first scan
+        as its gallery scan (reported), is left out of the gallery (its probes
+        then count as open-set misses, reported), or stops the study.
+    bootstrap_resamples : int
+        Identification: resamples of the subjects for the 95% intervals
+        (seeded by ``seed``).
     jobs : int
         Worker processes for describing the scans and for the ICP distance
         matrices (joblib); the numbers do not depend on it.
@@ -144,6 +164,9 @@ class StudyConfig:
     metrics: tuple | None = None
     skip_bad: bool = False
     protocol: str = "paper"
+    distractors: int = 0
+    gallery_fallback: str = "first"
+    bootstrap_resamples: int = 1000
     jobs: int = 1
     scheduler: str | None = None
     dask_local: int | None = None
@@ -165,8 +188,17 @@ class StudyConfig:
         if bad or not expressions:
             raise ValueError(f"expressions must be BU-3DFE codes from {', '.join(EXPRESSIONS)}, got {self.expressions!r}")
         object.__setattr__(self, "expressions", expressions)
-        if self.intensity not in (1, 2, 3, 4):
-            raise ValueError(f"intensity must be 1, 2, 3 or 4, got {self.intensity!r}")
+        object.__setattr__(self, "intensity", _intensity(self.intensity))
+        for name in ("distractors", "bootstrap_resamples"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < (name != "distractors"):
+                raise ValueError(f"{name} must be a {'non-negative' if name == 'distractors' else 'positive'} "
+                                 f"integer, got {value!r}")
+        if self.gallery_fallback not in GALLERY_FALLBACKS:
+            raise ValueError(f"gallery_fallback must be one of {', '.join(GALLERY_FALLBACKS)}; "
+                             f"got {self.gallery_fallback!r}")
+        if self.distractors and self.protocol != "identification":
+            raise ValueError(f"distractors are for the identification protocol, not {self.protocol!r}")
         if self.metrics is not None:
             names = (self.metrics.split(",") if isinstance(self.metrics, str) else list(self.metrics))
             names = tuple(dict.fromkeys(str(m).strip() for m in names))
@@ -201,6 +233,11 @@ class StudyConfig:
             return self.metrics
         return ("hausdorff", "indexed") + (_BASELINES if self.baselines else ())
 
+    @property
+    def intensities(self) -> tuple:
+        """The intensity levels of the expressive scans, as a tuple."""
+        return self.intensity if isinstance(self.intensity, tuple) else (self.intensity,)
+
     def representations(self) -> tuple:
         """The descriptors each scan needs for :meth:`metric_names` (``"3prl"`` also gives the frames)."""
         metrics = self.metric_names()
@@ -210,6 +247,8 @@ class StudyConfig:
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
         d["expressions"] = list(self.expressions)
+        if isinstance(self.intensity, tuple):
+            d["intensity"] = list(self.intensity)
         if self.metrics is not None:
             d["metrics"] = list(self.metrics)
         return d
@@ -221,22 +260,42 @@ class StudyConfig:
         if unknown:
             raise ValueError(f"unknown study option {unknown[0]!r} (known: {', '.join(sorted(known))})")
         d = dict(d)
-        for name in ("expressions", "metrics"):
-            if d.get(name) is not None and not isinstance(d[name], str):
+        for name in ("expressions", "metrics", "intensity"):
+            if isinstance(d.get(name), list):
                 d[name] = tuple(d[name])
         return cls(**d)
 
 
+def _intensity(value):
+    """An intensity (1-4), or several (a sequence or ``"2,4"``) as a sorted tuple; one is kept as an int."""
+    if isinstance(value, str):
+        try:
+            value = [int(v) for v in value.split(",") if v.strip()]
+        except ValueError:
+            raise ValueError(f"intensity must be 1-4 or a comma-separated list of them, got {value!r}") from None
+    values = [value] if isinstance(value, (int, np.integer)) and not isinstance(value, bool) else list(
+        value if isinstance(value, (list, tuple)) else [value])
+    if not values or any(isinstance(v, bool) or v not in (1, 2, 3, 4) for v in values):
+        raise ValueError(f"intensity must be 1, 2, 3 or 4 (or several of them), got {value!r}")
+    values = tuple(sorted({int(v) for v in values}))
+    return values[0] if len(values) == 1 else values
+
+
 def load_source(config: StudyConfig) -> FaceDataset:
-    """The dataset the config names, with its selection applied."""
+    """The dataset the config names, with its selection applied.
+
+    For the identification protocol the first ``subjects`` subjects give
+    every selected scan, and the next ``distractors`` subjects their neutral
+    scans only (the gallery's distractors).
+    """
     if config.source == "synthetic":
         from .data.synthetic import synthetic_population
 
-        data = synthetic_population(config.subjects, seed=config.seed)
+        data = synthetic_population(config.subjects + config.distractors, seed=config.seed)
     elif config.source == "sfm":
         from .data.sfm import sfm_population
 
-        data = sfm_population(config.subjects, sfm_dir=config.data_dir, seed=config.seed)
+        data = sfm_population(config.subjects + config.distractors, sfm_dir=config.data_dir, seed=config.seed)
     elif config.source == "bu3dfe":
         from .data.bu3dfe import bu3dfe_dataset
 
@@ -252,12 +311,104 @@ def load_source(config: StudyConfig) -> FaceDataset:
     subjects = min(config.subjects, len(data.subjects)) if data.subjects else None
     if config.protocol == "full":
         data = data.select(subjects=subjects)
-    else:
-        data = data.select(subjects=subjects, expressions=config.expressions, intensities=[config.intensity])
+    elif config.protocol == "paper":
+        data = data.select(subjects=subjects, expressions=config.expressions, intensities=config.intensities)
+    else:  # identification: the neutral scans are the gallery, whatever the expressions
+        expressions = dict.fromkeys(("NE", *config.expressions))
+        main = data.select(subjects=subjects, expressions=expressions, intensities=config.intensities)
+        extra = data.subjects[subjects:subjects + config.distractors]
+        if len(extra) < config.distractors:
+            raise TprlError(f"{data.name}: {config.distractors} distractor subjects asked for, but the source has "
+                            f"only {len(data.subjects)} subjects for {subjects} probe subjects")
+        distractors = []
+        for subject in extra:  # one gallery scan each: the first neutral, else (fallback "first") the first scan
+            scans = [i for i in data.infos if i.subject == subject]
+            neutral = [i for i in scans if i.expression == "NE"]
+            distractors += neutral[:1] or (scans[:1] if config.gallery_fallback == "first" else [])
+        data = data.subset([*main.infos, *distractors])
     if len(data) == 0:
         raise TprlError(f"{data.name}: the selection (subjects={config.subjects}, expressions="
                         f"{','.join(config.expressions)}, intensity={config.intensity}) holds no scan")
     return data
+
+
+@dataclass(frozen=True)
+class IdentificationSplit:
+    """Which scans are the gallery and which the probes, and the choices made on the way.
+
+    Attributes
+    ----------
+    gallery, probes : tuple of int
+        Indices into the scans, in order.
+    notes : tuple of str
+        Subjects with no neutral scan (and what was done), probe subjects absent
+        from the gallery (open-set misses).
+    """
+
+    gallery: tuple
+    probes: tuple
+    notes: tuple
+
+
+def identification_split(infos, *, probe_subjects=None, fallback: str = "first") -> IdentificationSplit:
+    """The identification protocol's gallery (each subject's first neutral scan) and probes (the others).
+
+    Parameters
+    ----------
+    infos : sequence of ScanInfo
+    probe_subjects : collection of str, optional
+        The subjects whose other scans are probes; the rest are distractors
+        (gallery only).  Default: every subject.
+    fallback : {"first", "skip", "error"}
+        A subject with no neutral scan: its first scan is its gallery scan,
+        it has no gallery scan (its probes are open-set misses), or a TprlError.
+
+    Raises
+    ------
+    TprlError
+        No probe, no gallery scan, or (``fallback="error"``) a subject without a neutral scan.
+
+    Examples
+    --------
+    >>> from tprl.data.scan import ScanInfo
+    >>> infos = [ScanInfo("a", "NE", 0, "x"), ScanInfo("a", "HA", 4, "x"), ScanInfo("b", "SU", 2, "x")]
+    >>> split = identification_split(infos)
+    >>> split.gallery, split.probes
+    ((0, 2), (1,))
+    >>> split.notes
+    ('subject b has no neutral scan: its first scan b_SU02 is its gallery scan',)
+    """
+    if fallback not in GALLERY_FALLBACKS:
+        raise ValueError(f"fallback must be one of {', '.join(GALLERY_FALLBACKS)}; got {fallback!r}")
+    by_subject = {}
+    for k, info in enumerate(infos):
+        by_subject.setdefault(info.subject, []).append(k)
+    probe_subjects = set(by_subject) if probe_subjects is None else set(probe_subjects)
+    gallery, probes, notes = [], [], []
+    for subject, scans in by_subject.items():
+        neutral = [k for k in scans if infos[k].expression == "NE"]
+        if neutral:
+            chosen = neutral[0]
+        elif fallback == "error":
+            raise TprlError(f"subject {subject} has no neutral scan for the gallery "
+                            f"(gallery_fallback='first' uses its first scan, 'skip' leaves it out)")
+        elif fallback == "first":
+            chosen = scans[0]
+            notes.append(f"subject {subject} has no neutral scan: its first scan {infos[chosen].key} "
+                         f"is its gallery scan")
+        else:
+            chosen = None
+            notes.append(f"subject {subject} has no neutral scan: left out of the gallery, its "
+                         f"{len(scans)} probes count as open-set misses")
+        if chosen is not None:
+            gallery.append(chosen)
+        if subject in probe_subjects:
+            probes.extend(k for k in scans if k != chosen)
+    if not gallery:
+        raise TprlError("no scan can be a gallery scan: nothing to identify against")
+    if not probes:
+        raise TprlError("no probe: every selected scan is a gallery scan (select expressions besides NE)")
+    return IdentificationSplit(tuple(sorted(gallery)), tuple(sorted(probes)), tuple(notes))
 
 
 @dataclass(frozen=True, eq=False)
@@ -283,6 +434,11 @@ class StudyResult:
     seconds : dict
     cache : dict
         What the cache did: hits, misses, corrupt entries, writes, write errors.
+    split : IdentificationSplit or None
+        The identification protocol's gallery and probes (rows and columns
+        of its matrices); None for the retrieval protocols.
+    recognition : dict of str to RecognitionMeasures
+        Per metric, for the identification protocol (``measures`` holds their ``to_dict()``).
     """
 
     config: StudyConfig
@@ -295,6 +451,8 @@ class StudyResult:
     descriptors: list
     seconds: dict
     cache: dict
+    split: IdentificationSplit | None = None
+    recognition: dict = dataclasses.field(default_factory=dict)
 
     @property
     def labels(self) -> tuple:
@@ -319,6 +477,10 @@ class StudyResult:
                         "wrong": [self.labels[r] for r in q.wrong]} for q in result.queries]
                 for name, result in self.retrieval.items()
             },
+            **({} if self.split is None else {
+                "gallery": [self.labels[i] for i in self.split.gallery],
+                "probes": [self.labels[j] for j in self.split.probes],
+                "notes": list(self.split.notes)}),
             "skipped": [{"item": item, "reason": reason} for item, reason in self.skipped],
             "seconds": self.seconds,
             "cache": self.cache,
@@ -514,14 +676,23 @@ def run_study(config: StudyConfig | None = None, *, dataset: FaceDataset | None 
     subjects = np.array([i.subject for i in infos])
     is_query = np.array([i.expression == "NE" for i in infos])
 
-    all_tasks = {"hausdorff": ("3prl", "hausdorff"), "indexed": ("3prl", "indexed"),
-                 **{name: (name, "hausdorff") for name in ("baseline_unipolar", "baseline_levels", "baseline_radial")},
-                 "baseline_mesh_icp": ("surface", functools.partial(hausdorff_icp, icp_points=config.mesh_icp_points))}
-    tasks = {name: all_tasks[name] for name in config.metric_names()}
-    items = {rep: [d[rep] for d in described] for rep, _ in tasks.values() if rep != "surface"}
+    tasks = {name: _TASKS[name](config) for name in config.metric_names()}
+    items = {rep: [d[rep] for d in described] for rep, _ in tasks.values() if rep not in ("surface", "region")}
     if "baseline_mesh_icp" in tasks:
         items["surface"] = [canonical_points(m.V, d["3prl"].center, d["3prl"].frame) for m, d in zip(meshes, described)]
-    n_pairs = len(infos) * (len(infos) - 1) // 2
+    if "baseline_region_icp" in tasks:
+        from .regions import region_points
+
+        items["region"] = [region_points(m.V, d["3prl"]) for m, d in zip(meshes, described)]
+
+    split = None
+    if config.protocol == "identification":
+        split = identification_split(infos, probe_subjects=_probe_subjects(infos, config, dataset is not None),
+                                     fallback=config.gallery_fallback)
+        rows, cols = list(split.gallery), list(split.probes)
+        n_pairs = len(rows) * len(cols)
+    else:
+        n_pairs = len(infos) * (len(infos) - 1) // 2
     matrices = {}
     with contextlib.ExitStack() as stack:
         scheduler = config.scheduler
@@ -532,31 +703,93 @@ def run_study(config: StudyConfig | None = None, *, dataset: FaceDataset | None 
         for name, (representation, metric) in tasks.items():
             start = time.perf_counter()
             bar = progress(f"distances: {name}", n_pairs)
+            these = items[representation]
             try:
-                if metric == "indexed":
-                    values = indexed_matrix(items[representation])
+                if split is not None and metric == "indexed":
+                    values = cross_indexed_matrix([these[i] for i in rows], [these[j] for j in cols])
+                    bar.update(n_pairs)
+                elif split is not None:
+                    values = cross_matrix([these[i] for i in rows], [these[j] for j in cols], metric,
+                                          jobs=config.jobs, scheduler=scheduler, progress=bar.update)
+                elif metric == "indexed":
+                    values = indexed_matrix(these)
                     bar.update(n_pairs)
                 else:
-                    values = pairwise_matrix(items[representation], metric, jobs=config.jobs, scheduler=scheduler,
+                    values = pairwise_matrix(these, metric, jobs=config.jobs, scheduler=scheduler,
                                              progress=bar.update)
             finally:
                 bar.close()
-            matrices[name] = DistanceMatrix(values, tuple(labels), name)
+            if split is not None:
+                matrices[name] = DistanceMatrix(values, tuple(labels[i] for i in rows), name,
+                                                column_labels=tuple(labels[j] for j in cols))
+            else:
+                matrices[name] = DistanceMatrix(values, tuple(labels), name)
             seconds[f"distances_{name}"] = time.perf_counter() - start
 
-    measures, retrieval = {}, {}
+    measures, retrieval, recognition = {}, {}, {}
     for name in config.metric_names():
-        if name in matrices:
+        if split is not None:
+            recognition[name] = recognition_measures(
+                matrices[name].values, subjects[rows], subjects[cols],
+                probe_expressions=[infos[j].expression for j in cols],
+                probe_intensities=[infos[j].intensity for j in cols],
+                n_resamples=config.bootstrap_resamples, seed=config.seed)
+            measures[name] = recognition[name].to_dict()
+        else:
             retrieval[name] = paper_retrieval(matrices[name].values, subjects, is_query)
             measures[name] = retrieval_measures(matrices[name].values, subjects, is_query)
     return StudyResult(config, infos, matrices, measures, retrieval, skipped, meshes,
-                       [d["3prl"] for d in described], seconds, cache_stats.to_dict())
+                       [d["3prl"] for d in described], seconds, cache_stats.to_dict(), split, recognition)
+
+
+def _probe_subjects(infos, config: StudyConfig, given: bool):
+    """The first ``config.subjects`` subjects (the rest are distractors), or every subject of a given dataset."""
+    subjects = list(dict.fromkeys(i.subject for i in infos))
+    return set(subjects) if given else set(subjects[:config.subjects])
+
+
+#: Each metric: the representation it compares and the distance, from the study config.
+_TASKS = {
+    "hausdorff": lambda c: ("3prl", "hausdorff"),
+    "hausdorff_normalized": lambda c: ("3prl", "hausdorff_normalized"),
+    "indexed": lambda c: ("3prl", "indexed"),
+    "baseline_unipolar": lambda c: ("baseline_unipolar", "hausdorff"),
+    "baseline_levels": lambda c: ("baseline_levels", "hausdorff"),
+    "baseline_radial": lambda c: ("baseline_radial", "hausdorff"),
+    "baseline_mesh_icp": lambda c: ("surface", functools.partial(hausdorff_icp, icp_points=c.mesh_icp_points)),
+    "baseline_region_icp": lambda c: ("region", _region_metric(c)),
+}
+
+
+def _region_metric(config: StudyConfig):
+    from .regions import region_icp_distance
+
+    return functools.partial(region_icp_distance, icp_points=config.mesh_icp_points)
 
 
 def _selection(c: StudyConfig) -> str:
     if c.protocol == "full":
         return "full protocol: every expression and intensity"
-    return f"expressions {', '.join(c.expressions)}, intensity {c.intensity}"
+    intensity = f"intensity {c.intensity}" if isinstance(c.intensity, int) else \
+        f"intensities {', '.join(map(str, c.intensity))}"
+    what = "identification protocol: " if c.protocol == "identification" else ""
+    return f"{what}expressions {', '.join(c.expressions)}, {intensity}"
+
+
+def _interval(m: dict, value: str, ci: str) -> str:
+    lo, hi = m[ci]
+    return f"{m[value]:.3f} [{lo:.3f}, {hi:.3f}]"
+
+
+def recognition_table(measures: dict) -> list:
+    """Markdown rows of the identification measures: metric, rank-1, VR at FAR 0.1% and 1%, EER (95% intervals), AUC."""
+    lines = ["| metric | rank-1 [95% CI] | VR@0.1%FAR [95% CI] | VR@1%FAR [95% CI] | EER [95% CI] | AUC |",
+             "| --- | --- | --- | --- | --- | ---: |"]
+    for name, m in measures.items():
+        lines.append(f"| {name} | {_interval(m, 'rank1', 'rank1_ci')} | {_interval(m, 'vr_far_0.001', 'vr_ci')} | "
+                     f"{_interval(m, 'vr_far_0.01', 'vr_far_0.01_ci')} | {_interval(m, 'eer', 'eer_ci')} | "
+                     f"{m['auc']:.3f} |")
+    return lines
 
 
 def _report_markdown(result: StudyResult) -> str:
@@ -567,6 +800,10 @@ def _report_markdown(result: StudyResult) -> str:
         f"({_selection(c)}, seed {c.seed}); "
         f"K={c.levels} levels, M={c.lines} radial curves, {c.geodesic} geodesics, {c.extract} extraction, "
         f"alpha={c.alpha}; tprl {__version__}.", "",
+    ]
+    if result.split is not None:
+        return "\n".join(lines + _identification_markdown(result)) + "\n"
+    lines += [
         "| metric | wrong retrievals | retrievals | precision | rank-1 | mAP | EER |",
         "| --- | ---: | ---: | ---: | ---: | ---: | ---: |",
     ]
@@ -588,11 +825,57 @@ def _report_markdown(result: StudyResult) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _identification_markdown(result: StudyResult) -> list:
+    split = result.split
+    n_gallery_subjects = len({result.infos[i].subject for i in split.gallery})
+    lines = [f"Gallery: {len(split.gallery)} scans ({n_gallery_subjects} subjects); probes: {len(split.probes)} "
+             f"scans. Intervals: 95%, percentile bootstrap over the probe subjects "
+             f"({result.config.bootstrap_resamples} resamples, seed {result.config.seed}).", ""]
+    lines += recognition_table(result.measures)
+    for what in ("per_expression", "per_intensity"):
+        lines += ["", f"## Rank-1 {what.replace('_', ' ')}", ""]
+        names = list(result.measures)
+        keys = list(dict.fromkeys(k for m in result.measures.values() for k in m[what]))
+        lines += ["| metric | " + " | ".join(keys) + " |", "| --- |" + " ---: |" * len(keys)]
+        for name in names:
+            cells = [_interval(result.measures[name][what][k], "rank1", "rank1_ci") if k in result.measures[name][what]
+                     else "-" for k in keys]
+            lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    if split.notes:
+        lines += ["", "## Gallery notes", ""] + [f"- {note}" for note in split.notes]
+    if result.config.cache:
+        k = result.cache
+        lines += ["", f"Cache: {k['hits']} hits, {k['misses']} misses, {k['corrupt']} corrupt entries "
+                      f"(detected, recomputed and rewritten), {k['writes']} writes, {k['write_errors']} failed writes."]
+    if result.skipped:
+        lines += ["", "## Skipped", ""] + [f"- {item}: {reason}" for item, reason in result.skipped]
+    return lines
+
+
+def recognition_figures(recognition: dict) -> dict:
+    """The CMC, ROC and rank-1-by-expression and -by-intensity figures of ``{label: RecognitionMeasures}``."""
+    from .viz import plot_cmc, plot_rank1_breakdown, plot_roc
+
+    cmc = {label: {"cmc": np.asarray(m.cmc), "rank1_ci": tuple(m.rank1_ci)} for label, m in recognition.items()}
+    roc = {label: m.roc for label, m in recognition.items()}
+    breakdown = {}
+    for label, m in recognition.items():
+        d = m.to_dict()
+        breakdown[label] = {**{k: (v["rank1"], *v["rank1_ci"]) for k, v in d["per_expression"].items()},
+                            **{f"intensity {k}": (v["rank1"], *v["rank1_ci"]) for k, v in d["per_intensity"].items()}}
+    return {"cmc.png": plot_cmc(cmc, title="Identification (CMC)"),
+            "roc.png": plot_roc(roc, title="Verification (ROC)"),
+            "rank1_breakdown.png": plot_rank1_breakdown(breakdown, title="Rank-1 by expression and intensity "
+                                                                          "(95% intervals)")}
+
+
 def write_study(result: StudyResult, out_dir, *, figures: bool = True) -> list:
     """Write a study's results to ``out_dir``.
 
     Files: ``config.json``; ``distances_<metric>.npz`` and ``.csv`` for each
-    metric; ``fig3_distance_matrix.png`` and ``fig4_retrieval.png``;
+    metric; ``fig3_distance_matrix.png`` and ``fig4_retrieval.png`` (the
+    identification protocol: ``cmc.png``, ``roc.png`` and ``rank1_breakdown.png``, and
+    gallery x probe matrices);
     ``report.md``; ``report.json`` (written last).  Everything is written into
     a hidden staging folder first and moved into place at the end, so an
     interrupted run leaves no half-written report.
@@ -608,7 +891,12 @@ def write_study(result: StudyResult, out_dir, *, figures: bool = True) -> list:
         for name, matrix in result.matrices.items():
             matrix.save_npz(stage.path(f"distances_{name}.npz"))
             matrix.save_csv(stage.path(f"distances_{name}.csv"))
-        if figures:
+        if figures and result.split is not None:
+            from .viz import save_figure
+
+            for name, figure in recognition_figures(result.recognition).items():
+                save_figure(figure, stage.path(name))
+        elif figures:
             from .viz import plot_distance_matrix, plot_retrieval_table, save_figure
 
             save_figure(plot_distance_matrix(result.matrices[result.primary], result.infos),

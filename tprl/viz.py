@@ -23,6 +23,10 @@ The paper's figures:
 - Fig. 3 (the distance matrix): :func:`plot_distance_matrix`;
 - Fig. 4 (the retrieval table with face thumbnails): :func:`plot_retrieval_table`.
 
+The benchmark report's figures: :func:`plot_cmc` (identification), :func:`plot_roc`
+(verification) and :func:`plot_rank1_breakdown` (rank-1 by expression or intensity, with
+95% intervals).
+
 :func:`interactive_view` draws the same content as a rotatable 3D plotly figure
 for notebooks; it needs the optional extra ``pip install 'tprl[viz]'``.
 """
@@ -30,6 +34,7 @@ for notebooks; it needs the optional extra ``pip install 'tprl[viz]'``.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -49,6 +54,10 @@ __all__ = [
     "plot_description",
     "plot_distance_matrix",
     "plot_retrieval_table",
+    "plot_cmc",
+    "plot_roc",
+    "plot_rank1_breakdown",
+    "ROC_MARKED_FARS",
     "save_figure",
     "interactive_view",
 ]
@@ -756,6 +765,356 @@ def plot_retrieval_table(retrieval, infos, meshes, descriptors, *, title: str | 
                          fontsize=7, color="red" if wrong else "black")
     note = f" ({'; '.join(left_out)} shown)" if left_out else ""
     fig.suptitle(title or f"Retrieval: {retrieval.errors} wrong of {retrieval.retrievals}{note}", fontsize=10)
+    return fig
+
+
+# --- the benchmark report -----------------------------------------------------------
+
+#: Line styles and markers cycled with the ten tab10 colours, so that up to 20 curves differ in colour or style.
+_LINE_STYLES = ("-", "--", "-.", ":")
+_MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*")
+#: Hatches that tell apart bars past the tenth metric (whose colours repeat).
+_HATCHES = ("", "//", "..", "xx")
+#: The false accept rates marked on a ROC (the usual operating points of a verification benchmark).
+ROC_MARKED_FARS = (1e-3, 1e-2)
+_ROC_MIN_FAR = 1e-4
+_REPORT_WIDTH = 6.5
+
+
+def _check_labelled(values, name: str, what: str) -> None:
+    if not isinstance(values, Mapping):
+        raise TypeError(f"{name} must be a dict of label -> {what}, got {type(values).__name__}")
+    if not values:
+        raise ValueError(f"{name} is empty: give at least one label -> {what}")
+
+
+def _rate_array(values, where: str, what: str) -> np.ndarray:
+    """``values`` as a non-empty 1-D float64 array of finite rates in [0, 1]; ``where`` names it in errors."""
+    a = np.asarray(values)
+    if not (np.issubdtype(a.dtype, np.integer) or np.issubdtype(a.dtype, np.floating)):
+        raise ValueError(f"{where}: {what} must be numbers, got an array of {a.dtype}")
+    if a.ndim != 1 or a.size == 0:
+        raise ValueError(f"{where}: {what} must be a non-empty 1-D array, got shape {a.shape}")
+    a = a.astype(np.float64)
+    if not np.isfinite(a).all():
+        raise ValueError(f"{where}: {what} must be finite, got {int((~np.isfinite(a)).sum())} non-finite value(s)")
+    if a.min() < 0.0 or a.max() > 1.0:
+        raise ValueError(f"{where}: {what} must lie in [0, 1], got values from {a.min():g} to {a.max():g}")
+    return a
+
+
+def _interval(rate: float, lo_hi, where: str) -> tuple[float, float]:
+    """``(lo, hi)`` checked: two rates with lo <= rate <= hi."""
+    if np.shape(lo_hi) != (2,):
+        raise ValueError(f"{where}: the interval must be a pair (lo, hi), got {lo_hi!r}")
+    lo, hi = _rate_array(lo_hi, where, "the interval (lo, hi)")
+    if not lo <= rate <= hi:
+        raise ValueError(f"{where}: the interval (lo, hi) = ({lo:g}, {hi:g}) must contain the rate {rate:g}")
+    return float(lo), float(hi)
+
+
+def _legend_columns(labels, width: float = _REPORT_WIDTH) -> tuple[int, int]:
+    """``(columns, rows)`` of a legend of ``labels`` across a figure ``width`` inches wide (7-point text)."""
+    longest = max(len(label) for label in labels)
+    columns = max(1, min(len(labels), int(width * 17 // (longest + 6))))
+    return columns, math.ceil(len(labels) / columns)
+
+
+def _legend_below(fig, ax, columns: int) -> None:
+    handles, labels = ax.get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncol=columns, fontsize=7, frameon=False)
+
+
+def _report_figure(labels, height: float, width: float = _REPORT_WIDTH):
+    """A figure for ``labels``, tall enough for their legend below the axes: ``(fig, ax, columns)``."""
+    from matplotlib.figure import Figure
+
+    columns, rows = _legend_columns([str(label) for label in labels], width)
+    fig = Figure(figsize=(width, height + 0.17 * rows), dpi=_DPI, layout="constrained")
+    return fig, fig.add_subplot(), columns
+
+
+def _line_style(i: int) -> dict:
+    import matplotlib as mpl
+
+    colors = mpl.colormaps["tab10"].colors
+    return dict(color=colors[i % len(colors)], linestyle=_LINE_STYLES[i % len(_LINE_STYLES)],
+                marker=_MARKERS[i % len(_MARKERS)])
+
+
+def _rank_ticks(max_rank: int) -> list[int]:
+    """Rank 1, then round ranks (every 1, 2, 5, 10, 20, ... up to about 8 ticks)."""
+    step = next(s for s in (m * 10 ** e for e in range(12) for m in (1, 2, 5)) if max_rank / s <= 8)
+    return sorted({1, *range(step, max_rank + 1, step)})
+
+
+def _check_cmc(label, value) -> tuple[np.ndarray, tuple[float, float] | None]:
+    where = f"curves[{label!r}]"
+    interval = None
+    if isinstance(value, Mapping):
+        unknown = sorted(str(k) for k in value if k not in ("cmc", "rank1_ci"))
+        if "cmc" not in value or unknown:
+            raise ValueError(f"{where} must be an array of rates or a dict with the keys 'cmc' and optionally "
+                             f"'rank1_ci', got the keys {', '.join(map(repr, value)) or 'none'}")
+        interval = value.get("rank1_ci")
+        value = value["cmc"]
+    cmc = _rate_array(value, where, "the identification rates (a CMC curve, ranks 1 to R)")
+    if interval is not None:
+        interval = _interval(float(cmc[0]), interval, f"{where}['rank1_ci']")
+    return cmc, interval
+
+
+def plot_cmc(curves, *, title: str | None = None, max_rank: int | None = None):
+    """Cumulative match characteristic curves: the identification rate at each rank, one line per label.
+
+    Parameters
+    ----------
+    curves : dict of label -> (R,) float64, or label -> dict
+        The identification rates at ranks 1 to R (in [0, 1]; the curves may
+        have different lengths), e.g. ``{"synthetic / hausdorff": cmc}``.  A
+        label may map to ``{"cmc": (R,) float64, "rank1_ci": (lo, hi)}``
+        instead: the rank-1 interval (e.g. a 95% bootstrap interval) is then
+        drawn as an error bar at rank 1, nudged sideways when several curves
+        have one so that they do not hide each other.
+    title : str, optional
+        ``""`` for none.
+    max_rank : int, optional
+        Draw only ranks 1 to ``max_rank``.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The curves are the axes' ``lines``, in the order of ``curves``; the
+        legend is below the axes (``fig.legends[0]``).
+
+    Raises
+    ------
+    TypeError
+        If ``curves`` is not a dict.
+    ValueError
+        If it is empty, or a curve is not a 1-D array of rates in [0, 1], or
+        a rank-1 interval does not contain the rank-1 rate; the message names
+        the label.
+
+    Examples
+    --------
+    >>> fig = plot_cmc({"hausdorff": [0.8, 0.95, 1.0], "mean": {"cmc": [0.7, 0.9, 1.0], "rank1_ci": (0.6, 0.8)}})
+    >>> [line.get_xdata().tolist() for line in fig.axes[0].lines]
+    [[1, 2, 3], [1, 2, 3]]
+    """
+    _check_labelled(curves, "curves", "CMC curve")
+    if max_rank is not None and (isinstance(max_rank, bool) or not isinstance(max_rank, (int, np.integer))
+                                 or max_rank < 1):
+        raise ValueError(f"max_rank must be a positive integer or None, got {max_rank!r}")
+    checked = {label: _check_cmc(label, value) for label, value in curves.items()}
+    return _plot_cmc(checked, title=title, max_rank=max_rank)
+
+
+def _plot_cmc(checked, *, title, max_rank):
+    from matplotlib.ticker import FixedLocator
+
+    fig, ax, columns = _report_figure(checked, 4.2)
+    depth = max(len(cmc) for cmc, _ in checked.values())
+    depth = min(depth, max_rank) if max_rank else depth
+    pad = max(0.5, 0.03 * depth)
+    with_interval = [label for label, (_, interval) in checked.items() if interval is not None]
+    nudges = dict(zip(with_interval, np.linspace(-0.4 * pad, 0.4 * pad, len(with_interval))
+                      if len(with_interval) > 1 else [0.0]))
+    for i, (label, (cmc, interval)) in enumerate(checked.items()):
+        cmc = cmc[:depth]
+        style = _line_style(i)
+        ax.plot(np.arange(1, len(cmc) + 1), cmc, **style, markersize=3.5, linewidth=1.3,
+                markevery=max(1, len(cmc) // 10), label=str(label), clip_on=False, zorder=3)
+        if interval is not None:
+            lo, hi = interval
+            ax.errorbar([1.0 + nudges[label]], [cmc[0]], yerr=[[cmc[0] - lo], [hi - cmc[0]]], fmt="none",
+                        ecolor=style["color"], elinewidth=2.0, capsize=0, label="_rank-1 interval",
+                        clip_on=False, zorder=4)
+    ax.set_xlim(1 - pad, depth + pad)
+    ax.xaxis.set_major_locator(FixedLocator(_rank_ticks(depth)))
+    ax.set_ylim(0.0, 1.0)
+    ax.set_xlabel("rank")
+    ax.set_ylabel("identification rate")
+    ax.grid(True, color="0.9", linewidth=0.6)
+    ax.set_axisbelow(True)
+    ax.set_title(title if title is not None else "Cumulative match characteristic (CMC)", fontsize=10)
+    _legend_below(fig, ax, columns)
+    return fig
+
+
+def _check_roc(label, value) -> tuple[np.ndarray, np.ndarray]:
+    where = f"curves[{label!r}]"
+    if isinstance(value, (Mapping, str)) or not hasattr(value, "__len__") or len(value) != 2:
+        raise ValueError(f"{where} must be a pair (far, vr) of arrays, got {type(value).__name__}")
+    far = _rate_array(value[0], where, "the false accept rates (far)")
+    vr = _rate_array(value[1], where, "the verification rates (vr)")
+    if far.shape != vr.shape:
+        raise ValueError(f"{where}: far and vr must have the same length, got {far.size} and {vr.size}")
+    order = np.lexsort((vr, far))
+    return far[order], vr[order]
+
+
+def plot_roc(curves, *, title: str | None = None):
+    """ROC curves: the verification rate against the false accept rate (log scale), one line per label.
+
+    The FAR axis runs from 1e-4 (or from the smallest positive FAR if it is
+    smaller) to 1; a FAR of 0 is drawn at the axis minimum.  Dotted vertical
+    lines mark the FARs of :data:`ROC_MARKED_FARS` (0.1% and 1%).
+
+    Parameters
+    ----------
+    curves : dict of label -> ((n,) float64, (n,) float64)
+        ``(far, vr)``: false accept rates and verification rates in [0, 1],
+        e.g. the ``fpr, tpr`` of :func:`sklearn.metrics.roc_curve`.  The points
+        are drawn in order of increasing FAR.
+    title : str, optional
+        ``""`` for none.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The first ``len(curves)`` of the axes' ``lines`` are the curves in the
+        order of ``curves``; the dotted FAR marks follow.  The legend is below
+        the axes (``fig.legends[0]``).
+
+    Raises
+    ------
+    TypeError
+        If ``curves`` is not a dict.
+    ValueError
+        If it is empty, or a curve is not a pair of equally long 1-D arrays of
+        rates in [0, 1]; the message names the label.
+
+    Examples
+    --------
+    >>> fig = plot_roc({"hausdorff": ([0.0, 0.001, 0.1, 1.0], [0.5, 0.8, 0.95, 1.0])})
+    >>> ax = fig.axes[0]
+    >>> ax.get_xscale(), [float(x) for x in ax.get_xlim()]
+    ('log', [0.0001, 1.0])
+    >>> ax.lines[0].get_xdata().tolist()
+    [0.0001, 0.001, 0.1, 1.0]
+    """
+    _check_labelled(curves, "curves", "(far, vr) pair")
+    checked = {label: _check_roc(label, value) for label, value in curves.items()}
+    return _plot_roc(checked, title=title)
+
+
+def _plot_roc(checked, *, title):
+    fig, ax, columns = _report_figure(checked, 4.2)
+    positive = [far[far > 0].min() for far, _ in checked.values() if (far > 0).any()]
+    far_min = float(min([_ROC_MIN_FAR, *positive]))
+    for i, (label, (far, vr)) in enumerate(checked.items()):
+        ax.plot(np.maximum(far, far_min), vr, **_line_style(i), markersize=3.5, linewidth=1.3,
+                markevery=max(1, len(far) // 10), label=str(label), clip_on=False, zorder=3)
+    for far in ROC_MARKED_FARS:
+        ax.axvline(far, color="0.45", linestyle=":", linewidth=1.0, label=f"_FAR {far:g}", zorder=2)
+        ax.text(far, 0.02, f"FAR {100 * far:g}%", transform=ax.get_xaxis_transform(), rotation=90,
+                ha="right", va="bottom", fontsize=7, color="0.35")
+    ax.set_xscale("log")
+    ax.set_xlim(far_min, 1.0)
+    ax.set_ylim(0.0, 1.0)
+    ax.set_xlabel("false accept rate (FAR)")
+    ax.set_ylabel("verification rate")
+    ax.grid(True, which="major", color="0.9", linewidth=0.6)
+    ax.set_axisbelow(True)
+    ax.set_title(title if title is not None else "Receiver operating characteristic (ROC)", fontsize=10)
+    _legend_below(fig, ax, columns)
+    return fig
+
+
+def _check_breakdown(label, value) -> dict:
+    where = f"values[{label!r}]"
+    if not isinstance(value, Mapping):
+        raise ValueError(f"{where} must be a dict of category -> (rate, lo, hi), got {type(value).__name__}")
+    if not value:
+        raise ValueError(f"{where} is empty: give at least one category -> (rate, lo, hi)")
+    checked = {}
+    for category, triple in value.items():
+        here = f"{where}[{category!r}]"
+        if np.shape(triple) != (3,):
+            raise ValueError(f"{here} must be (rate, lo, hi), three numbers, got {triple!r}")
+        rate, lo, hi = _rate_array(triple, here, "(rate, lo, hi)")
+        checked[category] = (float(rate), *_interval(float(rate), (lo, hi), here))
+    return checked
+
+
+def plot_rank1_breakdown(values, *, title: str | None = None, ylabel: str = "rank-1"):
+    """Grouped bars of a rate by category (expression, intensity, ...), one bar per metric, with 95% intervals.
+
+    Parameters
+    ----------
+    values : dict of metric label -> dict of category -> (rate, lo, hi)
+        E.g. ``{"hausdorff": {"AN": (0.9, 0.82, 0.95), "HA": ...}}``: a rate
+        in [0, 1] and its interval, with ``lo <= rate <= hi``.  The categories
+        (expression codes such as ``"HA"``, intensities such as ``"4"``, or
+        combined such as ``"HA/4"``) are shown in the order in which they first
+        appear, the metrics in the order of ``values``; a category that a
+        metric lacks leaves a gap in its group.
+    title : str, optional
+        ``""`` for none.
+    ylabel : str
+        The name of the rate.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        Each metric's bars are one :class:`~matplotlib.container.BarContainer`
+        of the axes (labelled by the metric, its bars in category order), with
+        the error bars of the intervals; the legend is below the axes
+        (``fig.legends[0]``).
+
+    Raises
+    ------
+    TypeError
+        If ``values`` is not a dict.
+    ValueError
+        If it is empty, or a metric has no category, or an entry is not three
+        rates in [0, 1] with ``lo <= rate <= hi``; the message names the
+        metric and the category.
+
+    Examples
+    --------
+    >>> fig = plot_rank1_breakdown({"hausdorff": {"HA": (0.9, 0.8, 0.95), "SU": (0.7, 0.6, 0.8)},
+    ...                             "mean": {"SU": (0.75, 0.65, 0.85)}})
+    >>> [t.get_text() for t in fig.axes[0].get_xticklabels()], len(fig.axes[0].patches)
+    (['HA', 'SU'], 3)
+    """
+    _check_labelled(values, "values", "dict of category -> (rate, lo, hi)")
+    if not isinstance(ylabel, str):
+        raise TypeError(f"ylabel must be a str, got {type(ylabel).__name__}")
+    checked = {label: _check_breakdown(label, value) for label, value in values.items()}
+    return _plot_rank1_breakdown(checked, title=title, ylabel=ylabel)
+
+
+def _plot_rank1_breakdown(checked, *, title, ylabel):
+    import matplotlib as mpl
+
+    categories = list(dict.fromkeys(c for rates in checked.values() for c in rates))
+    position = {c: k for k, c in enumerate(categories)}
+    n = len(checked)
+    width = float(np.clip(1.5 + len(categories) * max(0.6, 0.16 * n), 5.0, 16.0))
+    fig, ax, columns = _report_figure(checked, 4.0, width)
+    bar = 0.8 / n
+    colors = mpl.colormaps["tab10"].colors
+    for i, (label, rates) in enumerate(checked.items()):
+        present = sorted(rates, key=position.__getitem__)
+        rate, lo, hi = np.array([rates[c] for c in present]).T
+        ax.bar([position[c] + (i - (n - 1) / 2) * bar for c in present], rate, width=bar,
+               yerr=np.stack([rate - lo, hi - rate]), color=colors[i % len(colors)],
+               hatch=_HATCHES[i // len(colors) % len(_HATCHES)], edgecolor="white", linewidth=0.5,
+               label=str(label), error_kw=dict(ecolor="0.15", elinewidth=0.8, capsize=min(3.0, 24.0 / n),
+                                               clip_on=False))
+    labels = [str(c) for c in categories]
+    ax.set_xticks(range(len(categories)))
+    slanted = max(map(len, labels)) * len(labels) > 6 * width  # the labels would touch each other
+    ax.set_xticklabels(labels, rotation=45 if slanted else 0, ha="right" if slanted else "center")
+    ax.set_xlim(-0.5, len(categories) - 0.5)
+    ax.set_ylim(0.0, 1.0)
+    ax.set_ylabel(ylabel)
+    ax.grid(True, axis="y", color="0.9", linewidth=0.6)
+    ax.set_axisbelow(True)
+    ax.set_title(title if title is not None else f"{ylabel} by category, with 95% intervals", fontsize=10)
+    _legend_below(fig, ax, columns)
     return fig
 
 

@@ -175,6 +175,21 @@ class FaceDataset(Sequence[FaceScan]):
     def __repr__(self) -> str:
         return f"FaceDataset({self.name!r}, {len(self)} scans, {len(self.subjects)} subjects)"
 
+    def subset(self, infos: Iterable[ScanInfo]) -> "FaceDataset":
+        """The scans ``infos`` (each one of this dataset's), in that order, with the same loader.
+
+        Raises
+        ------
+        ValueError
+            If a scan is not one of this dataset's.
+        """
+        infos = tuple(infos)
+        known = {id(i) for i in self._infos}
+        for info in infos:
+            if id(info) not in known and info not in self._infos:
+                raise ValueError(f"{self.name}: {info.key} ({info.source}) is not a scan of this dataset")
+        return self._like(infos)
+
     def select(self, *, subjects=None, expressions=None, intensities=None) -> "FaceDataset":
         """The scans whose labels are in the given sets (None keeps all).
 

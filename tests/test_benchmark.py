@@ -1,0 +1,142 @@
+"""The recognition benchmark: a suite file, runs over seeds, pooled measures, reports, bad suites."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tprl.benchmark import BenchmarkConfig, load_benchmark_config, run_benchmark, write_benchmark
+from tprl.cli import main
+
+CONFIGS = Path(__file__).resolve().parents[1] / "experiments" / "configs"
+
+SUITE = """
+[benchmark]
+seeds = [0, 1]
+
+[benchmark.study]
+subjects = 3
+expressions = ["NE", "HA", "SU"]
+intensity = [2, 4]
+target_vertices = 3000
+levels = 8
+lines = 12
+bootstrap_resamples = 100
+metrics = ["hausdorff", "indexed"]
+
+[[benchmark.runs]]
+name = "tiny"
+source = "synthetic"
+
+[[benchmark.runs]]
+name = "tiny, paper-literal"
+source = "synthetic"
+preset = "{preset}"
+"""
+
+
+@pytest.fixture(scope="module")
+def suite(tmp_path_factory):
+    path = tmp_path_factory.mktemp("suite") / "suite.toml"
+    path.write_text(SUITE.format(preset=CONFIGS / "paper_literal.toml"))
+    return path
+
+
+@pytest.fixture(scope="module")
+def result(suite):
+    return run_benchmark(load_benchmark_config(suite))
+
+
+def test_suite_file_lays_preset_over_shared_options(suite):
+    config = load_benchmark_config(suite)
+    default, literal = (r.study for r in config.runs)
+    assert default.protocol == literal.protocol == "identification"
+    assert (default.geodesic, default.extract, default.alpha) == ("heat", "exact", "boundary")
+    assert (literal.geodesic, literal.extract, literal.alpha) == ("dijkstra", "band", "max")
+    assert literal.metrics == ("hausdorff_normalized",) and default.metrics == ("hausdorff", "indexed")
+    assert literal.subjects == default.subjects == 3       # the preset's own subjects = 6 is not a method option
+    assert [s.seed for _, _, s in config.studies()] == [0, 1, 0, 1]
+
+
+def test_pooled_measures_combine_the_seeds(result):
+    for name in ("tiny", "tiny, paper-literal"):
+        per_seed, pooled = result.per_seed[name], result.pooled[name]
+        assert set(per_seed) == {0, 1}
+        for metric, m in pooled.items():
+            assert m.n_probes == sum(per_seed[s][metric].n_probes for s in (0, 1)) == 24
+            assert m.rank1 == pytest.approx(np.mean([per_seed[s][metric].rank1 for s in (0, 1)]))
+            assert m.rank1_ci[0] <= m.rank1 <= m.rank1_ci[1]
+            assert set(m.per_intensity) == {"2", "4"}
+    assert set(result.pooled["tiny, paper-literal"]) == {"hausdorff_normalized"}
+    normalized = result.per_seed["tiny, paper-literal"][0]["hausdorff_normalized"]
+    assert 0.0 <= normalized.roc[0].min() and normalized.eer <= 1.0
+
+
+def test_same_suite_same_numbers(suite, result, tmp_path, monkeypatch):
+    monkeypatch.setenv("TPRL_CACHE_DIR", str(tmp_path / "fresh-cache"))  # a second computation, not cache hits
+    config = load_benchmark_config(suite)
+    config = dataclasses.replace(config, runs=config.runs[:1], seeds=(1,))
+    again = run_benchmark(config).report()["runs"]["tiny"]
+    first = result.report()["runs"]["tiny"]
+    assert again["per_seed"]["1"] == first["per_seed"]["1"]
+    assert again["studies"]["1"]["cache"]["hits"] == 0    # it was computed again, not read back
+
+
+def test_written_report(result, tmp_path):
+    written = {p.name for p in write_benchmark(result, tmp_path / "out")}
+    assert written == {"config.json", "report.md", "report.json", "cmc.png", "roc.png", "rank1_breakdown.png"}
+    report = json.loads((tmp_path / "out" / "report.json").read_text())
+    m = report["runs"]["tiny"]["metrics"]["hausdorff"]
+    assert {"rank1", "rank1_ci", "vr_far_0.001", "vr_ci", "eer", "per_expression", "per_intensity"} <= set(m)
+    assert set(report["runs"]["tiny"]["per_seed"]) == {"0", "1"}
+    assert report["runs"]["tiny"]["studies"]["0"]["n_gallery"] == 3
+    text = (tmp_path / "out" / "report.md").read_text()
+    assert "## tiny, paper-literal" in text and "Rank-1 per seed" in text
+
+
+def test_cli_prints_the_table(suite, tmp_path, capsys):
+    assert main(["benchmark", "--config", str(suite), "--seeds", "0", "--out", str(tmp_path / "out")]) == 0
+    out = capsys.readouterr().out
+    assert "rank-1 [95% CI]" in out and "tiny, paper-literal" in out and "hausdorff_normalized" in out
+    assert (tmp_path / "out" / "report.json").is_file()
+
+
+@pytest.mark.parametrize("text, message", [
+    ("[benchmark]\nseeds = [0]\n", "at least one run"),
+    ("[benchmark]\nseeds = [0, 0]\n[[benchmark.runs]]\nname = 'a'\n", "repeat a seed"),
+    ("[benchmark]\nseeds = [0, 1]\n[[benchmark.runs]]\nname = 'a'\nsource = 'bu3dfe'\ndata_dir = '.'\n",
+     "read from files"),
+    ("[benchmark]\n[[benchmark.runs]]\nname = 'a'\n[[benchmark.runs]]\nname = 'a'\n", "two benchmark runs"),
+    ("[benchmark]\n[[benchmark.runs]]\nname = 'a'\npreset = 'nowhere.toml'\n", "does not exist"),
+    ("[benchmark]\n[[benchmark.runs]]\nname = 'a'\nlevles = 3\n", "run 'a': unknown study option 'levles'"),
+    ("[benchmark]\nsede = 1\n", "unknown benchmark option 'sede'"),
+    ("[benchmark]\n[[benchmark.runs]]\nsource = 'synthetic'\n", "has no name"),
+    ("[nothing]\n", "no \\[benchmark\\] table"),
+    ("[benchmark\n", "not valid TOML"),
+])
+def test_bad_suites(tmp_path, text, message):
+    path = tmp_path / "suite.toml"
+    path.write_text(text)
+    with pytest.raises(ValueError, match=message):
+        load_benchmark_config(path)
+
+
+def test_bad_suite_through_the_cli_writes_nothing(tmp_path, capsys):
+    path = tmp_path / "suite.toml"
+    path.write_text("[benchmark]\nseeds = [0, 0]\n[[benchmark.runs]]\nname = 'a'\n")
+    assert main(["benchmark", "--config", str(path), "--out", str(tmp_path / "out")]) == 2
+    assert "repeat a seed" in capsys.readouterr().err and not (tmp_path / "out").exists()
+
+
+def test_config_needs_runs_of_the_identification_protocol():
+    from tprl.benchmark import BenchmarkRun
+    from tprl.study import StudyConfig
+
+    with pytest.raises(ValueError, match="identification protocol"):
+        BenchmarkRun("a", StudyConfig())
+    with pytest.raises(ValueError, match="seeds must be"):
+        BenchmarkConfig((BenchmarkRun("a", StudyConfig(protocol="identification")),), seeds=(-1,))

@@ -1,0 +1,346 @@
+"""The recognition benchmark: identification and verification over datasets, metrics and seeds, with intervals.
+
+A benchmark is a suite of *runs*.  Each run is a study under the
+identification protocol (:class:`~tprl.study.StudyConfig` with
+``protocol="identification"``): a gallery of one neutral scan per subject,
+probes of every other selected scan, gallery x probe distances for every
+metric.  A run is repeated for each seed (each seed a new generated
+population), and its measures are reported per seed and pooled over the seeds
+(:func:`tprl.evaluation.pooled_recognition_measures`: every probe identified
+in its own population's gallery, intervals by a bootstrap over subjects within
+each population).
+
+The suite is a TOML file (``experiments/configs/benchmark_*.toml``)::
+
+    [benchmark]
+    seeds = [0, 1, 2]
+
+    [benchmark.study]          # options every run shares (StudyConfig fields)
+    subjects = 100
+    intensity = [2, 4]
+    metrics = ["hausdorff", "indexed", "baseline_mesh_icp"]
+
+    [[benchmark.runs]]
+    name = "synthetic"         # each run: a name, then StudyConfig fields of its own
+    source = "synthetic"
+
+    [[benchmark.runs]]
+    name = "synthetic, paper-literal"
+    source = "synthetic"
+    preset = "paper_literal.toml"   # the method options of that file's [study] table
+
+A run's options are laid over its preset's method options (:data:`METHOD_OPTIONS`),
+over the shared ``[benchmark.study]`` table, over the study defaults.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+from . import __version__
+from .errors import TprlError
+from .evaluation import pooled_recognition_measures
+from .study import StudyConfig, _no_progress, recognition_figures, recognition_table, run_study
+
+__all__ = ["METHOD_OPTIONS", "BenchmarkRun", "BenchmarkConfig", "BenchmarkResult", "load_benchmark_config",
+           "run_benchmark", "write_benchmark"]
+
+log = logging.getLogger("tprl.benchmark")
+
+#: The study options that say how faces are described and compared (what a preset sets),
+#: as opposed to which faces and how the run is executed.
+METHOD_OPTIONS = ("geodesic", "levels", "lines", "extract", "alpha", "target_vertices", "remesh_iterations",
+                  "mesh_icp_points", "baselines", "metrics")
+
+#: Sources whose scans do not depend on the seed (read from files).
+_FILE_SOURCES = ("bu3dfe", "bosphorus", "manifest")
+
+
+@dataclass(frozen=True)
+class BenchmarkRun:
+    """One line of the benchmark: a name and the study it runs (for each seed)."""
+
+    name: str
+    study: StudyConfig
+
+    def __post_init__(self):
+        if not isinstance(self.name, str) or not self.name.strip():
+            raise ValueError(f"a benchmark run needs a non-empty name, got {self.name!r}")
+        if self.study.protocol != "identification":
+            raise ValueError(f"run {self.name!r}: the benchmark runs the identification protocol, "
+                             f"not {self.study.protocol!r}")
+
+
+@dataclass(frozen=True)
+class BenchmarkConfig:
+    """The suite: runs and the seeds each run is repeated with.
+
+    Parameters
+    ----------
+    runs : tuple of BenchmarkRun
+    seeds : tuple of int
+        Each seed generates a new population (for the built-in and Surrey
+        sources); a source read from files takes one seed only.
+    """
+
+    runs: tuple
+    seeds: tuple = (0,)
+
+    def __post_init__(self):
+        runs = tuple(self.runs)
+        if not runs:
+            raise ValueError("a benchmark needs at least one run ([[benchmark.runs]])")
+        names = [r.name for r in runs]
+        twice = sorted({n for n in names if names.count(n) > 1})
+        if twice:
+            raise ValueError(f"two benchmark runs are named {twice[0]!r}: give each run its own name")
+        seeds = tuple(self.seeds)
+        if not seeds or any(isinstance(s, bool) or not isinstance(s, int) or s < 0 for s in seeds):
+            raise ValueError(f"seeds must be one or more non-negative integers, got {self.seeds!r}")
+        if len(set(seeds)) != len(seeds):
+            raise ValueError(f"seeds {list(seeds)} repeat a seed: it would count the same population twice")
+        for run in runs:
+            if run.study.source in _FILE_SOURCES and len(seeds) > 1:
+                raise ValueError(f"run {run.name!r}: source {run.study.source!r} is read from files, so every "
+                                 f"seed gives the same scans; give one seed (got {list(seeds)})")
+        object.__setattr__(self, "runs", runs)
+        object.__setattr__(self, "seeds", seeds)
+
+    def studies(self):
+        """``(run, seed, StudyConfig)`` for every run and seed, in order."""
+        for run in self.runs:
+            for seed in self.seeds:
+                yield run, seed, dataclasses.replace(run.study, seed=seed)
+
+    def to_dict(self) -> dict:
+        return {"seeds": list(self.seeds),
+                "runs": [{"name": r.name, "study": r.study.to_dict()} for r in self.runs]}
+
+    @classmethod
+    def from_dict(cls, data: dict, *, base_dir=None, overrides: dict | None = None) -> "BenchmarkConfig":
+        """A config from the ``[benchmark]`` table of a suite file.
+
+        ``base_dir`` resolves relative ``preset`` paths; ``overrides`` (study
+        options, e.g. from the command line: ``jobs``, ``cache_dir``) are
+        laid over every run.
+        """
+        data = dict(data)
+        unknown = sorted(set(data) - {"seeds", "study", "runs"})
+        if unknown:
+            raise ValueError(f"unknown benchmark option {unknown[0]!r} (known: runs, seeds, study)")
+        shared = dict(data.get("study", {}))
+        runs = []
+        for k, entry in enumerate(data.get("runs", [])):
+            entry = dict(entry)
+            name = entry.pop("name", None)
+            if name is None:
+                raise ValueError(f"benchmark run {k + 1} has no name")
+            preset = entry.pop("preset", None)
+            method = _preset_options(preset, base_dir, name) if preset is not None else {}
+            options = {**shared, **method, **entry, **(overrides or {}), "protocol": "identification"}
+            try:
+                study = StudyConfig.from_dict(options)
+            except (ValueError, TypeError) as exc:
+                raise ValueError(f"benchmark run {name!r}: {exc}") from None
+            runs.append(BenchmarkRun(str(name), study))
+        return cls(tuple(runs), tuple(data.get("seeds", (0,))))
+
+
+def _preset_options(preset, base_dir, name) -> dict:
+    import tomllib
+
+    path = Path(preset)
+    if not path.is_absolute() and base_dir is not None:
+        path = Path(base_dir) / path
+    try:
+        table = tomllib.loads(path.read_text()).get("study", {})
+    except FileNotFoundError:
+        raise ValueError(f"benchmark run {name!r}: preset {path} does not exist") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"benchmark run {name!r}: preset {path} is not valid TOML ({exc})") from None
+    return {k: v for k, v in table.items() if k in METHOD_OPTIONS}
+
+
+def load_benchmark_config(path, *, overrides: dict | None = None) -> BenchmarkConfig:
+    """The suite in the ``[benchmark]`` table of the TOML file ``path``."""
+    import tomllib
+
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"{path}: not valid TOML ({exc})") from None
+    if "benchmark" not in data:
+        raise ValueError(f"{path}: no [benchmark] table")
+    try:
+        return BenchmarkConfig.from_dict(data["benchmark"], base_dir=path.parent, overrides=overrides)
+    except ValueError as exc:
+        raise ValueError(f"{path}: {exc}") from None
+
+
+@dataclass(frozen=True, eq=False)
+class BenchmarkResult:
+    """What :func:`run_benchmark` measured.
+
+    Attributes
+    ----------
+    config : BenchmarkConfig
+    per_seed : dict
+        ``{run name: {seed: {metric: RecognitionMeasures}}}``.
+    pooled : dict
+        ``{run name: {metric: RecognitionMeasures}}``, over the seeds.
+    studies : dict
+        ``{run name: {seed: report dict}}``: sizes, gallery notes, skipped
+        scans, seconds and cache counts of each study (not its matrices).
+    seconds : float
+    """
+
+    config: BenchmarkConfig
+    per_seed: dict
+    pooled: dict
+    studies: dict
+    seconds: float
+
+    def report(self) -> dict:
+        """The content of ``report.json``."""
+        runs = {}
+        for run in self.config.runs:
+            runs[run.name] = {
+                "study": {k: v for k, v in run.study.to_dict().items() if k != "seed"},
+                "metrics": {m: r.to_dict() for m, r in self.pooled[run.name].items()},
+                "per_seed": {str(s): {m: r.to_dict() for m, r in per.items()}
+                             for s, per in self.per_seed[run.name].items()},
+                "studies": {str(s): info for s, info in self.studies[run.name].items()},
+            }
+        return {"tprl_version": __version__, "config": self.config.to_dict(), "runs": runs,
+                "seconds": self.seconds}
+
+    def table(self) -> str:
+        """The printed table: run x metric -> rank-1 [CI], VR@0.1%FAR [CI], EER [CI]."""
+        head = f"{'run':<28} {'metric':<20} {'rank-1 [95% CI]':>22} {'VR@0.1%FAR [95% CI]':>22} {'EER [95% CI]':>22}"
+        lines = [head]
+        for run in self.config.runs:
+            for metric, r in self.pooled[run.name].items():
+                d = r.to_dict()
+                lines.append(f"{run.name:<28} {metric:<20} {_cell(d, 'rank1', 'rank1_ci'):>22} "
+                             f"{_cell(d, 'vr_far_0.001', 'vr_ci'):>22} {_cell(d, 'eer', 'eer_ci'):>22}")
+        return "\n".join(lines)
+
+
+def _cell(d, value, ci):
+    return f"{d[value]:.3f} [{d[ci][0]:.3f}, {d[ci][1]:.3f}]"
+
+
+def run_benchmark(config: BenchmarkConfig, *, progress: Callable = _no_progress,
+                  announce: Callable[[str], None] | None = None) -> BenchmarkResult:
+    """Run every study of the suite and pool each run's measures over the seeds.
+
+    Parameters
+    ----------
+    config : BenchmarkConfig
+    progress : callable
+        A progress-bar factory, passed to each study.
+    announce : callable (str) -> None, optional
+        Called with a line before each study (the CLI prints it).
+
+    Raises
+    ------
+    TprlError
+        As :func:`~tprl.study.run_study`, with the run and seed named.
+    """
+    if not isinstance(config, BenchmarkConfig):
+        raise TypeError(f"config must be a BenchmarkConfig, got {type(config).__name__}")
+    start = time.perf_counter()
+    per_seed = {run.name: {} for run in config.runs}
+    blocks = {run.name: {} for run in config.runs}
+    studies = {run.name: {} for run in config.runs}
+    for run, seed, study in config.studies():
+        if announce is not None:
+            announce(f"{run.name}, seed {seed}")
+        try:
+            result = run_study(study, progress=progress)
+        except TprlError as exc:
+            raise TprlError(f"benchmark run {run.name!r}, seed {seed}: {exc}") from exc
+        per_seed[run.name][seed] = result.recognition
+        split = result.split
+        subjects = [i.subject for i in result.infos]
+        for metric in result.matrices:
+            blocks[run.name].setdefault(metric, []).append(dict(
+                D=result.matrices[metric].values,
+                gallery_subjects=[f"{seed}:{subjects[i]}" for i in split.gallery],
+                probe_subjects=[f"{seed}:{subjects[j]}" for j in split.probes],
+                probe_expressions=[result.infos[j].expression for j in split.probes],
+                probe_intensities=[result.infos[j].intensity for j in split.probes]))
+        report = result.report()
+        studies[run.name][seed] = {k: report[k] for k in ("n_scans", "notes", "skipped", "seconds", "cache")
+                                   if k in report}
+        studies[run.name][seed]["n_gallery"] = len(split.gallery)
+        studies[run.name][seed]["n_probes"] = len(split.probes)
+        log.info("%s, seed %d: %d scans in %.1f s", run.name, seed, len(result.infos),
+                 sum(result.seconds.values()))
+    pooled = {}
+    for run in config.runs:
+        pooled[run.name] = {metric: pooled_recognition_measures(
+            parts, n_resamples=run.study.bootstrap_resamples, seed=min(config.seeds))
+            for metric, parts in blocks[run.name].items()}
+    return BenchmarkResult(config, per_seed, pooled, studies, time.perf_counter() - start)
+
+
+def _report_markdown(result: BenchmarkResult) -> str:
+    c = result.config
+    lines = ["# tprl recognition benchmark", "",
+             f"Seeds {', '.join(map(str, c.seeds))}; measures pooled over the seeds (each probe against its own "
+             f"population's gallery). Intervals: 95%, percentile bootstrap over subjects within each population; "
+             f"tprl {__version__}; {result.seconds:.0f} s.", ""]
+    for run in c.runs:
+        s = run.study
+        intensity = s.intensity if isinstance(s.intensity, int) else ", ".join(map(str, s.intensity))
+        sizes = result.studies[run.name]
+        lines += [f"## {run.name}", "",
+                  f"Source `{s.source}`, {s.subjects} subjects (+{s.distractors} distractors), expressions "
+                  f"{', '.join(s.expressions)}, intensity {intensity}; {s.geodesic} geodesics, {s.extract} "
+                  f"extraction, alpha={s.alpha}, K={s.levels}, M={s.lines}, {s.target_vertices} vertices. "
+                  + "; ".join(f"seed {seed}: {v['n_gallery']} gallery x {v['n_probes']} probes"
+                              for seed, v in sizes.items()) + ".", ""]
+        lines += recognition_table({m: r.to_dict() for m, r in result.pooled[run.name].items()})
+        if len(c.seeds) > 1:
+            lines += ["", "Rank-1 per seed:", "", "| metric | " + " | ".join(f"seed {s}" for s in c.seeds) + " |",
+                      "| --- |" + " ---: |" * len(c.seeds)]
+            for metric in result.pooled[run.name]:
+                lines.append(f"| {metric} | " + " | ".join(
+                    f"{result.per_seed[run.name][s][metric].rank1:.3f}" for s in c.seeds) + " |")
+        for seed, v in sizes.items():
+            for note in v.get("notes", []):
+                lines.append(f"- seed {seed}: {note}")
+            for item in v.get("skipped", []):
+                lines.append(f"- seed {seed}: skipped {item['item']}: {item['reason']}")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def write_benchmark(result: BenchmarkResult, out_dir, *, figures: bool = True) -> list:
+    """Write ``config.json``, ``report.md``, ``cmc.png``, ``roc.png``, ``rank1_breakdown.png``, ``report.json`` (last).
+
+    Everything is staged and moved into place at the end, so an interrupted
+    run leaves no half-written report.
+    """
+    from .io import staged_folder
+
+    with staged_folder(out_dir) as stage:
+        stage.path("config.json").write_text(json.dumps(result.config.to_dict(), indent=2) + "\n")
+        if figures:
+            from .viz import save_figure
+
+            labelled = {f"{run.name} / {metric}": r for run in result.config.runs
+                        for metric, r in result.pooled[run.name].items()}
+            for name, figure in recognition_figures(labelled).items():
+                save_figure(figure, stage.path(name))
+        stage.path("report.md").write_text(_report_markdown(result))
+        stage.path("report.json").write_text(json.dumps(result.report(), indent=2) + "\n")
+    return stage.written
