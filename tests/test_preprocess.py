@@ -359,3 +359,48 @@ def test_the_remeshing_surface_check_changes_nothing_on_a_smooth_face(dome_face)
     np.testing.assert_array_equal(fast.mesh.F, checked.mesh.F)
     with pytest.raises(ValueError, match="remesh_check_surface must be True or False, got 'yes'"):
         PreprocessConfig(remesh_check_surface="yes")
+
+
+def _with_border_needle(V, F):
+    """(V, F) with a zero-area triangle glued to a border edge (three collinear vertices)."""
+    loop = igl.boundary_loop(F)
+    a, b = int(loop[0]), int(loop[1])
+    mid = (V[a] + V[b]) / 2
+    V = np.vstack([V, mid])
+    return V, np.vstack([F, [[b, a, len(V) - 1]]])
+
+
+def test_degenerate_faces_left_by_remeshing_are_removed(clean_disk, monkeypatch):
+    import tprl.preprocess as pre
+
+    remesh = pre._Run._remesh
+
+    def needle_remesh(self, V, F):
+        V, F, detail = remesh(self, V, F)
+        V, F = _with_border_needle(V, F)
+        return V, F, detail
+
+    monkeypatch.setattr(pre._Run, "_remesh", needle_remesh)
+    V, F = clean_disk
+    result = preprocess(FaceMesh(V, F, _landmarks(V, F), name="disk"), target_vertices=1500)
+    steps = [s.name for s in result.log]
+    assert steps[-3:] == ["remesh", "remove_degenerate", "landmarks"]
+    V, F = result.mesh.V, result.mesh.F
+    assert (igl.doublearea(V, F) / 2).min() > 1e-6 * mean_edge_length(V, F) ** 2
+    assert result.log[-2].n_faces_after == result.log[-2].n_faces_before - 1
+    from tprl.geodesics import geodesic_distances
+
+    assert np.isfinite(geodesic_distances(V, F, result.mesh.landmark_points(), method="heat")).all()
+
+
+def test_an_ordinary_remesh_has_no_degenerate_step(processed):
+    assert "remove_degenerate" not in [s.name for s in processed.log]
+
+
+def test_heat_geodesics_on_a_zero_area_face_is_a_geodesic_error(clean_disk):
+    from tprl.errors import GeodesicError
+    from tprl.geodesics import geodesic_distances
+
+    V, F = _with_border_needle(*clean_disk)
+    with pytest.raises(GeodesicError, match="smallest triangle area"):
+        geodesic_distances(V, F, np.array([0]), method="heat")

@@ -254,7 +254,8 @@ def test_a_corrupt_cache_entry_is_recomputed_and_reported(tmp_path):
 # ------------------------------------------------------------------ the identification protocol
 
 IDENT = dict(subjects=3, expressions=("NE", "HA", "SU"), intensity=(2, 4), target_vertices=3000, levels=8, lines=12,
-             protocol="identification", metrics=("hausdorff", "indexed", "baseline_mesh_icp"),
+             protocol="identification", metrics=("hausdorff", "indexed", "baseline_mesh_icp", "baseline_region_icp",
+                                                 "hausdorff_normalized"),
              bootstrap_resamples=200)
 
 
@@ -290,6 +291,8 @@ def test_identification_matrix_entries_are_the_pairs_distances(ident_result):
 
 def test_identification_measures_and_report(ident_result, tmp_path):
     r = ident_result
+    assert set(r.measures) == set(IDENT["metrics"])
+    assert 0 < r.matrices["hausdorff_normalized"].values.max() <= 1
     for name, m in r.measures.items():
         assert m["n_probes"] == 12 and m["n_gallery"] == 4 and m["open_set_misses"] == 0
         assert m["rank1_ci"][0] <= m["rank1"] <= m["rank1_ci"][1]
@@ -349,3 +352,11 @@ def test_intensity_list_round_trips():
     assert c.intensity == (2, 4) and c.intensities == (2, 4)
     assert StudyConfig.from_dict(json.loads(json.dumps(c.to_dict()))) == c
     assert StudyConfig(intensity=[3]).intensity == 3
+
+
+def test_identification_with_no_probe_is_a_clear_error(tmp_path, capsys):
+    code = main(["study", "--protocol", "identification", "--subjects", "2", "--expressions", "NE",
+                 "--target-vertices", "2000", "--levels", "6", "--lines", "8", "--metrics", "indexed",
+                 "--out", str(tmp_path / "out")])
+    assert code == 2 and "no probe" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()

@@ -7,8 +7,8 @@ probes of every other selected scan, gallery x probe distances for every
 metric.  A run is repeated for each seed (each seed a new generated
 population), and its measures are reported per seed and pooled over the seeds
 (:func:`tprl.evaluation.pooled_recognition_measures`: every probe identified
-in its own population's gallery, intervals by a bootstrap over subjects within
-each population).
+in its own population's gallery, intervals by a bootstrap over the probe
+subjects of every population together).
 
 The suite is a TOML file (``experiments/configs/benchmark_*.toml``)::
 
@@ -46,7 +46,7 @@ from typing import Callable
 from . import __version__
 from .errors import TprlError
 from .evaluation import pooled_recognition_measures
-from .study import StudyConfig, _no_progress, recognition_figures, recognition_table, run_study
+from .study import StudyConfig, recognition_figures, recognition_table, run_study
 
 __all__ = ["METHOD_OPTIONS", "BenchmarkRun", "BenchmarkConfig", "BenchmarkResult", "load_benchmark_config",
            "run_benchmark", "write_benchmark"]
@@ -237,15 +237,15 @@ def _cell(d, value, ci):
     return f"{d[value]:.3f} [{d[ci][0]:.3f}, {d[ci][1]:.3f}]"
 
 
-def run_benchmark(config: BenchmarkConfig, *, progress: Callable = _no_progress,
+def run_benchmark(config: BenchmarkConfig, *, progress: Callable | None = None,
                   announce: Callable[[str], None] | None = None) -> BenchmarkResult:
     """Run every study of the suite and pool each run's measures over the seeds.
 
     Parameters
     ----------
     config : BenchmarkConfig
-    progress : callable
-        A progress-bar factory, passed to each study.
+    progress : callable, optional
+        A progress-bar factory, passed to each study (none by default).
     announce : callable (str) -> None, optional
         Called with a line before each study (the CLI prints it).
 
@@ -264,7 +264,7 @@ def run_benchmark(config: BenchmarkConfig, *, progress: Callable = _no_progress,
         if announce is not None:
             announce(f"{run.name}, seed {seed}")
         try:
-            result = run_study(study, progress=progress)
+            result = run_study(study, **({} if progress is None else {"progress": progress}))
         except TprlError as exc:
             raise TprlError(f"benchmark run {run.name!r}, seed {seed}: {exc}") from exc
         per_seed[run.name][seed] = result.recognition
@@ -296,8 +296,8 @@ def _report_markdown(result: BenchmarkResult) -> str:
     c = result.config
     lines = ["# tprl recognition benchmark", "",
              f"Seeds {', '.join(map(str, c.seeds))}; measures pooled over the seeds (each probe against its own "
-             f"population's gallery). Intervals: 95%, percentile bootstrap over subjects within each population; "
-             f"tprl {__version__}; {result.seconds:.0f} s.", ""]
+             f"population's gallery). Intervals: 95%, percentile bootstrap over the probe subjects (of every "
+             f"population together); tprl {__version__}; {result.seconds:.0f} s.", ""]
     for run in c.runs:
         s = run.study
         intensity = s.intensity if isinstance(s.intensity, int) else ", ".join(map(str, s.intensity))

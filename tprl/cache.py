@@ -233,7 +233,8 @@ def mesh_key(mesh: FaceMesh) -> str:
 
 
 def preprocess_key(mesh_key: str, preprocess_config) -> str:
-    """The key of a pre-processed mesh: the input's key and every field of the pre-processing config.
+    """The key of a pre-processed mesh: the input's key, every field of the pre-processing config, and
+    the pre-processing algorithm's revision (:data:`tprl.preprocess.PREPROCESS_REVISION`).
 
     Parameters
     ----------
@@ -241,9 +242,11 @@ def preprocess_key(mesh_key: str, preprocess_config) -> str:
         From :func:`mesh_key` or :func:`file_key`.
     preprocess_config : PreprocessConfig (or any config dataclass)
     """
+    from .preprocess import PREPROCESS_REVISION
+
     _check_key("mesh_key", mesh_key)
     _check_config("preprocess_config", preprocess_config)
-    return key("preprocess", mesh_key, preprocess_config)
+    return key("preprocess", mesh_key, preprocess_config, PREPROCESS_REVISION)
 
 
 def potentials_key(pre_key: str, geodesic: str, heat_time_factor: float, reference_names) -> str:

@@ -152,8 +152,8 @@ def _add_study_options(p):
 
 
 _STUDY_FLAGS = ("source", "data_dir", "manifest", "subjects", "expressions", "intensity", "seed", "geodesic",
-                "levels", "lines", "extract", "alpha", "target_vertices", "baselines", "skip_bad", "protocol", "jobs",
-                "scheduler", "dask_local", "cache", "cache_dir", "metrics")
+                "levels", "lines", "extract", "alpha", "target_vertices", "baselines", "skip_bad", "protocol",
+                "distractors", "gallery_fallback", "jobs", "scheduler", "dask_local", "cache", "cache_dir", "metrics")
 
 
 def _toml(path, table: str) -> dict:
@@ -201,6 +201,11 @@ def _add_study(sub):
     p.add_argument("--protocol", choices=("paper", "full", "identification"),
                    help="paper (default): the expressions at one intensity; full: every scan of the subjects; "
                         "identification: a neutral gallery against every other scan (see tprl benchmark)")
+    p.add_argument("--distractors", type=int, help="identification: this many more subjects join the gallery "
+                                                   "with their neutral scan only (default 0)")
+    p.add_argument("--gallery-fallback", choices=("first", "skip", "error"),
+                   help="identification: a subject with no neutral scan gets its first scan as gallery scan "
+                        "(default), is left out of the gallery, or stops the study")
     p.add_argument("--jobs", type=int, help="worker processes for describing the faces and the ICP matrices "
                                             "(default 1)")
     where = p.add_mutually_exclusive_group()

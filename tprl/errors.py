@@ -40,8 +40,12 @@ class MeshFormatError(TprlError):
     def __init__(self, path, message: str, *, line: int | None = None):
         self.path = str(path)
         self.line = line
+        self.message = message
         where = f"{self.path}, line {line}" if line is not None else self.path
         super().__init__(f"{where}: {message}")
+
+    def __reduce__(self):  # rebuilt from its own arguments (a worker process sends it back pickled)
+        return _rebuild, (type(self), (self.path, self.message), {"line": self.line}, self.__dict__)
 
 
 class LandmarkError(TprlError):
@@ -68,6 +72,9 @@ class UnreachableVerticesError(TprlError):
         self.unreachable = unreachable
         super().__init__(message)
 
+    def __reduce__(self):  # rebuilt from its own arguments (a worker process sends it back pickled)
+        return _rebuild, (type(self), (self.args[0], self.unreachable), {}, self.__dict__)
+
 
 class GeodesicError(TprlError):
     """A geodesic solver failed on a mesh (e.g. the heat method's factorization on degenerate triangles)."""
@@ -75,3 +82,10 @@ class GeodesicError(TprlError):
 
 class PreprocessError(TprlError):
     """A pre-processing step could not do what was asked (for example a vertex count)."""
+
+
+def _rebuild(cls, args, kwargs, state):
+    """Unpickle an error whose ``__init__`` takes other arguments than its message."""
+    error = cls(*args, **kwargs)
+    error.__dict__.update(state)
+    return error

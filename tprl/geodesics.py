@@ -356,7 +356,8 @@ class _HeatFactorization:
     """libigl's heat-method precomputation of one mesh, possibly of a renumbered copy of it.
 
     On some clean meshes (good triangles, manifold, one component: 3 of the
-    2,500 built-in faces of the full protocol) libigl's factorization fails for the
+    2,500 built-in faces of the full protocol) libigl's factorization fails (or,
+    on one of 1,300 Surrey faces, solves to NaN everywhere) for the
     mesh's own vertex numbering, and succeeds for another numbering of the
     same mesh, or after a rigid shift: a pivot that is numerically zero for
     one elimination order.  The operators do not depend on the numbering, so
@@ -381,6 +382,11 @@ class _HeatFactorization:
                 igl.heat_geodesics_precompute(Vp, Fp, t, data)
             except RuntimeError as exc:
                 error = exc
+                continue
+            # A factorization can also "succeed" and solve to NaN everywhere (seen on one of 1,300
+            # Surrey faces): check one solve, and treat NaN as a failed factorization.
+            if not np.isfinite(igl.heat_geodesics_solve(data, np.array([0], dtype=np.int64))).all():
+                error = RuntimeError("the factorization solves to NaN")
                 continue
             if order is not None:
                 log.info("heat geodesics: libigl's factorization failed on the mesh's own vertex numbering; "

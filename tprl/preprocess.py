@@ -217,7 +217,8 @@ class PreprocessStep:
     ----------
     name : str
         The step: ``"clean"``, ``"repair_non_manifold"``, ``"keep_component"``,
-        ``"close_holes"``, ``"crop"``, ``"remesh"`` or ``"landmarks"``.
+        ``"close_holes"``, ``"crop"``, ``"remesh"``, ``"remove_degenerate"`` (after
+        remeshing, when it left faces of zero area) or ``"landmarks"``.
     n_vertices_before, n_vertices_after, n_faces_before, n_faces_after : int
         Mesh size around the step.
     detail : str
@@ -352,6 +353,12 @@ class _Run:
             self._step("crop", self._crop)
         if c.remesh:
             self._step("remesh", self._remesh)
+            # Remeshing can leave needle triangles of numerically zero area at the border (a
+            # singular Laplacian: heat geodesics solve to NaN) and, rarely, split off an island.
+            if _degenerate_faces(self.V, self.F).any():
+                self._step("remove_degenerate", _remove_degenerate_faces)
+            if c.keep_component != "all" and _face_components(self.F, len(self.V))[0] > 1:
+                self._step("keep_component", self._keep_component)
         landmarks = self._carry_landmarks()
         return PreprocessResult(FaceMesh(self.V, self.F, landmarks, self.mesh.name), tuple(self.log), c)
 
@@ -576,6 +583,26 @@ def _clean(V, F):
         f"{null_faces} zero-area faces and {unreferenced} unreferenced vertices"
     )
     return V, F, detail
+
+
+#: A triangle whose area is below this fraction of the squared mean edge length is degenerate.
+DEGENERATE_AREA = 1e-8
+#: The pre-processing algorithm's revision: part of the cache key of a pre-processed mesh
+#: (bump it when a change to the steps changes their output for the same config).
+PREPROCESS_REVISION = 2
+
+
+def _degenerate_faces(V, F) -> np.ndarray:
+    """(m,) bool: the faces of numerically zero area (collinear vertices)."""
+    h = mean_edge_length(V, F)
+    return igl.doublearea(V, F) / 2.0 < DEGENERATE_AREA * h * h
+
+
+def _remove_degenerate_faces(V, F):
+    """Remove the faces of numerically zero area, then the vertices no face uses."""
+    bad = _degenerate_faces(V, F)
+    V, F = _compact(V, F[~bad])
+    return V, F, f"removed {int(bad.sum())} faces of numerically zero area (area < {DEGENERATE_AREA:g} h^2)"
 
 
 def _repair_non_manifold(V, F):

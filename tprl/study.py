@@ -11,9 +11,16 @@ Metrics and baselines, each a key of ``report.json``'s ``"metrics"``:
     The paper's: 3PRL points, ICP + Hausdorff (mm).
 ``indexed``
     3PRL points, closed-form alignment of corresponding (k, j) points + RMS (mm).
+``hausdorff_normalized``
+    The paper's normalized distance: the same, divided by the diagonal of the
+    bounding box of the two aligned sets (in [0, 1]).
 ``baseline_mesh_icp``
     What one would do without 3PRL: ICP + Hausdorff on the whole pre-processed
     surface (every vertex), starting from the same radial frames.
+``baseline_region_icp``
+    The region-based idea of Mian et al. (TPAMI 2007): ICP + Hausdorff on the
+    nose and eyes-forehead regions only, the parts expressions deform least
+    (:mod:`tprl.regions`).
 ``baseline_unipolar``
     The unipolar representation (levels of the nose-tip potential, radial
     curves around the nose tip with the surface-normal axis), ICP + Hausdorff.
@@ -47,8 +54,9 @@ from .preprocess import PreprocessConfig, preprocess
 from .retrieval import RetrievalResult, paper_retrieval, retrieval_measures
 from .data.scan import EXPRESSIONS, FaceDataset
 
-__all__ = ["SOURCES", "METRIC_NAMES", "StudyConfig", "StudyResult", "load_source", "each_scan", "run_study",
-           "write_study"]
+__all__ = ["SOURCES", "PROTOCOLS", "GALLERY_FALLBACKS", "METRIC_NAMES", "StudyConfig", "StudyResult",
+           "IdentificationSplit", "identification_split", "load_source", "each_scan", "run_study", "write_study",
+           "recognition_table", "recognition_figures"]
 
 log = logging.getLogger("tprl.study")
 
