@@ -140,3 +140,10 @@ def test_config_needs_runs_of_the_identification_protocol():
         BenchmarkRun("a", StudyConfig())
     with pytest.raises(ValueError, match="seeds must be"):
         BenchmarkConfig((BenchmarkRun("a", StudyConfig(protocol="identification")),), seeds=(-1,))
+
+
+def test_select_runs(suite):
+    config = load_benchmark_config(suite)
+    assert [r.name for r in config.select(["tiny, paper-literal"]).runs] == ["tiny, paper-literal"]
+    with pytest.raises(ValueError, match="no benchmark run named 'nope'"):
+        config.select(["nope"])

@@ -112,6 +112,20 @@ class BenchmarkConfig:
         object.__setattr__(self, "runs", runs)
         object.__setattr__(self, "seeds", seeds)
 
+    def select(self, names) -> "BenchmarkConfig":
+        """The same suite with only the runs ``names`` (in the suite's order).
+
+        Raises
+        ------
+        ValueError
+            If a name is not a run of the suite.
+        """
+        known = [r.name for r in self.runs]
+        unknown = [n for n in names if n not in known]
+        if unknown:
+            raise ValueError(f"no benchmark run named {unknown[0]!r} (runs: {', '.join(map(repr, known))})")
+        return dataclasses.replace(self, runs=tuple(r for r in self.runs if r.name in set(names)))
+
     def studies(self):
         """``(run, seed, StudyConfig)`` for every run and seed, in order."""
         for run in self.runs:

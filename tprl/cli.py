@@ -228,9 +228,13 @@ def _add_benchmark(sub):
     )
     p.add_argument("--config", type=Path, required=True, help="the suite (a TOML file with a [benchmark] table)")
     p.add_argument("--seeds", help="comma-separated seeds, instead of the file's (e.g. 0,1,2)")
+    p.add_argument("--runs", help="run only these runs of the suite (comma-separated names)")
     p.add_argument("--subjects", type=int, help="probe subjects in every run, instead of the file's")
     p.add_argument("--data-dir", help="the SFM folder (else TPRL_SFM_DIR), or a database root, for every run")
     p.add_argument("--jobs", type=int, help="worker processes (default 1)")
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--scheduler", help="compute the distance matrices on this Dask scheduler (tcp://HOST:PORT)")
+    where.add_argument("--dask-local", type=int, metavar="N", help="... on a local Dask cluster of N workers")
     p.add_argument("--skip-bad", action="store_true", default=None,
                    help="report and skip scans that cannot be read or described")
     p.add_argument("--cache-dir", help="where cached meshes, potentials and descriptors live")
@@ -244,11 +248,14 @@ def _run_benchmark(args):
 
     from .benchmark import load_benchmark_config, run_benchmark, write_benchmark
 
-    overrides = {name: getattr(args, name) for name in ("subjects", "data_dir", "jobs", "skip_bad", "cache_dir",
-                                                        "cache") if getattr(args, name) is not None}
+    overrides = {name: getattr(args, name) for name in ("subjects", "data_dir", "jobs", "scheduler", "dask_local",
+                                                        "skip_bad", "cache_dir", "cache")
+                 if getattr(args, name) is not None}
     config = load_benchmark_config(args.config, overrides=overrides)
     if args.seeds:
         config = dataclasses.replace(config, seeds=tuple(_int_list(args.seeds)))
+    if args.runs:
+        config = config.select([name.strip() for name in args.runs.split(",") if name.strip()])
     result = run_benchmark(config, progress=_progress_bars, announce=lambda line: print(line, file=sys.stderr))
     written = write_benchmark(result, args.out)
     n = sum(v["n_gallery"] + v["n_probes"] for run in result.studies.values() for v in run.values())
