@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tprl.benchmark import BenchmarkConfig, load_benchmark_config, run_benchmark, write_benchmark
+from tprl.benchmark import BenchmarkConfig, load_benchmark_config, report_markdown, run_benchmark, write_benchmark
 from tprl.cli import main
 
 CONFIGS = Path(__file__).resolve().parents[1] / "experiments" / "configs"
@@ -95,7 +95,8 @@ def test_written_report(result, tmp_path):
     assert set(report["runs"]["tiny"]["per_seed"]) == {"0", "1"}
     assert report["runs"]["tiny"]["studies"]["0"]["n_gallery"] == 3
     text = (tmp_path / "out" / "report.md").read_text()
-    assert "## tiny, paper-literal" in text and "Rank-1 per seed" in text
+    assert "## tiny, paper-literal" in text and "Rank-1 per seed" in text and "Rank-1 per intensity" in text
+    assert report_markdown(report) == text          # the report can be rebuilt from report.json
 
 
 def test_cli_prints_the_table(suite, tmp_path, capsys):

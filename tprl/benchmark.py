@@ -49,7 +49,7 @@ from .evaluation import pooled_recognition_measures
 from .study import StudyConfig, recognition_figures, recognition_table, run_study
 
 __all__ = ["METHOD_OPTIONS", "BenchmarkRun", "BenchmarkConfig", "BenchmarkResult", "load_benchmark_config",
-           "run_benchmark", "write_benchmark"]
+           "run_benchmark", "report_markdown", "write_benchmark"]
 
 log = logging.getLogger("tprl.benchmark")
 
@@ -306,29 +306,44 @@ def run_benchmark(config: BenchmarkConfig, *, progress: Callable | None = None,
     return BenchmarkResult(config, per_seed, pooled, studies, time.perf_counter() - start)
 
 
-def _report_markdown(result: BenchmarkResult) -> str:
-    c = result.config
+def report_markdown(report: dict) -> str:
+    """``report.md`` from the content of ``report.json`` (:meth:`BenchmarkResult.report`).
+
+    Per run: the pooled measures of every metric with their intervals, rank-1
+    per seed, rank-1 per intensity and per expression with intervals, and the
+    gallery notes and skipped scans of each seed.
+    """
+    seeds = report["config"]["seeds"]
     lines = ["# tprl recognition benchmark", "",
-             f"Seeds {', '.join(map(str, c.seeds))}; measures pooled over the seeds (each probe against its own "
+             f"Seeds {', '.join(map(str, seeds))}; measures pooled over the seeds (each probe against its own "
              f"population's gallery). Intervals: 95%, percentile bootstrap over the probe subjects (of every "
-             f"population together); tprl {__version__}; {result.seconds:.0f} s.", ""]
-    for run in c.runs:
-        s = run.study
-        intensity = s.intensity if isinstance(s.intensity, int) else ", ".join(map(str, s.intensity))
-        sizes = result.studies[run.name]
-        lines += [f"## {run.name}", "",
-                  f"Source `{s.source}`, {s.subjects} subjects (+{s.distractors} distractors), expressions "
-                  f"{', '.join(s.expressions)}, intensity {intensity}; {s.geodesic} geodesics, {s.extract} "
-                  f"extraction, alpha={s.alpha}, K={s.levels}, M={s.lines}, {s.target_vertices} vertices. "
-                  + "; ".join(f"seed {seed}: {v['n_gallery']} gallery x {v['n_probes']} probes"
-                              for seed, v in sizes.items()) + ".", ""]
-        lines += recognition_table({m: r.to_dict() for m, r in result.pooled[run.name].items()})
-        if len(c.seeds) > 1:
-            lines += ["", "Rank-1 per seed:", "", "| metric | " + " | ".join(f"seed {s}" for s in c.seeds) + " |",
-                      "| --- |" + " ---: |" * len(c.seeds)]
-            for metric in result.pooled[run.name]:
+             f"population together); tprl {report['tprl_version']}; {report['seconds']:.0f} s.", ""]
+    for name, run in report["runs"].items():
+        s = run["study"]
+        intensity = s["intensity"] if isinstance(s["intensity"], int) else ", ".join(map(str, s["intensity"]))
+        sizes = run["studies"]
+        lines += [f"## {name}", "",
+                  f"Source `{s['source']}`, {s['subjects']} subjects (+{s['distractors']} distractors), expressions "
+                  f"{', '.join(s['expressions'])}, intensity {intensity}; {s['geodesic']} geodesics, {s['extract']} "
+                  f"extraction, alpha={s['alpha']}, K={s['levels']}, M={s['lines']}, {s['target_vertices']} "
+                  f"vertices. " + "; ".join(f"seed {seed}: {v['n_gallery']} gallery x {v['n_probes']} probes"
+                                          for seed, v in sizes.items()) + ".", ""]
+        lines += recognition_table(run["metrics"])
+        if len(seeds) > 1:
+            lines += ["", "Rank-1 per seed:", "", "| metric | " + " | ".join(f"seed {s}" for s in seeds) + " |",
+                      "| --- |" + " ---: |" * len(seeds)]
+            for metric in run["metrics"]:
                 lines.append(f"| {metric} | " + " | ".join(
-                    f"{result.per_seed[run.name][s][metric].rank1:.3f}" for s in c.seeds) + " |")
+                    f"{run['per_seed'][str(s)][metric]['rank1']:.3f}" for s in seeds) + " |")
+        for what in ("per_intensity", "per_expression"):
+            keys = list(dict.fromkeys(k for m in run["metrics"].values() for k in m[what]))
+            if not keys:
+                continue
+            lines += ["", f"Rank-1 {what.replace('_', ' ')} [95% CI]:", "",
+                      "| metric | " + " | ".join(keys) + " |", "| --- |" + " --- |" * len(keys)]
+            for metric, m in run["metrics"].items():
+                lines.append(f"| {metric} | " + " | ".join(
+                    _cell(m[what][k], "rank1", "rank1_ci") if k in m[what] else "-" for k in keys) + " |")
         for seed, v in sizes.items():
             for note in v.get("notes", []):
                 lines.append(f"- seed {seed}: {note}")
@@ -355,6 +370,7 @@ def write_benchmark(result: BenchmarkResult, out_dir, *, figures: bool = True) -
                         for metric, r in result.pooled[run.name].items()}
             for name, figure in recognition_figures(labelled).items():
                 save_figure(figure, stage.path(name))
-        stage.path("report.md").write_text(_report_markdown(result))
-        stage.path("report.json").write_text(json.dumps(result.report(), indent=2) + "\n")
+        report = result.report()
+        stage.path("report.md").write_text(report_markdown(report))
+        stage.path("report.json").write_text(json.dumps(report, indent=2) + "\n")
     return stage.written
