@@ -17,6 +17,7 @@ CONFIGS = Path(__file__).resolve().parents[1] / "experiments" / "configs"
 SUITE = """
 [benchmark]
 seeds = [0, 1]
+reference = "indexed"
 
 [benchmark.study]
 subjects = 3
@@ -148,3 +149,22 @@ def test_select_runs(suite):
     assert [r.name for r in config.select(["tiny, paper-literal"]).runs] == ["tiny, paper-literal"]
     with pytest.raises(ValueError, match="no benchmark run named 'nope'"):
         config.select(["nope"])
+
+
+def test_paired_differences_to_the_reference(result):
+    against = result.differences
+    # hausdorff of the same run, and the paper-literal run's metric: the same seeds give the same probes
+    assert set(against) == {"tiny / hausdorff", "tiny, paper-literal / hausdorff_normalized"}
+    d = against["tiny / hausdorff"]["rank1"]
+    pooled = result.pooled["tiny"]
+    assert d["difference"] == pytest.approx(pooled["hausdorff"].rank1 - pooled["indexed"].rank1)
+    assert d["ci"][0] <= d["difference"] <= d["ci"][1]
+    assert "## Paired differences to indexed" in report_markdown(result.report())
+
+
+def test_reference_must_be_computed(tmp_path):
+    path = tmp_path / "suite.toml"
+    path.write_text("[benchmark]\nreference = 'baseline_region_icp'\n[[benchmark.runs]]\nname = 'a'\n"
+                    "metrics = ['indexed']\n")
+    with pytest.raises(ValueError, match="computed by no run"):
+        load_benchmark_config(path)

@@ -465,3 +465,40 @@ def test_pooled_bad_parts():
         pooled_recognition_measures([{**part, "gallery": []}])
     with pytest.raises(ValueError, match="in every part or in none"):
         pooled_recognition_measures([part, {**part, "probe_expressions": ["HA"] * len(part["probe_subjects"])}])
+
+
+# ------------------------------------------------------------------ paired differences
+
+def test_paired_difference_of_a_metric_with_itself_is_exactly_zero():
+    from tprl.evaluation import paired_differences
+
+    part = _population(np.random.default_rng(5))
+    d = paired_differences([part], [part], n_resamples=100)
+    assert all(v["difference"] == 0.0 and v["ci"] == [0.0, 0.0] for v in d.values())
+
+
+def test_paired_difference_matches_the_separate_measures_and_is_narrower():
+    from tprl.evaluation import paired_differences
+
+    rng = np.random.default_rng(6)
+    a = _population(rng, n_subjects=30, shift=1.0)
+    b = {**a, "D": a["D"] + rng.normal(scale=0.05, size=a["D"].shape)}   # nearly the same metric
+    d = paired_differences([a], [b], n_resamples=400, seed=1)
+    ma = recognition_measures(a["D"], a["gallery_subjects"], a["probe_subjects"], n_resamples=400, seed=1)
+    mb = recognition_measures(b["D"], b["gallery_subjects"], b["probe_subjects"], n_resamples=400, seed=1)
+    assert d["rank1"]["difference"] == pytest.approx(ma.rank1 - mb.rank1)
+    assert d["eer"]["difference"] == pytest.approx(ma.eer - mb.eer)
+    lo, hi = d["rank1"]["ci"]
+    assert lo <= d["rank1"]["difference"] <= hi
+    assert hi - lo < (ma.rank1_ci[1] - ma.rank1_ci[0])      # pairing removes the shared probe variation
+
+
+def test_paired_difference_needs_the_same_probes():
+    from tprl.evaluation import paired_differences
+
+    a = _population(np.random.default_rng(7))
+    b = {**a, "probe_subjects": list(reversed(a["probe_subjects"]))}
+    with pytest.raises(ValueError, match="different probe_subjects"):
+        paired_differences([a], [b])
+    with pytest.raises(ValueError, match="pair the same populations"):
+        paired_differences([a], [a, a])

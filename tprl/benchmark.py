@@ -45,7 +45,7 @@ from typing import Callable
 
 from . import __version__
 from .errors import TprlError
-from .evaluation import pooled_recognition_measures
+from .evaluation import paired_differences, pooled_recognition_measures
 from .study import StudyConfig, recognition_figures, recognition_table, run_study
 
 __all__ = ["METHOD_OPTIONS", "BenchmarkRun", "BenchmarkConfig", "BenchmarkResult", "load_benchmark_config",
@@ -87,10 +87,15 @@ class BenchmarkConfig:
     seeds : tuple of int
         Each seed generates a new population (for the built-in and Surrey
         sources); a source read from files takes one seed only.
+    reference : str, optional
+        A metric (e.g. ``"baseline_mesh_icp"``), taken from the first run that
+        computes it: every other run and metric on the same probes is compared
+        with it by paired bootstrap differences (:func:`tprl.evaluation.paired_differences`).
     """
 
     runs: tuple
     seeds: tuple = (0,)
+    reference: str | None = None
 
     def __post_init__(self):
         runs = tuple(self.runs)
@@ -111,9 +116,13 @@ class BenchmarkConfig:
                                  f"seed gives the same scans; give one seed (got {list(seeds)})")
         object.__setattr__(self, "runs", runs)
         object.__setattr__(self, "seeds", seeds)
+        if self.reference is not None and not any(self.reference in r.study.metric_names() for r in runs):
+            raise ValueError(f"reference metric {self.reference!r} is computed by no run")
 
     def select(self, names) -> "BenchmarkConfig":
         """The same suite with only the runs ``names`` (in the suite's order).
+
+        The reference metric is kept if one of those runs computes it.
 
         Raises
         ------
@@ -124,7 +133,9 @@ class BenchmarkConfig:
         unknown = [n for n in names if n not in known]
         if unknown:
             raise ValueError(f"no benchmark run named {unknown[0]!r} (runs: {', '.join(map(repr, known))})")
-        return dataclasses.replace(self, runs=tuple(r for r in self.runs if r.name in set(names)))
+        runs = tuple(r for r in self.runs if r.name in set(names))
+        reference = self.reference if any(self.reference in r.study.metric_names() for r in runs) else None
+        return dataclasses.replace(self, runs=runs, reference=reference)
 
     def studies(self):
         """``(run, seed, StudyConfig)`` for every run and seed, in order."""
@@ -133,7 +144,7 @@ class BenchmarkConfig:
                 yield run, seed, dataclasses.replace(run.study, seed=seed)
 
     def to_dict(self) -> dict:
-        return {"seeds": list(self.seeds),
+        return {"seeds": list(self.seeds), "reference": self.reference,
                 "runs": [{"name": r.name, "study": r.study.to_dict()} for r in self.runs]}
 
     @classmethod
@@ -145,9 +156,9 @@ class BenchmarkConfig:
         laid over every run.
         """
         data = dict(data)
-        unknown = sorted(set(data) - {"seeds", "study", "runs"})
+        unknown = sorted(set(data) - {"seeds", "study", "runs", "reference"})
         if unknown:
-            raise ValueError(f"unknown benchmark option {unknown[0]!r} (known: runs, seeds, study)")
+            raise ValueError(f"unknown benchmark option {unknown[0]!r} (known: reference, runs, seeds, study)")
         shared = dict(data.get("study", {}))
         runs = []
         for k, entry in enumerate(data.get("runs", [])):
@@ -163,7 +174,7 @@ class BenchmarkConfig:
             except (ValueError, TypeError) as exc:
                 raise ValueError(f"benchmark run {name!r}: {exc}") from None
             runs.append(BenchmarkRun(str(name), study))
-        return cls(tuple(runs), tuple(data.get("seeds", (0,))))
+        return cls(tuple(runs), tuple(data.get("seeds", (0,))), data.get("reference"))
 
 
 def _preset_options(preset, base_dir, name) -> dict:
@@ -213,6 +224,9 @@ class BenchmarkResult:
         ``{run name: {seed: report dict}}``: sizes, gallery notes, skipped
         scans, seconds and cache counts of each study (not its matrices).
     seconds : float
+    differences : dict
+        ``{"run / metric": {measure: {"difference", "ci"}}}``: each against
+        ``config.reference`` on the same probes, pooled over the seeds.
     """
 
     config: BenchmarkConfig
@@ -220,6 +234,7 @@ class BenchmarkResult:
     pooled: dict
     studies: dict
     seconds: float
+    differences: dict = dataclasses.field(default_factory=dict)
 
     def report(self) -> dict:
         """The content of ``report.json``."""
@@ -233,6 +248,7 @@ class BenchmarkResult:
                 "studies": {str(s): info for s, info in self.studies[run.name].items()},
             }
         return {"tprl_version": __version__, "config": self.config.to_dict(), "runs": runs,
+                "differences": {"reference": self.config.reference, "against": self.differences},
                 "seconds": self.seconds}
 
     def table(self) -> str:
@@ -303,7 +319,32 @@ def run_benchmark(config: BenchmarkConfig, *, progress: Callable | None = None,
         pooled[run.name] = {metric: pooled_recognition_measures(
             parts, n_resamples=run.study.bootstrap_resamples, seed=min(config.seeds))
             for metric, parts in blocks[run.name].items()}
-    return BenchmarkResult(config, per_seed, pooled, studies, time.perf_counter() - start)
+    differences = _differences(config, blocks)
+    return BenchmarkResult(config, per_seed, pooled, studies, time.perf_counter() - start, differences)
+
+
+def _same_probes(parts_a, parts_b) -> bool:
+    return len(parts_a) == len(parts_b) and all(
+        list(a[k]) == list(b[k]) for a, b in zip(parts_a, parts_b) for k in ("gallery_subjects", "probe_subjects"))
+
+
+def _differences(config: BenchmarkConfig, blocks) -> dict:
+    """Every (run, metric) against the reference metric, paired on the same probes."""
+    if config.reference is None:
+        return {}
+    home = next(r for r in config.runs if config.reference in blocks[r.name])
+    reference = blocks[home.name][config.reference]
+    out = {}
+    for run in config.runs:
+        for metric, parts in blocks[run.name].items():
+            if (run.name, metric) == (home.name, config.reference):
+                continue
+            if not _same_probes(parts, reference):
+                log.info("%s / %s: other probes than the reference's, not compared", run.name, metric)
+                continue
+            out[f"{run.name} / {metric}"] = paired_differences(
+                parts, reference, n_resamples=run.study.bootstrap_resamples, seed=min(config.seeds))
+    return out
 
 
 def report_markdown(report: dict) -> str:
@@ -349,6 +390,21 @@ def report_markdown(report: dict) -> str:
                 lines.append(f"- seed {seed}: {note}")
             for item in v.get("skipped", []):
                 lines.append(f"- seed {seed}: skipped {item['item']}: {item['reason']}")
+        lines.append("")
+    against = report.get("differences", {}).get("against", {})
+    if against:
+        reference = report["differences"]["reference"]
+        lines += [f"## Paired differences to {reference}", "",
+                  f"Each metric minus `{reference}` on the same probes, with the 95% interval of the difference "
+                  f"(paired bootstrap over subjects); **bold** where the interval excludes 0.", "",
+                  "| run / metric | rank-1 | VR@0.1%FAR | EER |", "| --- | --- | --- | --- |"]
+        for label, d in against.items():
+            cells = []
+            for key in ("rank1", "vr_far_0.001", "eer"):
+                x, (lo, hi) = d[key]["difference"], d[key]["ci"]
+                cell = f"{x:+.3f} [{lo:+.3f}, {hi:+.3f}]"
+                cells.append(f"**{cell}**" if lo > 0 or hi < 0 else cell)
+            lines.append(f"| {label} | " + " | ".join(cells) + " |")
         lines.append("")
     return "\n".join(lines)
 

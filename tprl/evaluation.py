@@ -113,6 +113,7 @@ __all__ = [
     "RecognitionMeasures",
     "recognition_measures",
     "pooled_recognition_measures",
+    "paired_differences",
 ]
 
 log = logging.getLogger("tprl.evaluation")
@@ -866,13 +867,26 @@ def pooled_recognition_measures(parts, *, max_rank=20, fars=(0.001, 0.01), n_res
     >>> m.rank1, m.n_probes, m.n_gallery_subjects
     (0.5, 4, 4)
     """
-    parts = list(parts)
-    if not parts:
-        raise ValueError("pooled_recognition_measures needs at least one part")
     max_rank = _positive_int(max_rank, "max_rank")
     n_resamples = _positive_int(n_resamples, "n_resamples")
     level = _open_unit(level, "level")
     fars = _fars(fars)
+    problem, labels = _pooled_problem(parts)
+    options = dict(max_rank=max_rank, fars=fars, n_resamples=n_resamples, level=level, seed=seed)
+    return _with_breakdowns(problem, labels["probe_expressions"] or None, labels["probe_intensities"] or None,
+                            options)
+
+
+def _pooled_problem(parts):
+    """One problem of independent populations: their matrices on a block diagonal, ``inf`` between.
+
+    ``inf`` marks the comparisons that were not made (a probe against another
+    population's gallery): they never rank and never count as impostors.
+    Returns the problem and the concatenated probe labels (expressions, intensities).
+    """
+    parts = list(parts)
+    if not parts:
+        raise ValueError("pooled measures need at least one part")
     known = {"D", "gallery_subjects", "probe_subjects", "probe_expressions", "probe_intensities"}
     blocks, gallery, probes, labels = [], [], [], {"probe_expressions": [], "probe_intensities": []}
     for k, part in enumerate(parts):
@@ -899,6 +913,68 @@ def pooled_recognition_measures(parts, *, max_rank=20, fars=(0.001, 0.01), n_res
     seen = {}
     probe_subject = np.array([seen.setdefault(s, len(seen)) for s in probes], dtype=np.int64)
     problem = _Problem(combined, gallery_code, probe_gallery, probe_subject, len(code), len(seen))
-    options = dict(max_rank=max_rank, fars=fars, n_resamples=n_resamples, level=level, seed=seed)
-    return _with_breakdowns(problem, labels["probe_expressions"] or None, labels["probe_intensities"] or None,
-                            options)
+    return problem, labels
+
+
+def paired_differences(parts_a, parts_b, *, fars=(0.001, 0.01), n_resamples=1000, level=0.95, seed=0) -> dict:
+    """The differences ``a - b`` of rank-1, VR at each FAR and EER between two metrics on the same probes, paired.
+
+    Both metrics are evaluated on the same bootstrap resamples of the probe
+    subjects, so the interval is that of the difference itself (narrower than
+    what two separate intervals suggest when the metrics err on the same probes).
+    A difference whose interval excludes 0 is one the data can tell.
+
+    Parameters
+    ----------
+    parts_a, parts_b : sequence of mapping
+        As in :func:`pooled_recognition_measures`, one per population, with the
+        same labels in the same order in ``a`` and ``b`` (only ``D`` differs).
+    fars, n_resamples, level, seed
+        As in :func:`recognition_measures`.
+
+    Returns
+    -------
+    dict
+        ``"rank1"``, ``"vr_far_<f>"`` for each FAR, ``"eer"``: each
+        ``{"difference": x, "ci": [lo, hi]}``.
+
+    Raises
+    ------
+    ValueError
+        If the two sets of parts do not have the same shapes and labels.
+
+    Examples
+    --------
+    >>> good = dict(D=np.array([[0.1, 0.9], [0.8, 0.2]]), gallery_subjects=["x", "y"], probe_subjects=["x", "y"])
+    >>> bad = {**good, "D": np.array([[0.9, 0.1], [0.2, 0.8]])}
+    >>> paired_differences([good], [bad], n_resamples=50)["rank1"]["difference"]
+    1.0
+    """
+    parts_a, parts_b = list(parts_a), list(parts_b)
+    n_resamples = _positive_int(n_resamples, "n_resamples")
+    level = _open_unit(level, "level")
+    fars = _fars(fars)
+    if len(parts_a) != len(parts_b):
+        raise ValueError(f"parts_a has {len(parts_a)} parts and parts_b {len(parts_b)}: pair the same populations")
+    for k, (pa, pb) in enumerate(zip(parts_a, parts_b)):
+        for name in ("gallery_subjects", "probe_subjects"):
+            if list(pa[name]) != list(pb[name]):
+                raise ValueError(f"part {k}: the two metrics have different {name}; pair the same probes")
+        if np.shape(pa["D"]) != np.shape(pb["D"]):
+            raise ValueError(f"part {k}: matrices of shapes {np.shape(pa['D'])} and {np.shape(pb['D'])}")
+    problems = [_pooled_problem(parts)[0] for parts in (parts_a, parts_b)]
+    for problem in problems:
+        _require_pairs(problem, np.ones(problem.D.shape[1]))
+    counts = _resample_counts(problems[0].n_probe_subjects, n_resamples, np.random.default_rng(seed))
+    W = np.vstack([np.ones((1, problems[0].D.shape[1])), counts[:, problems[0].probe_subject].astype(np.float64)])
+    values = []
+    for problem in problems:
+        hit = (_genuine_ranks(problem) == 1).astype(np.float64)
+        m = _verification(_comparisons(problem), W, fars)
+        values.append({"rank1": (W @ hit) / W.sum(axis=1), "eer": m["eer"],
+                       **{_far_key(f): m["vr"][i] for i, f in enumerate(fars)}})
+    out = {}
+    for name in ("rank1", *(_far_key(f) for f in fars), "eer"):
+        diff = values[0][name] - values[1][name]
+        out[name] = {"difference": float(diff[0]), "ci": list(_interval(diff[1:], level, f"{name} difference"))}
+    return out
