@@ -101,9 +101,11 @@ def test_written_report(result, tmp_path):
 
 
 def test_cli_prints_the_table(suite, tmp_path, capsys):
-    assert main(["benchmark", "--config", str(suite), "--seeds", "0", "--out", str(tmp_path / "out")]) == 0
+    assert main(["benchmark", "--config", str(suite), "--seeds", "0", "--run", "tiny, paper-literal",
+                 "--out", str(tmp_path / "out")]) == 0
     out = capsys.readouterr().out
     assert "rank-1 [95% CI]" in out and "tiny, paper-literal" in out and "hausdorff_normalized" in out
+    assert "tiny  " not in out                      # the other run was not run
     assert (tmp_path / "out" / "report.json").is_file()
 
 

@@ -228,7 +228,8 @@ def _add_benchmark(sub):
     )
     p.add_argument("--config", type=Path, required=True, help="the suite (a TOML file with a [benchmark] table)")
     p.add_argument("--seeds", help="comma-separated seeds, instead of the file's (e.g. 0,1,2)")
-    p.add_argument("--runs", help="run only these runs of the suite (comma-separated names)")
+    p.add_argument("--run", dest="runs", action="append", metavar="NAME",
+                   help="run only this run of the suite (repeat for several; names may hold commas)")
     p.add_argument("--subjects", type=int, help="probe subjects in every run, instead of the file's")
     p.add_argument("--data-dir", help="the SFM folder (else TPRL_SFM_DIR), or a database root, for every run")
     p.add_argument("--jobs", type=int, help="worker processes (default 1)")
@@ -255,7 +256,7 @@ def _run_benchmark(args):
     if args.seeds:
         config = dataclasses.replace(config, seeds=tuple(_int_list(args.seeds)))
     if args.runs:
-        config = config.select([name.strip() for name in args.runs.split(",") if name.strip()])
+        config = config.select(args.runs)
     result = run_benchmark(config, progress=_progress_bars, announce=lambda line: print(line, file=sys.stderr))
     written = write_benchmark(result, args.out)
     n = sum(v["n_gallery"] + v["n_probes"] for run in result.studies.values() for v in run.values())
