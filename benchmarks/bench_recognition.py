@@ -16,7 +16,7 @@ import time
 
 from _common import print_table
 
-from tprl.study import StudyConfig, run_study
+from tprl.study import StudyConfig, format_interval, run_study
 
 
 def main(argv=None):
@@ -48,7 +48,7 @@ def main(argv=None):
                       f"--jobs {args.jobs}")
     print(f"{'metric':<20} {'rank-1':>22} {'VR@0.1%FAR':>22} {'EER':>22}")
     for name, m in result.measures.items():
-        print(f"{name:<20} " + " ".join(f"{m[v]:.3f} [{m[ci][0]:.3f}, {m[ci][1]:.3f}]".rjust(22) for v, ci in
+        print(f"{name:<20} " + " ".join(format_interval(m, v, ci).rjust(22) for v, ci in
                                         (("rank1", "rank1_ci"), ("vr_far_0.001", "vr_ci"), ("eer", "eer_ci"))))
 
 

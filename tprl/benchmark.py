@@ -46,7 +46,7 @@ from typing import Callable
 from . import __version__
 from .errors import TprlError
 from .evaluation import paired_differences, pooled_recognition_measures
-from .study import StudyConfig, recognition_figures, recognition_table, run_study
+from .study import StudyConfig, format_interval, recognition_figures, recognition_table, run_study
 
 __all__ = ["METHOD_OPTIONS", "BenchmarkRun", "BenchmarkConfig", "BenchmarkResult", "load_benchmark_config",
            "run_benchmark", "report_markdown", "write_benchmark"]
@@ -258,13 +258,10 @@ class BenchmarkResult:
         for run in self.config.runs:
             for metric, r in self.pooled[run.name].items():
                 d = r.to_dict()
-                lines.append(f"{run.name:<28} {metric:<20} {_cell(d, 'rank1', 'rank1_ci'):>22} "
-                             f"{_cell(d, 'vr_far_0.001', 'vr_ci'):>22} {_cell(d, 'eer', 'eer_ci'):>22}")
+                cells = [format_interval(d, value, ci).rjust(22) for value, ci in
+                         (("rank1", "rank1_ci"), ("vr_far_0.001", "vr_ci"), ("eer", "eer_ci"))]
+                lines.append(f"{run.name:<28} {metric:<20} {' '.join(cells)}")
         return "\n".join(lines)
-
-
-def _cell(d, value, ci):
-    return f"{d[value]:.3f} [{d[ci][0]:.3f}, {d[ci][1]:.3f}]"
 
 
 def run_benchmark(config: BenchmarkConfig, *, progress: Callable | None = None,
@@ -384,7 +381,7 @@ def report_markdown(report: dict) -> str:
                       "| metric | " + " | ".join(keys) + " |", "| --- |" + " --- |" * len(keys)]
             for metric, m in run["metrics"].items():
                 lines.append(f"| {metric} | " + " | ".join(
-                    _cell(m[what][k], "rank1", "rank1_ci") if k in m[what] else "-" for k in keys) + " |")
+                    format_interval(m[what][k], "rank1", "rank1_ci") if k in m[what] else "-" for k in keys) + " |")
         for seed, v in sizes.items():
             for note in v.get("notes", []):
                 lines.append(f"- seed {seed}: {note}")

@@ -317,7 +317,7 @@ def _run_ablate(args):
 
 
 def _run_study(args):
-    from .study import run_study, write_study
+    from .study import format_interval, run_study, write_study
 
     config = _study_config(args)
     start = time.perf_counter()
@@ -329,7 +329,7 @@ def _run_study(args):
         print(f"{len(result.split.gallery)} gallery scans, {len(result.split.probes)} probes (95% intervals)")
         print(f"{'metric':<20} {'rank-1':>22} {'VR@0.1%FAR':>22} {'EER':>22}")
         for name, m in result.measures.items():
-            print(f"{name:<20} " + " ".join(f"{m[v]:.3f} [{m[ci][0]:.3f}, {m[ci][1]:.3f}]".rjust(22) for v, ci in
+            print(f"{name:<20} " + " ".join(format_interval(m, v, ci).rjust(22) for v, ci in
                                             (("rank1", "rank1_ci"), ("vr_far_0.001", "vr_ci"), ("eer", "eer_ci"))))
     else:
         print(f"{'metric':<20} {'wrong/retrieved':>15} {'rank-1':>7} {'mAP':>6} {'EER':>6}")

@@ -56,7 +56,7 @@ from .data.scan import EXPRESSIONS, FaceDataset
 
 __all__ = ["SOURCES", "PROTOCOLS", "GALLERY_FALLBACKS", "METRIC_NAMES", "StudyConfig", "StudyResult",
            "IdentificationSplit", "identification_split", "load_source", "each_scan", "run_study", "write_study",
-           "recognition_table", "recognition_figures"]
+           "recognition_table", "recognition_figures", "format_interval"]
 
 log = logging.getLogger("tprl.study")
 
@@ -784,7 +784,8 @@ def _selection(c: StudyConfig) -> str:
     return f"{what}expressions {', '.join(c.expressions)}, {intensity}"
 
 
-def _interval(m: dict, value: str, ci: str) -> str:
+def format_interval(m: dict, value: str, ci: str) -> str:
+    """``m[value]`` with its interval ``m[ci]``: ``"0.490 [0.445, 0.534]"``."""
     lo, hi = m[ci]
     return f"{m[value]:.3f} [{lo:.3f}, {hi:.3f}]"
 
@@ -794,9 +795,9 @@ def recognition_table(measures: dict) -> list:
     lines = ["| metric | rank-1 [95% CI] | VR@0.1%FAR [95% CI] | VR@1%FAR [95% CI] | EER [95% CI] | AUC |",
              "| --- | --- | --- | --- | --- | ---: |"]
     for name, m in measures.items():
-        lines.append(f"| {name} | {_interval(m, 'rank1', 'rank1_ci')} | {_interval(m, 'vr_far_0.001', 'vr_ci')} | "
-                     f"{_interval(m, 'vr_far_0.01', 'vr_far_0.01_ci')} | {_interval(m, 'eer', 'eer_ci')} | "
-                     f"{m['auc']:.3f} |")
+        cells = [format_interval(m, value, ci) for value, ci in
+                 (("rank1", "rank1_ci"), ("vr_far_0.001", "vr_ci"), ("vr_far_0.01", "vr_far_0.01_ci"), ("eer", "eer_ci"))]
+        lines.append(f"| {name} | {' | '.join(cells)} | {m['auc']:.3f} |")
     return lines
 
 
@@ -846,8 +847,8 @@ def _identification_markdown(result: StudyResult) -> list:
         keys = list(dict.fromkeys(k for m in result.measures.values() for k in m[what]))
         lines += ["| metric | " + " | ".join(keys) + " |", "| --- |" + " ---: |" * len(keys)]
         for name in names:
-            cells = [_interval(result.measures[name][what][k], "rank1", "rank1_ci") if k in result.measures[name][what]
-                     else "-" for k in keys]
+            by_key = result.measures[name][what]
+            cells = [format_interval(by_key[k], "rank1", "rank1_ci") if k in by_key else "-" for k in keys]
             lines.append(f"| {name} | " + " | ".join(cells) + " |")
     if split.notes:
         lines += ["", "## Gallery notes", ""] + [f"- {note}" for note in split.notes]
