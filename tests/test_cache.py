@@ -384,12 +384,12 @@ def test_info_and_clear(cache, face, described):
     leftover.write_bytes(b"partial")
     info = cache.info()
     assert info.root == cache.root
-    assert info.entries == {"preprocess": 3, "potentials": 1, "descriptor": 1}
+    assert info.entries == {"preprocess": 3, "potentials": 1, "descriptor": 1, "curves": 0}
     assert info.total_bytes == sum(p.stat().st_size for p in cache.root.rglob("*.npz")) > 0
     assert info.temp_files == 1 and info.to_dict()["total_entries"] == 5
 
     assert cache.clear("potentials") == 1
-    assert cache.info().entries == {"preprocess": 3, "potentials": 0, "descriptor": 1}
+    assert cache.info().entries == {"preprocess": 3, "potentials": 0, "descriptor": 1, "curves": 0}
     assert not leftover.exists() and not (cache.root / "potentials").exists()
     assert cache.clear() == 4
     assert cache.info().total_entries == 0
@@ -475,7 +475,7 @@ def test_cache_info_on_a_folder_not_yet_made(tmp_path, capsys):
 
 
 def test_stages_are_the_three_cached_results():
-    assert STAGES == ("preprocess", "potentials", "descriptor")
+    assert STAGES == ("preprocess", "potentials", "descriptor", "curves")
 
 
 def test_a_cache_pickles_for_worker_processes(cache, face):

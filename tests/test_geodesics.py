@@ -242,5 +242,5 @@ def test_the_built_in_face_whose_own_numbering_fails_is_described():
     config = StudyConfig(protocol="full", subjects=38, metrics="hausdorff", cache=False)
     data = load_source(config)
     index = [i.key for i in data.infos].index("F0038_FE03")
-    _, described, _ = _describe_scan(data, index, config)
+    _, described, _, _ = _describe_scan(data, index, config)
     assert described["3prl"].mask.all()

@@ -11,6 +11,8 @@ stage              key made from
 ``"potentials"``   the pre-processing key + geodesic method, heat time factor (heat
                    only), reference landmark names
 ``"descriptor"``   the pre-processing key + the whole :class:`DescriptorConfig`
+``"curves"``       the descriptor keys of the faces compared + the elastic options
+                   (:func:`curves_key`): the per-curve distances of a distance matrix
 =================  ===============================================================
 
 so changing ``lines``, ``levels``, ``extract`` or ``alpha`` reuses the
@@ -85,6 +87,7 @@ __all__ = [
     "preprocess_key",
     "potentials_key",
     "descriptor_key",
+    "curves_key",
     "add_cache_command",
 ]
 
@@ -92,8 +95,11 @@ logger = logging.getLogger("tprl.cache")
 
 #: Version of the entry layout; part of every key, so a change never reads old entries.
 CACHE_FORMAT = 1
+#: Version of how descriptors are made (2: they keep their whole curves); part of every
+#: descriptor key, so descriptors made before are not read (the meshes and potentials still are).
+DESCRIPTOR_REVISION = 2
 #: The stages the cache stores, each in its own sub-folder.
-STAGES = ("preprocess", "potentials", "descriptor")
+STAGES = ("preprocess", "potentials", "descriptor", "curves")
 #: The environment variable that names the cache folder.
 ENV_VAR = "TPRL_CACHE_DIR"
 
@@ -280,7 +286,18 @@ def descriptor_key(pre_key: str, descriptor_config) -> str:
     """The key of a descriptor: the pre-processing key and every field of the descriptor config."""
     _check_key("pre_key", pre_key)
     _check_config("descriptor_config", descriptor_config)
-    return key("descriptor", pre_key, descriptor_config)
+    return key("descriptor", DESCRIPTOR_REVISION, pre_key, descriptor_config)
+
+
+def curves_key(options: dict, row_keys, col_keys=None) -> str:
+    """The key of per-curve elastic distances: the matcher's options and the descriptor keys of both sides.
+
+    ``col_keys`` None: the pairs ``i < j`` of ``row_keys`` (a square matrix).
+    """
+    rows = list(row_keys)
+    for k in rows + list(col_keys or ()):
+        _check_key("descriptor key", k)
+    return key("curves", dict(options), rows, None if col_keys is None else list(col_keys))
 
 
 def _check_key(name, value) -> None:
@@ -598,7 +615,7 @@ class Cache:
 
     def get_descriptor(self, key: str):
         """A :class:`~tprl.descriptor.Descriptor` (stage ``"descriptor"``), or None."""
-        from .descriptor import Descriptor, DescriptorConfig
+        from .descriptor import CURVE_ARRAYS, Descriptor, DescriptorConfig, check_curve_arrays
 
         found = self.get_arrays("descriptor", key)
         if found is None:
@@ -606,9 +623,13 @@ class Cache:
         arrays, meta = found
         try:
             parts = {k: arrays[k] for k in _DESCRIPTOR_ARRAYS}
+            parts.update({k: arrays[k] for k in CURVE_ARRAYS if k in arrays})
             K, M = parts["mask"].shape
             if parts["points"].shape != (K, M, 3):
                 raise _CorruptEntry(f"points of shape {parts['points'].shape} for a mask of {(K, M)}")
+            problem = check_curve_arrays(parts, (K, M))
+            if problem:
+                raise _CorruptEntry(problem)
             descriptor = Descriptor(config=DescriptorConfig.from_dict(meta["config"]), version=meta["version"],
                                     meta=meta.get("meta", {}), **parts)
         except (_CorruptEntry, KeyError, ValueError, TypeError) as exc:
@@ -623,25 +644,47 @@ class Cache:
         if not isinstance(descriptor, Descriptor):
             raise TypeError(f"descriptor must be a Descriptor, got {type(descriptor).__name__}")
         arrays = {k: getattr(descriptor, k) for k in _DESCRIPTOR_ARRAYS}
+        arrays.update(descriptor.curve_arrays())
         meta = {"config": descriptor.config.to_dict(), "version": descriptor.version, "meta": descriptor.meta}
         return self.put_arrays("descriptor", key, arrays, meta)
+
+    def get_curve_distances(self, key: str):
+        """Per-curve distances (stage ``"curves"``): a (pairs, curves) float64 array, or None."""
+        found = self.get_arrays("curves", key)
+        if found is None:
+            return None
+        arrays, _ = found
+        D = arrays.get("D")
+        if D is None or D.dtype != np.float64 or D.ndim != 2:
+            self._undo_hit(self.path("curves", key), _CorruptEntry("no (pairs, curves) float64 array 'D'"))
+            return None
+        return D
+
+    def put_curve_distances(self, key: str, D) -> bool:
+        """Store per-curve distances, a (pairs, curves) float64 array (NaN where not compared)."""
+        D = np.asarray(D)
+        if D.dtype != np.float64 or D.ndim != 2:
+            raise ValueError(f"per-curve distances must be a 2-D float64 array, got {D.dtype} {D.shape}")
+        return self.put_arrays("curves", key, {"D": D})
 
     def _undo_hit(self, path, exc) -> None:
         """A verified entry whose payload still does not make a valid object: corrupt after all."""
         self.stats.hits -= 1
         self._corrupt(path, exc)
 
-    _GETTERS = {"preprocess": "get_mesh", "potentials": "get_potentials", "descriptor": "get_descriptor"}
+    _GETTERS = {"preprocess": "get_mesh", "potentials": "get_potentials", "descriptor": "get_descriptor",
+                "curves": "get_curve_distances"}
 
     def get_or_compute(self, stage: str, key: str, compute: Callable):
         """The cached result of ``stage`` under ``key``, else ``compute()``, stored for next time.
 
         Parameters
         ----------
-        stage : {"preprocess", "potentials", "descriptor"}
+        stage : {"preprocess", "potentials", "descriptor", "curves"}
         key : str
         compute : callable
-            Returns a FaceMesh, a ``(U, names)`` pair or a Descriptor, as the stage stores.
+            Returns a FaceMesh, a ``(U, names)`` pair, a Descriptor or a float64
+            array of per-curve distances, as the stage stores.
 
         Returns
         -------
@@ -670,6 +713,8 @@ class Cache:
             self.put_mesh(key, value)
         elif stage == "potentials":
             self.put_potentials(key, *value)
+        elif stage == "curves":
+            self.put_curve_distances(key, value)
         else:
             self.put_descriptor(key, value)
         return value

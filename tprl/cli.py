@@ -115,6 +115,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_data_commands(sub)
     _add_study(sub)
     _add_benchmark(sub)
+    _add_fit_weights(sub)
     _add_ablate(sub)
     from .cache import add_cache_command
 
@@ -125,8 +126,8 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _add_study_options(p):
-    """The options that choose the faces and the base description (shared by study and ablate)."""
+def _add_study_options(p, out_help: str = "output folder"):
+    """The options that choose the faces and the base description (shared by study, ablate, fit-weights)."""
     from .descriptor import EXTRACTIONS
     from .geodesics import METHODS
     from .study import SOURCES
@@ -148,12 +149,33 @@ def _add_study_options(p):
     p.add_argument("--target-vertices", type=int, help="remesh every face to this many vertices (default 8000)")
     p.add_argument("--skip-bad", action="store_true", default=None,
                    help="report and skip scans that cannot be read or described")
-    p.add_argument("--out", type=Path, required=True, help="output folder")
+    p.add_argument("--out", type=Path, required=True, help=out_help)
 
 
 _STUDY_FLAGS = ("source", "data_dir", "manifest", "subjects", "expressions", "intensity", "seed", "geodesic",
                 "levels", "lines", "extract", "alpha", "target_vertices", "baselines", "skip_bad", "protocol",
-                "distractors", "gallery_fallback", "jobs", "scheduler", "dask_local", "cache", "cache_dir", "metrics")
+                "distractors", "gallery_fallback", "jobs", "scheduler", "dask_local", "cache", "cache_dir", "metrics",
+                "weights", "curve_combine", "curve_trim", "curve_quality", "elastic_rotation", "fusion",
+                "fusion_weights")
+
+
+def _add_match_options(p):
+    """The options of the curve matchers (elastic_radial, elastic_levels, indexed_weighted, fusion)."""
+    from .elastic import COMBINE_RULES
+
+    p.add_argument("--weights", help="curve matchers: weights fitted by tprl fit-weights (W.npz), or 'upper' "
+                                     "(the fixed upper face); default uniform")
+    p.add_argument("--curve-combine", choices=COMBINE_RULES,
+                   help="curve matchers: how per-curve distances combine (default trimmed)")
+    p.add_argument("--curve-trim", type=float, help="curve matchers: fraction of largest distances the "
+                                                    "trimmed mean drops (default 0.2)")
+    p.add_argument("--curve-quality", type=float, help="curve matchers: leave out curves shorter than this "
+                                                       "fraction of the median or of their neighbours (default 0.5)")
+    p.add_argument("--elastic-rotation", action="store_true", default=None,
+                   help="curve matchers: also optimize a rotation of each curve")
+    p.add_argument("--fusion", help="the metrics the fusion adds (default indexed_weighted,elastic_radial,"
+                                    "elastic_levels)")
+    p.add_argument("--fusion-weights", help="one weight per fusion metric, comma-separated (default equal)")
 
 
 def _toml(path, table: str) -> dict:
@@ -208,6 +230,7 @@ def _add_study(sub):
                         "(default), is left out of the gallery, or stops the study")
     p.add_argument("--jobs", type=int, help="worker processes for describing the faces and the ICP matrices "
                                             "(default 1)")
+    _add_match_options(p)
     where = p.add_mutually_exclusive_group()
     where.add_argument("--scheduler", help="compute the distance matrices on this Dask scheduler (tcp://HOST:PORT)")
     where.add_argument("--dask-local", type=int, metavar="N", help="... on a local Dask cluster of N workers")
@@ -240,8 +263,61 @@ def _add_benchmark(sub):
                    help="report and skip scans that cannot be read or described")
     p.add_argument("--cache-dir", help="where cached meshes, potentials and descriptors live")
     p.add_argument("--no-cache", dest="cache", action="store_false", default=None, help="do not use the cache")
+    p.add_argument("--weights", help="curve weights (tprl fit-weights) for every run, instead of the file's")
     p.add_argument("--out", type=Path, required=True, help="output folder")
     p.set_defaults(run=_run_benchmark)
+
+
+def _add_fit_weights(sub):
+    p = sub.add_parser(
+        "fit-weights",
+        help="learn curve weights for the curve matchers from a training population",
+        description="Describe a training population and learn one weight per radial curve, per level curve "
+                    "and per (k, j) cell: the ratio of between-subject to within-subject variation of its "
+                    "distances, minus 1 (0 where expressions move it as much as identity does), mean 1. Also "
+                    "stores each curve matcher's impostor statistics, which normalize the fusion. Use the "
+                    "file with --weights in tprl study and tprl benchmark, on another population.",
+    )
+    _add_study_options(p, out_help="the weights file to write (.npz)")
+    p.add_argument("--protocol", choices=("paper", "full", "identification"),
+                   help="which scans of the subjects (default identification: neutral and every expression "
+                        "at --intensity)")
+    p.add_argument("--impostors", type=int, default=20, help="impostor pairs per scan (default 20)")
+    p.add_argument("--jobs", type=int, help="worker processes (default 1)")
+    _add_match_options(p)
+    p.add_argument("--cache-dir", help="where cached meshes, potentials and descriptors live")
+    p.add_argument("--no-cache", dest="cache", action="store_false", default=None, help="do not use the cache")
+    p.set_defaults(run=_run_fit_weights)
+
+
+def _run_fit_weights(args):
+    from .study import StudyConfig, fit_population_weights
+
+    options = _study_options(args, _toml(args.config, "study"))
+    options.setdefault("protocol", "identification")
+    options.pop("weights", None)
+    if args.impostors < 1:
+        raise ValueError(f"--impostors must be a positive integer, got {args.impostors}")
+    config = StudyConfig.from_dict(options)
+    out = Path(args.out)
+    if out.suffix != ".npz":
+        raise ValueError(f"--out must name a .npz file, got {out}")
+    start = time.perf_counter()
+    weights = fit_population_weights(config, impostors=args.impostors, progress=_progress_bars)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    weights.save(out)
+    info = weights.meta
+    print(f"fitted on {info['n_scans']} scans of {info['n_subjects']} subjects ({config.source}, seed {config.seed}):"
+          f" {info['n_genuine']} genuine and {info['n_impostor']} impostor pairs, "
+          f"{time.perf_counter() - start:.1f} s; wrote {out}")
+    angles = 360.0 * np.arange(len(weights.radial)) / len(weights.radial)
+    print("radial curve weights (angle from up: weight): " +
+          ", ".join(f"{a:.0f}: {w:.2f}" for a, w in zip(angles, weights.radial)))
+    print("level curve weights (k: weight): " +
+          ", ".join(f"{k + 1}: {w:.2f}" for k, w in enumerate(weights.levels)))
+    for name, (mu, sigma) in weights.impostor.items():
+        print(f"impostor {name}: mean {mu:.4g}, std {sigma:.4g}")
+    return 0
 
 
 def _run_benchmark(args):
@@ -250,7 +326,7 @@ def _run_benchmark(args):
     from .benchmark import load_benchmark_config, run_benchmark, write_benchmark
 
     overrides = {name: getattr(args, name) for name in ("subjects", "data_dir", "jobs", "scheduler", "dask_local",
-                                                        "skip_bad", "cache_dir", "cache")
+                                                        "skip_bad", "cache_dir", "cache", "weights")
                  if getattr(args, name) is not None}
     config = load_benchmark_config(args.config, overrides=overrides)
     if args.seeds:

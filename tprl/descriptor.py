@@ -62,6 +62,7 @@ __all__ = [
     "describe",
     "describe_stages",
     "load_descriptor",
+    "CURVE_ARRAYS",
 ]
 
 REPRESENTATIONS = ("3prl", "levels", "radial")
@@ -117,6 +118,9 @@ class DescriptorConfig:
         the eye corners: C_e (the default, as the design asks) or the nose
         tip.  With the two eye corners alone as reference points, C_e lies on
         the eye line and "up" from it is ill-conditioned; ``"nose"`` is not.
+    curve_samples : int
+        T, the samples of each curve kept whole (``Descriptor.radial_curves`` and
+        ``Descriptor.level_curves``, the input of the elastic matchers), 4 to 10000.
     """
 
     levels: int = 20
@@ -132,10 +136,12 @@ class DescriptorConfig:
     axis: str = "reference"
     axis_radius: float = 10.0
     up: str = "center"
+    curve_samples: int = 50
 
     def __post_init__(self):
         _check_count("levels", self.levels, 1, 1000)
         _check_count("lines", self.lines, 1, 3600)
+        _check_count("curve_samples", self.curve_samples, 4, 10000)
         for name, allowed in (("geodesic", METHODS), ("extract", EXTRACTIONS),
                               ("representation", REPRESENTATIONS), ("axis", AXES), ("up", UPS)):
             if getattr(self, name) not in allowed:
@@ -196,6 +202,23 @@ class Descriptor:
         The tprl version that made it.
     meta : dict
         Anything else worth keeping (mesh name, timings, the potential's minimum).
+    radial_curves : (M, T, 3) float64, optional
+        Radial curve ``j`` resampled at T points evenly spaced by arc length, from
+        C_e to where it first reaches the last level ``lambda_K``.  A curve that
+        leaves the mesh before that level is sampled over the median length of
+        the curves that reach it, and its samples past the mesh are NaN.
+        Present for the ``"3prl"`` representation (None for the baselines and
+        for descriptors saved before tprl kept curves).
+    radial_mask : (M, T) bool, optional
+        Which samples of ``radial_curves`` exist.
+    level_curves : (K, T, 3) float64, optional
+        Level curve ``k`` (the longest piece of level ``k + 1``) resampled as a
+        closed curve at T points evenly spaced by arc length, without repeating
+        the first, starting where it is nearest the reference half-plane and
+        turning towards increasing angle; NaN where the level is not closed on
+        the mesh (it runs into the boundary).
+    level_closed : (K,) bool, optional
+        Which levels are closed curves.
     """
 
     points: np.ndarray
@@ -208,6 +231,21 @@ class Descriptor:
     config: DescriptorConfig
     version: str = __version__
     meta: dict = field(default_factory=dict)
+    radial_curves: np.ndarray | None = None
+    radial_mask: np.ndarray | None = None
+    level_curves: np.ndarray | None = None
+    level_closed: np.ndarray | None = None
+
+    @property
+    def has_curves(self) -> bool:
+        """Whether the whole curves are kept (the input of the elastic matchers)."""
+        return self.radial_curves is not None
+
+    def curve_arrays(self) -> dict:
+        """The curve arrays by name (empty when the descriptor has none)."""
+        if not self.has_curves:
+            return {}
+        return {name: getattr(self, name) for name in CURVE_ARRAYS}
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -235,10 +273,33 @@ class Descriptor:
                 handle, points=self.points, mask=self.mask, level_values=self.level_values,
                 angles=self.angles, center=self.center, frame=self.frame,
                 reference_points=self.reference_points, metadata=np.array(json.dumps(meta)),
+                **self.curve_arrays(),
             )
 
 
 _ARRAYS = ("points", "mask", "level_values", "angles", "center", "frame", "reference_points")
+#: The optional arrays of a descriptor that keeps its curves (all or none of them).
+CURVE_ARRAYS = ("radial_curves", "radial_mask", "level_curves", "level_closed")
+
+
+def check_curve_arrays(arrays: dict, shape: tuple) -> str | None:
+    """What is wrong with a descriptor's curve arrays for a (K, M) mask, or None (all four or none)."""
+    present = [k for k in CURVE_ARRAYS if arrays.get(k) is not None]
+    if not present:
+        return None
+    if len(present) != len(CURVE_ARRAYS):
+        missing = next(k for k in CURVE_ARRAYS if k not in present)
+        return f"curve arrays without {missing!r}"
+    K, M = shape
+    T = arrays["radial_curves"].shape[1] if arrays["radial_curves"].ndim == 3 else -1
+    expected = {"radial_curves": (M, T, 3), "radial_mask": (M, T), "level_curves": (K, T, 3), "level_closed": (K,)}
+    for name, want in expected.items():
+        if arrays[name].shape != want:
+            return f"{name} has shape {arrays[name].shape}, expected {want} for {K} levels and {M} radial curves"
+    for name in ("radial_mask", "level_closed"):
+        if arrays[name].dtype != bool:
+            return f"{name} must be boolean, got {arrays[name].dtype}"
+    return None
 
 
 def load_descriptor(path) -> Descriptor:
@@ -250,6 +311,7 @@ def load_descriptor(path) -> Descriptor:
             if missing:
                 raise TprlError(f"{path}: not a tprl descriptor (no {missing[0]!r} array)")
             arrays = {k: data[k] for k in _ARRAYS}
+            arrays.update({k: data[k] for k in CURVE_ARRAYS if k in data})
             meta = json.loads(str(data["metadata"]))
     except (OSError, ValueError, json.JSONDecodeError) as exc:
         if isinstance(exc, TprlError) or isinstance(exc, FileNotFoundError):
@@ -258,6 +320,9 @@ def load_descriptor(path) -> Descriptor:
     K, M = arrays["mask"].shape
     if arrays["points"].shape != (K, M, 3):
         raise TprlError(f"{path}: points have shape {arrays['points'].shape}, mask {arrays['mask'].shape}")
+    problem = check_curve_arrays(arrays, (K, M))
+    if problem:
+        raise TprlError(f"{path}: not a valid tprl descriptor ({problem})")
     return Descriptor(config=DescriptorConfig.from_dict(meta["config"]), version=meta["version"],
                       meta=meta.get("meta", {}), **arrays)
 
@@ -415,9 +480,79 @@ def _descriptor_from_stages(stages: DescriptionStages) -> Descriptor:
         "eps_p": stages.eps_p,
         "seconds": dict(stages.seconds),
     }
+    curves = {}
+    if config.representation == "3prl":
+        start = time.perf_counter()
+        curves["radial_curves"], curves["radial_mask"] = _radial_curve_samples(
+            stages.radial, stages.levels.values, config.curve_samples)
+        curves["level_curves"], curves["level_closed"] = _closed_level_samples(stages, config.curve_samples)
+        stages.seconds["curves"] = time.perf_counter() - start
+        meta["seconds"] = dict(stages.seconds)
     return Descriptor(points, mask, stages.levels.values.copy(), stages.angles.copy(),
                       stages.frame.center.copy(), stages.frame.matrix,
-                      stages.mesh.landmark_points(REFERENCE_LANDMARKS).copy(), config, __version__, meta)
+                      stages.mesh.landmark_points(REFERENCE_LANDMARKS).copy(), config, __version__, meta, **curves)
+
+
+def _first_reach(u, s, value):
+    """Arc length at which a curve's potential ``u`` (along arc lengths ``s``) first reaches ``value``, or None."""
+    hit = np.flatnonzero(u >= value)
+    if not hit.size:
+        return None
+    h = int(hit[0])
+    if h == 0:
+        return 0.0
+    w = (value - u[h - 1]) / (u[h] - u[h - 1])
+    return float(s[h - 1] + w * (s[h] - s[h - 1]))
+
+
+def _radial_curve_samples(radial: RadialCurves, values, T: int):
+    """Each radial curve at T points evenly spaced by arc length, from C_e to the last level.
+
+    Returns
+    -------
+    curves : (M, T, 3) float64, NaN where missing
+    mask : (M, T) bool
+    """
+    M = len(radial.angles)
+    reach = [_first_reach(u, s, values[-1]) for u, s in zip(radial.values, radial.arc_length)]
+    complete = [r for r in reach if r is not None and r > 0]
+    curves = np.full((M, T, 3), np.nan)
+    mask = np.zeros((M, T), dtype=bool)
+    if not complete:
+        return curves, mask
+    nominal = float(np.median(complete))
+    u = np.linspace(0.0, 1.0, T)
+    for j, (P, r) in enumerate(zip(radial.points, reach)):
+        if len(P) < 2:
+            continue
+        length = r if r is not None and r > 0 else nominal
+        curves[j], mask[j] = _resample_polyline(P, u * length)
+    return curves, mask
+
+
+def _closed_level_samples(stages: DescriptionStages, T: int):
+    """Each closed level curve at T points evenly spaced by arc length (see ``Descriptor.level_curves``).
+
+    Returns
+    -------
+    curves : (K, T, 3) float64, NaN where the level is not closed
+    closed : (K,) bool
+    """
+    K = len(stages.levels.values)
+    curves = np.full((K, T, 3), np.nan)
+    closed = np.zeros(K, dtype=bool)
+    for k, pieces in enumerate(stages.level_curves()):
+        P, is_closed = _oriented_level(pieces, stages.frame)
+        if P is None or not is_closed or len(P) < 4:
+            continue
+        length = np.linalg.norm(np.diff(P, axis=0), axis=1).sum()
+        if length <= 0:
+            continue
+        curves[k], ok = _resample_polyline(P, np.arange(T) / T * length)
+        closed[k] = bool(ok.all())
+        if not closed[k]:
+            curves[k] = np.nan
+    return curves, closed
 
 
 def _exact_intersections(radial: RadialCurves, values):
@@ -513,6 +648,32 @@ def _sample_radial(stages: DescriptionStages):
     return points, mask
 
 
+def _oriented_level(pieces, frame):
+    """The longest piece of a level, oriented by angle, and whether it is closed.
+
+    A closed piece starts at its point of least angle (nearest the reference
+    half-plane, angle 0) and turns towards increasing angle; it ends with its
+    first point repeated.  An open piece runs from its lower-angle end.
+    Returns ``(None, False)`` for a level with no piece.
+    """
+    if not pieces:
+        return None, False
+    P = max(pieces, key=lambda c: np.linalg.norm(np.diff(c, axis=0), axis=1).sum())
+    closed = bool(np.allclose(P[0], P[-1]))
+    X = P - frame.center
+    theta = np.mod(np.arctan2(X @ frame.side, X @ frame.up), 2 * np.pi)
+    if closed:
+        P, theta = P[:-1], theta[:-1]
+        start = int(np.argmin(theta))
+        P, theta = np.roll(P, -start, axis=0), np.roll(theta, -start)
+        if len(P) > 2 and np.mod(theta[1] - theta[0], 2 * np.pi) > np.pi:  # going clockwise
+            P = np.concatenate([P[:1], P[1:][::-1]])
+        P = np.concatenate([P, P[:1]])
+    elif theta[-1] < theta[0]:
+        P = P[::-1]
+    return P, closed
+
+
 def _sample_levels(stages: DescriptionStages):
     """Level curves alone: M points per level, evenly spaced by arc length around the curve.
 
@@ -525,21 +686,9 @@ def _sample_levels(stages: DescriptionStages):
     points = np.full((K, M, 3), np.nan)
     mask = np.zeros((K, M), dtype=bool)
     for k, pieces in enumerate(stages.level_curves()):
-        if not pieces:
+        P, closed = _oriented_level(pieces, frame)
+        if P is None:
             continue
-        P = max(pieces, key=lambda c: np.linalg.norm(np.diff(c, axis=0), axis=1).sum())
-        closed = np.allclose(P[0], P[-1])
-        X = P - frame.center
-        theta = np.mod(np.arctan2(X @ frame.side, X @ frame.up), 2 * np.pi)
-        if closed:
-            P, theta = P[:-1], theta[:-1]
-            start = int(np.argmin(theta))
-            P, theta = np.roll(P, -start, axis=0), np.roll(theta, -start)
-            if len(P) > 2 and np.mod(theta[1] - theta[0], 2 * np.pi) > np.pi:  # going clockwise
-                P = np.concatenate([P[:1], P[1:][::-1]])
-            P = np.concatenate([P, P[:1]])
-        elif theta[-1] < theta[0]:
-            P = P[::-1]
         length = np.linalg.norm(np.diff(P, axis=0), axis=1).sum()
         end = length if closed else length * (1 + 1e-12)
         t = np.arange(M) / (M if closed else max(M - 1, 1)) * (end if not closed else length)

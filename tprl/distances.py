@@ -247,11 +247,24 @@ def _indexed(a, b):
     return float(np.sqrt(np.mean(np.sum((P @ R.T + t - Q) ** 2, axis=1))))
 
 
-#: The named metrics between two descriptors.
+def _matcher(name):
+    """A curve matcher of :mod:`tprl.matching` with its default options, as a pair function."""
+    def distance(a, b):
+        from .matching import pair_distance
+
+        return pair_distance(name, a, b)
+
+    distance.__name__ = name
+    return distance
+
+
+#: The named metrics between two descriptors (the curve matchers with their default options:
+#: uniform weights; ``fusion`` needs fitted impostor statistics, see :func:`tprl.compare`).
 METRICS: dict[str, Callable] = {
     "hausdorff": _hausdorff,
     "hausdorff_normalized": lambda a, b: _hausdorff(a, b, normalized=True),
     "indexed": _indexed,
+    **{name: _matcher(name) for name in ("elastic_radial", "elastic_levels", "indexed_weighted", "fusion")},
 }
 
 #: The metrics that can prepare each item once for many pairs: name -> (prepare, compare), with

@@ -180,14 +180,16 @@ def _check_curve_values(arr: np.ndarray, name: str, closed: bool) -> None:
                          f"last sample equals the first; pass curve[:-1] (or curves[:, :-1])")
 
 
-def _check_options(*, closed, rotation, grid, neighbourhood, rotation_iterations, seed_step, refine):
+def _check_options(*, closed, rotation, grid, neighbourhood, rotation_iterations, seed_step, refine,
+                   seed_window=None):
     """The options of a public call, checked, as an :class:`_Options`."""
     for key, value in (("closed", closed), ("rotation", rotation), ("refine", refine)):
         if not isinstance(value, (bool, np.bool_)):
             raise TypeError(f"{key} must be a bool; got {type(value).__name__} {value!r}")
     for key, value, low in (("grid", grid, _MIN_SAMPLES), ("neighbourhood", neighbourhood, 1),
-                            ("rotation_iterations", rotation_iterations, 1), ("seed_step", seed_step, 1)):
-        if value is None and key in ("grid", "seed_step"):
+                            ("rotation_iterations", rotation_iterations, 1), ("seed_step", seed_step, 1),
+                            ("seed_window", seed_window, 0)):
+        if value is None and key in ("grid", "seed_step", "seed_window"):
             continue
         if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
             raise TypeError(f"{key} must be an int; got {type(value).__name__} {value!r}")
@@ -195,7 +197,8 @@ def _check_options(*, closed, rotation, grid, neighbourhood, rotation_iterations
             raise ValueError(f"{key} must be >= {low}; got {value}")
     return _Options(closed=bool(closed), rotation=bool(rotation), grid=None if grid is None else int(grid),
                     neighbourhood=int(neighbourhood), rotation_iterations=int(rotation_iterations),
-                    seed_step=None if seed_step is None else int(seed_step), refine=bool(refine))
+                    seed_step=None if seed_step is None else int(seed_step), refine=bool(refine),
+                    seed_window=None if seed_window is None else int(seed_window))
 
 
 # ---------------------------------------------------------------------------
@@ -938,9 +941,14 @@ def _align_closed(q1, q2, opts: "_Options"):
         return np.maximum(values, np.einsum("bij,bij->b", _best_rotation(cross), cross)).reshape(B, S)
 
     rows = np.arange(B)
-    shifts = np.broadcast_to(np.arange(0, T, step), (B, len(range(0, T, step))))
-    scores = search(shifts)
-    if step > 1:
+    if opts.seed_window is not None:  # the curves share a start: only the seeds near it
+        near = np.unique(np.arange(-opts.seed_window, opts.seed_window + 1) % T)
+        shifts = np.broadcast_to(near, (B, len(near)))
+        scores = search(shifts)
+    else:
+        shifts = np.broadcast_to(np.arange(0, T, step), (B, len(range(0, T, step))))
+        scores = search(shifts)
+    if step > 1 and opts.seed_window is None:
         near = (shifts[rows, np.argmax(scores, axis=1)][:, None] + np.array([-1, 1])[None, :]) % T
         shifts = np.concatenate([shifts, near], axis=1)
         scores = np.concatenate([scores, search(near)], axis=1)
@@ -960,6 +968,7 @@ class _Options:
     rotation_iterations: int
     seed_step: int | None
     refine: bool
+    seed_window: int | None = None
 
 
 def _distances(a: np.ndarray, b: np.ndarray, opts: _Options) -> np.ndarray:
@@ -971,14 +980,24 @@ def _distances(a: np.ndarray, b: np.ndarray, opts: _Options) -> np.ndarray:
     """
     size = opts.grid if opts.grid is not None else max(a.shape[1], b.shape[1])
     step = opts.seed_step if opts.seed_step is not None else max(1, size // 8)
-    seeds = len(range(0, size, min(step, size))) + 2 if opts.closed else 1
+    if not opts.closed:
+        seeds = 1
+    elif opts.seed_window is not None:
+        seeds = min(size, 2 * opts.seed_window + 1)
+    else:
+        seeds = len(range(0, size, min(step, size))) + 2
     chunk = max(1, _CHUNK_NODES // (seeds * (size + 1) ** 2))
     Q1, _ = _srv_batch(_resample(a, size, opts.closed), opts.closed)
     Q2, _ = _srv_batch(_resample(b, size, opts.closed), opts.closed)
     out = np.empty(a.shape[0])
     for lo in range(0, a.shape[0], chunk):
         q1, q2 = Q1[lo:lo + chunk], Q2[lo:lo + chunk]
-        if opts.closed:  # both ways (the seed search runs over the samples of the second curve)
+        if opts.closed and opts.seed_window is not None:
+            # a window of seeds around the shared start is the same searched either way
+            # (a shift s of q2 against q1 is a shift -s of q1 against q2, and the DP value
+            # is symmetric), and the refinement already runs both ways: one way suffices
+            values = _align_closed(q1, q2, opts)
+        elif opts.closed:  # both ways (the seed search runs over the samples of the second curve)
             values = np.maximum(_align_closed(q1, q2, opts), _align_closed(q2, q1, opts))
         else:
             values = _align(q1, q2, opts)
@@ -992,7 +1011,7 @@ def _distances(a: np.ndarray, b: np.ndarray, opts: _Options) -> np.ndarray:
 def elastic_distances(curves_a, curves_b, *, closed: bool = False, rotation: bool = False, grid=None,
                       neighbourhood: int = DEFAULT_NEIGHBOURHOOD,
                       rotation_iterations: int = DEFAULT_ROTATION_ITERATIONS, seed_step=None,
-                      refine: bool = True):
+                      refine: bool = True, seed_window=None):
     """Elastic shape distances between corresponding curves of two stacks (the batched fast path).
 
     Parameters
@@ -1026,6 +1045,12 @@ def elastic_distances(curves_a, curves_b, *, closed: bool = False, rotation: boo
     refine : bool, optional
         Refine the DP warp by Newton steps (both ways, see the module notes).  Without
         it, the plain DP on the grid, as fdasrsf's ``optimum_reparam_curve``.
+    seed_window : int, optional
+        Closed curves whose first samples already correspond (the 3PRL level curves,
+        which start at the reference half-plane): the seed search tries only the
+        ``2 * seed_window + 1`` samples around the first, instead of the whole curve
+        (``seed_step`` is then not used); the refinement still moves the seed
+        continuously.  ``seed_window=1`` costs 3 DPs instead of 2 x 11, ``seed_window=0`` one.
 
     Returns
     -------
@@ -1047,7 +1072,8 @@ def elastic_distances(curves_a, curves_b, *, closed: bool = False, rotation: boo
     [0.0, 0.0]
     """
     opts = _check_options(closed=closed, rotation=rotation, grid=grid, neighbourhood=neighbourhood,
-                          rotation_iterations=rotation_iterations, seed_step=seed_step, refine=refine)
+                          rotation_iterations=rotation_iterations, seed_step=seed_step, refine=refine,
+                          seed_window=seed_window)
     a = _check_curve_stack(curves_a, "curves_a", stack=True)
     b = _check_curve_stack(curves_b, "curves_b", stack=True)
     if a.shape[0] != b.shape[0]:
@@ -1063,7 +1089,7 @@ def elastic_distances(curves_a, curves_b, *, closed: bool = False, rotation: boo
 def elastic_distance(c1, c2, *, closed: bool = False, rotation: bool = False, grid=None,
                      neighbourhood: int = DEFAULT_NEIGHBOURHOOD,
                      rotation_iterations: int = DEFAULT_ROTATION_ITERATIONS, seed_step=None,
-                     refine: bool = True) -> float:
+                     refine: bool = True, seed_window=None) -> float:
     """The elastic shape distance between two curves: ``arccos <q1, (q2, gamma*)>`` on the preshape sphere.
 
     ``q1, q2`` are the unit-norm SRV functions (:func:`srv`) and ``gamma*`` the best
@@ -1077,7 +1103,7 @@ def elastic_distance(c1, c2, *, closed: bool = False, rotation: bool = False, gr
     c1, c2 : (T1, 3), (T2, 3) float64
         Open curves (radial curves, from the face centre outwards) or closed ones (level
         curves, without repeating the first sample); ``T >= 4``.
-    closed, rotation, grid, neighbourhood, rotation_iterations, seed_step, refine
+    closed, rotation, grid, neighbourhood, rotation_iterations, seed_step, refine, seed_window
         As in :func:`elastic_distances`.
 
     Returns
@@ -1107,7 +1133,8 @@ def elastic_distance(c1, c2, *, closed: bool = False, rotation: bool = False, gr
     0.44
     """
     opts = _check_options(closed=closed, rotation=rotation, grid=grid, neighbourhood=neighbourhood,
-                          rotation_iterations=rotation_iterations, seed_step=seed_step, refine=refine)
+                          rotation_iterations=rotation_iterations, seed_step=seed_step, refine=refine,
+                          seed_window=seed_window)
     a = _check_curve_stack(c1, "c1", stack=False)
     b = _check_curve_stack(c2, "c2", stack=False)
     _check_curve_values(a, "c1", opts.closed)
@@ -1140,7 +1167,7 @@ def face_elastic_distance(curves_a, curves_b, mask_a=None, mask_b=None, *, combi
                           trim: float = 0.1, closed: bool = False, rotation: bool = False, grid=None,
                           neighbourhood: int = DEFAULT_NEIGHBOURHOOD,
                           rotation_iterations: int = DEFAULT_ROTATION_ITERATIONS, seed_step=None,
-                          refine: bool = True) -> float:
+                          refine: bool = True, seed_window=None) -> float:
     """Distance between two faces: per-curve elastic distances combined over the curves both have.
 
     Curve ``i`` of face a is compared with curve ``i`` of face b (the radial curves of
@@ -1159,7 +1186,7 @@ def face_elastic_distance(curves_a, curves_b, mask_a=None, mask_b=None, *, combi
         expression or an occlusion (Drira et al. weigh curves for the same reason).
     trim : float, optional
         Fraction in ``[0, 1)`` dropped by ``"trimmed"``.
-    closed, rotation, grid, neighbourhood, rotation_iterations, seed_step, refine
+    closed, rotation, grid, neighbourhood, rotation_iterations, seed_step, refine, seed_window
         As in :func:`elastic_distances`.
 
     Returns
@@ -1184,7 +1211,8 @@ def face_elastic_distance(curves_a, curves_b, mask_a=None, mask_b=None, *, combi
     0.0
     """
     opts = _check_options(closed=closed, rotation=rotation, grid=grid, neighbourhood=neighbourhood,
-                          rotation_iterations=rotation_iterations, seed_step=seed_step, refine=refine)
+                          rotation_iterations=rotation_iterations, seed_step=seed_step, refine=refine,
+                          seed_window=seed_window)
     if not isinstance(combine, str) or combine not in COMBINE_RULES:
         raise ValueError(f"combine must be one of {COMBINE_RULES}; got {combine!r}")
     if isinstance(trim, (bool, np.bool_)) or not isinstance(trim, (int, float, np.integer, np.floating)):

@@ -48,13 +48,14 @@ from .distances import DistanceMatrix, canonical_points, hausdorff_icp
 from .evaluation import recognition_measures
 from .pairwise import cross_indexed_matrix, cross_matrix, indexed_matrix, pairwise_matrix
 from .errors import TprlError
-from .cache import CacheStats, descriptor_key, file_key, key, mesh_key, open_cache, potentials_key, preprocess_key
+from .matching import CURVE_METRICS, match_matrix, resolve_weights
+from .cache import CacheStats, curves_key, descriptor_key, file_key, key, mesh_key, open_cache, potentials_key, preprocess_key
 from .geodesics import GeodesicSolver
 from .preprocess import PreprocessConfig, preprocess
 from .retrieval import RetrievalResult, paper_retrieval, retrieval_measures
 from .data.scan import EXPRESSIONS, FaceDataset
 
-__all__ = ["SOURCES", "PROTOCOLS", "GALLERY_FALLBACKS", "METRIC_NAMES", "StudyConfig", "StudyResult",
+__all__ = ["fit_population_weights", "SOURCES", "PROTOCOLS", "GALLERY_FALLBACKS", "METRIC_NAMES", "StudyConfig", "StudyResult",
            "IdentificationSplit", "identification_split", "load_source", "each_scan", "run_study", "write_study",
            "recognition_table", "recognition_figures", "format_interval"]
 
@@ -64,7 +65,8 @@ SOURCES = ("synthetic", "sfm", "bu3dfe", "bosphorus", "manifest")
 PROTOCOLS = ("paper", "full", "identification")
 #: What the identification protocol does with a gallery subject that has no neutral scan.
 GALLERY_FALLBACKS = ("first", "skip", "error")
-METRIC_NAMES = ("hausdorff", "indexed", "hausdorff_normalized", "baseline_mesh_icp", "baseline_region_icp",
+METRIC_NAMES = ("hausdorff", "indexed", "hausdorff_normalized", "elastic_radial", "elastic_levels",
+                "indexed_weighted", "fusion", "baseline_mesh_icp", "baseline_region_icp",
                 "baseline_unipolar", "baseline_levels", "baseline_radial")
 #: The baselines ``baselines=True`` adds to ``hausdorff`` and ``indexed``.
 _BASELINES = ("baseline_mesh_icp", "baseline_unipolar", "baseline_levels", "baseline_radial")
@@ -151,6 +153,16 @@ class StudyConfig:
         that changes only ``lines``, reuses what did not change.
     cache_dir : str, optional
         Where the cache lives: else ``TPRL_CACHE_DIR``, else the user's cache folder.
+    curve_combine, curve_trim, curve_quality, elastic_rotation, fusion, fusion_weights
+        How the curve matchers (``elastic_radial``, ``elastic_levels``,
+        ``indexed_weighted``, ``fusion``) compare faces: ``combine``, ``trim``,
+        ``quality``, ``rotation``, ``fusion`` and ``fusion_weights`` of
+        :class:`~tprl.matching.MatchConfig`.
+    weights : str, optional
+        Weights of the curve matchers: ``"upper"`` (the fixed upper face), a
+        ``.npz`` written by ``tprl fit-weights`` (learned on a training
+        population, with the impostor statistics that normalize the fusion),
+        or None (uniform).
     """
 
     source: str = "synthetic"
@@ -180,6 +192,13 @@ class StudyConfig:
     dask_local: int | None = None
     cache: bool = True
     cache_dir: str | None = None
+    curve_combine: str = "trimmed"
+    curve_trim: float = 0.2
+    curve_quality: float = 0.5
+    elastic_rotation: bool = False
+    weights: str | None = None
+    fusion: tuple = ("indexed_weighted", "elastic_radial", "elastic_levels")
+    fusion_weights: tuple | None = None
 
     def __post_init__(self):
         if self.source not in SOURCES:
@@ -225,6 +244,11 @@ class StudyConfig:
         if self.target_vertices is not None and self.target_vertices < 100:
             raise ValueError(f"target_vertices must be at least 100 (or None), got {self.target_vertices!r}")
         self.descriptor_config()  # validates levels, lines, geodesic, extract, alpha
+        match = self.match_config()  # validates the curve matchers' options
+        object.__setattr__(self, "fusion", match.fusion)
+        object.__setattr__(self, "fusion_weights", match.fusion_weights)
+        if self.weights is not None and not isinstance(self.weights, str):
+            object.__setattr__(self, "weights", str(self.weights))
 
     def preprocess_config(self) -> PreprocessConfig:
         """How every scan is pre-processed (remeshed to ``target_vertices``, if given)."""
@@ -234,6 +258,13 @@ class StudyConfig:
     def descriptor_config(self, **overrides) -> DescriptorConfig:
         return DescriptorConfig(levels=self.levels, lines=self.lines, geodesic=self.geodesic, extract=self.extract,
                                 alpha=self.alpha, **overrides)
+
+    def match_config(self):
+        """How the curve matchers compare faces (:class:`~tprl.matching.MatchConfig`)."""
+        from .matching import MatchConfig
+
+        return MatchConfig(combine=self.curve_combine, trim=self.curve_trim, quality=self.curve_quality,
+                           rotation=self.elastic_rotation, fusion=self.fusion, fusion_weights=self.fusion_weights)
 
     def metric_names(self) -> tuple:
         """The metrics the study computes, in order."""
@@ -259,6 +290,9 @@ class StudyConfig:
             d["intensity"] = list(self.intensity)
         if self.metrics is not None:
             d["metrics"] = list(self.metrics)
+        d["fusion"] = list(self.fusion)
+        if self.fusion_weights is not None:
+            d["fusion_weights"] = list(self.fusion_weights)
         return d
 
     @classmethod
@@ -268,7 +302,7 @@ class StudyConfig:
         if unknown:
             raise ValueError(f"unknown study option {unknown[0]!r} (known: {', '.join(sorted(known))})")
         d = dict(d)
-        for name in ("expressions", "metrics", "intensity"):
+        for name in ("expressions", "metrics", "intensity", "fusion", "fusion_weights"):
             if isinstance(d.get(name), list):
                 d[name] = tuple(d[name])
         return cls(**d)
@@ -447,6 +481,8 @@ class StudyResult:
         of its matrices); None for the retrieval protocols.
     recognition : dict of str to RecognitionMeasures
         Per metric, for the identification protocol (``measures`` holds their ``to_dict()``).
+    notes : tuple of str
+        How the curve matchers were weighted and the fusion normalized.
     """
 
     config: StudyConfig
@@ -461,6 +497,7 @@ class StudyResult:
     cache: dict
     split: IdentificationSplit | None = None
     recognition: dict = dataclasses.field(default_factory=dict)
+    notes: tuple = ()
 
     @property
     def labels(self) -> tuple:
@@ -487,8 +524,9 @@ class StudyResult:
             },
             **({} if self.split is None else {
                 "gallery": [self.labels[i] for i in self.split.gallery],
-                "probes": [self.labels[j] for j in self.split.probes],
-                "notes": list(self.split.notes)}),
+                "probes": [self.labels[j] for j in self.split.probes]}),
+            **({} if self.split is None and not self.notes else {
+                "notes": list(self.split.notes if self.split is not None else ()) + list(self.notes)}),
             "skipped": [{"item": item, "reason": reason} for item, reason in self.skipped],
             "seconds": self.seconds,
             "cache": self.cache,
@@ -525,8 +563,9 @@ def _describe_scan(data: FaceDataset, index: int, config: StudyConfig):
 
     The scan itself is loaded only when something must be computed: a re-run
     of a study on files finds everything from the files' bytes.  Returns the
-    pre-processed mesh, the descriptors by representation, and what the cache
-    did for this scan (:class:`~tprl.cache.CacheStats`).
+    pre-processed mesh, the descriptors by representation, what the cache
+    did for this scan (:class:`~tprl.cache.CacheStats`), and the cache key of
+    its 3PRL descriptor (None without a cache).
     """
     cache = open_cache(config.cache_dir, enabled=config.cache)
     pconfig = config.preprocess_config()
@@ -563,7 +602,7 @@ def _describe_scan(data: FaceDataset, index: int, config: StudyConfig):
                "baseline_radial": dataclasses.replace(base, representation="radial"),
                "baseline_unipolar": config.descriptor_config(reference=("nose_tip",), axis="surface")}
     out = {name: describe_with(configs[name]) for name in config.representations()}
-    return mesh, out, cache.stats
+    return mesh, out, cache.stats, descriptor_key(pre, base) if config.cache else None
 
 
 def _attempt(data, indices, work, load):
@@ -667,9 +706,10 @@ def run_study(config: StudyConfig | None = None, *, dataset: FaceDataset | None 
     infos, results, skipped = each_scan(data, functools.partial(_describe_scan, config=config),
                                         skip_bad=config.skip_bad, progress=progress,
                                         description="describing faces", jobs=config.jobs, load=False)
-    meshes = [mesh for mesh, _, _ in results]
-    described = [descriptors for _, descriptors, _ in results]
-    cache_stats = sum((stats for _, _, stats in results), CacheStats())
+    meshes = [mesh for mesh, _, _, _ in results]
+    described = [descriptors for _, descriptors, _, _ in results]
+    keys = [k for _, _, _, k in results]
+    cache_stats = sum((stats for _, _, stats, _ in results), CacheStats())
     seconds["describe"] = time.perf_counter() - start
     if len(infos) < 2:
         raise TprlError(f"only {len(infos)} scan(s) could be described: nothing to compare")
@@ -680,6 +720,7 @@ def run_study(config: StudyConfig | None = None, *, dataset: FaceDataset | None 
     infos = tuple(infos[k] for k in order)
     meshes = [meshes[k] for k in order]
     described = [described[k] for k in order]
+    keys = [keys[k] for k in order]
     labels = [i.key for i in infos]
     subjects = np.array([i.subject for i in infos])
     is_query = np.array([i.expression == "NE" for i in infos])
@@ -692,6 +733,11 @@ def run_study(config: StudyConfig | None = None, *, dataset: FaceDataset | None 
         from .regions import region_points
 
         items["region"] = [region_points(m.V, d["3prl"]) for m, d in zip(meshes, described)]
+
+    weights = None
+    if any(name in CURVE_METRICS for name in tasks):
+        K, M = described[0]["3prl"].mask.shape
+        weights = resolve_weights(config.weights, K, M)
 
     split = None
     if config.protocol == "identification":
@@ -713,7 +759,16 @@ def run_study(config: StudyConfig | None = None, *, dataset: FaceDataset | None 
             bar = progress(f"distances: {name}", n_pairs)
             these = items[representation]
             try:
-                if split is not None and metric == "indexed":
+                if metric in CURVE_METRICS:
+                    done = {n: m.values for n, m in matrices.items()}
+                    row_keys = [keys[i] for i in rows] if split is not None else keys
+                    col_keys = [keys[j] for j in cols] if split is not None else None
+                    values = match_matrix(metric, [these[i] for i in rows] if split is not None else these,
+                                          [these[j] for j in cols] if split is not None else None,
+                                          config.match_config(), weights, jobs=config.jobs, components=done,
+                                          tensors=_curve_tensors(config, row_keys, col_keys))
+                    bar.update(n_pairs)
+                elif split is not None and metric == "indexed":
                     values = cross_indexed_matrix([these[i] for i in rows], [these[j] for j in cols])
                     bar.update(n_pairs)
                 elif split is not None:
@@ -746,8 +801,78 @@ def run_study(config: StudyConfig | None = None, *, dataset: FaceDataset | None 
         else:
             retrieval[name] = paper_retrieval(matrices[name].values, subjects, is_query)
             measures[name] = retrieval_measures(matrices[name].values, subjects, is_query)
+    notes = _weights_notes(config, weights, tasks)
     return StudyResult(config, infos, matrices, measures, retrieval, skipped, meshes,
-                       [d["3prl"] for d in described], seconds, cache_stats.to_dict(), split, recognition)
+                       [d["3prl"] for d in described], seconds, cache_stats.to_dict(), split, recognition, notes)
+
+
+def fit_population_weights(config: StudyConfig, *, impostors: int = 20, progress: Callable = _no_progress):
+    """Describe a training population (``config``'s scans) and fit curve weights on it.
+
+    Every scan of the selection is used (with the identification protocol:
+    the neutral scans and the expressions at the chosen intensities).  The
+    descriptors go through the cache like a study's; the impostor pairs are
+    drawn with ``config.seed``.
+
+    Returns
+    -------
+    CurveWeights
+        With ``meta`` naming the population (source, seed, subjects, scans).
+    """
+    from .matching import fit_weights
+
+    data = load_source(config)
+    infos, results, skipped = each_scan(data, functools.partial(_describe_scan, config=config),
+                                        skip_bad=config.skip_bad, progress=progress,
+                                        description="describing faces", jobs=config.jobs, load=False)
+    if len(infos) < 2:
+        raise TprlError(f"only {len(infos)} scan(s) could be described: nothing to fit weights on")
+    descriptors = [d["3prl"] for _, d, _, _ in results]
+    meta = {"source": config.source, "seed": int(config.seed), "subjects": int(config.subjects),
+            "expressions": list(config.expressions), "intensity": list(config.intensities),
+            "protocol": config.protocol, "levels": config.levels, "lines": config.lines,
+            "skipped": [item for item, _ in skipped]}
+    return fit_weights(descriptors, [i.subject for i in infos], config.match_config(), impostors=impostors,
+                       seed=config.seed, jobs=config.jobs, meta=meta)
+
+
+def _curve_tensors(config: StudyConfig, row_keys, col_keys):
+    """Per-curve elastic distances through the cache, keyed by the descriptors compared (None: no cache)."""
+    if not config.cache or any(k is None for k in row_keys):
+        return None
+    from .matching import elastic_cache_options
+
+    cache = open_cache(config.cache_dir, enabled=True)
+    match = config.match_config()
+
+    def get(metric, compute):
+        return cache.get_or_compute("curves", curves_key(elastic_cache_options(match, metric), row_keys, col_keys),
+                                    compute)
+
+    return get
+
+
+def _weights_notes(config: StudyConfig, weights, tasks) -> tuple:
+    """What the report says about the curve matchers' weights and the fusion's normalization."""
+    if weights is None:
+        return ()
+    kind = weights.meta.get("kind", "fitted")
+    notes = []
+    if kind == "fitted":
+        info = weights.meta
+        notes.append(f"curve weights fitted on {info.get('source', 'a training population')} "
+                     f"(seed {info.get('seed', '?')}, {info.get('n_subjects', '?')} subjects, "
+                     f"{info.get('n_scans', '?')} scans), read from {info.get('path', config.weights)}")
+    else:
+        notes.append(f"curve weights: {kind}")
+    if "fusion" in tasks:
+        missing = [m for m in config.fusion if m not in weights.impostor]
+        how = ("each normalized by its impostor mean and standard deviation on the training population"
+               if not missing else
+               f"normalized by the mean and standard deviation of this study's own distances for "
+               f"{', '.join(missing)} (no labels used; fit weights for training statistics)")
+        notes.append(f"fusion of {', '.join(config.fusion)}: {how}")
+    return tuple(notes)
 
 
 def _probe_subjects(infos, config: StudyConfig, given: bool):
@@ -761,6 +886,7 @@ _TASKS = {
     "hausdorff": lambda c: ("3prl", "hausdorff"),
     "hausdorff_normalized": lambda c: ("3prl", "hausdorff_normalized"),
     "indexed": lambda c: ("3prl", "indexed"),
+    **{name: (lambda c, name=name: ("3prl", name)) for name in CURVE_METRICS},
     "baseline_unipolar": lambda c: ("baseline_unipolar", "hausdorff"),
     "baseline_levels": lambda c: ("baseline_levels", "hausdorff"),
     "baseline_radial": lambda c: ("baseline_radial", "hausdorff"),
@@ -810,6 +936,8 @@ def _report_markdown(result: StudyResult) -> str:
         f"K={c.levels} levels, M={c.lines} radial curves, {c.geodesic} geodesics, {c.extract} extraction, "
         f"alpha={c.alpha}; tprl {__version__}.", "",
     ]
+    if result.notes:
+        lines += ["## Matching notes", ""] + [f"- {note}" for note in result.notes] + [""]
     if result.split is not None:
         return "\n".join(lines + _identification_markdown(result)) + "\n"
     lines += [

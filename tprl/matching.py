@@ -1,0 +1,744 @@
+"""Expression-robust matching of 3PRL curves: elastic distances, curve quality, weights, score fusion.
+
+The 3PRL points slide along the surface when a face deforms, and a point-set
+distance punishes the sliding.  The matchers here compare the *shapes* of the
+whole curves a descriptor keeps (``Descriptor.radial_curves``, open, from C_e
+out to the last level; ``Descriptor.level_curves``, closed) in the elastic
+square-root velocity metric of :mod:`tprl.elastic`, curve by curve, and
+combine the per-curve distances over the curves both faces have (Drira, Ben
+Amor, Srivastava, Daoudi, Slama, TPAMI 2013, for radial curves; Samir et al.
+2009 for level curves).
+
+Metrics (names usable in ``tprl study``, ``tprl benchmark``, ``tprl ablate``
+and :func:`tprl.compare`):
+
+``elastic_radial``    the radial curves (open), in radians
+``elastic_levels``    the closed level curves, in radians
+``indexed_weighted``  the indexed distance (one rigid alignment of the (k, j)
+                      points) with a weight per (k, j) cell, in mm
+``fusion``            a weighted sum of the above, each normalized by the mean
+                      and standard deviation of its impostor scores
+
+Curve quality (:func:`curve_quality`): a radial curve is used when it reaches
+the last level on the mesh and is not much shorter than the face's median
+radial curve or than its two neighbours; a level curve when it is closed and
+not much shorter than the level inside it.  ``MatchConfig.quality`` is the
+ratio below which a curve counts as much shorter.
+
+Weights (:class:`CurveWeights`): one per radial curve, one per level curve and
+one per (k, j) cell; uniform, the fixed upper face (``"upper"``), or learned
+from a training population by :func:`fit_weights` (the ratio of between-subject
+to within-subject variation of each curve's distances) and saved as a
+``.npz`` (``tprl fit-weights``).  A fitted file also holds each metric's
+impostor statistics on the training population, which normalize the fusion.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from .elastic import COMBINE_RULES, DEFAULT_NEIGHBOURHOOD, _check_options, _distances
+from .errors import TprlError
+
+__all__ = [
+    "CURVE_METRICS",
+    "FUSABLE",
+    "MatchConfig",
+    "CurveWeights",
+    "curve_quality",
+    "curve_distances",
+    "usable_curves",
+    "combine_curve_distances",
+    "weighted_indexed",
+    "match_matrix",
+    "pair_distance",
+    "fuse_matrices",
+    "fit_weights",
+    "load_weights",
+    "upper_face_weights",
+]
+
+log = logging.getLogger("tprl.matching")
+
+#: The matchers of this module, by metric name.
+CURVE_METRICS = ("elastic_radial", "elastic_levels", "indexed_weighted", "fusion")
+#: The metrics a fusion can combine.
+FUSABLE = ("elastic_radial", "elastic_levels", "indexed_weighted", "indexed")
+#: The curve families and the metric that compares each.
+FAMILIES = {"elastic_radial": "radial", "elastic_levels": "levels"}
+#: Distance given to a pair of faces with no usable curve in common: the diameter of the
+#: preshape sphere (the largest elastic distance there is).  Counted and logged.
+NO_COMMON_CURVE = math.pi
+#: Angular half-width of the fixed upper-face weights around the up direction (angle 0,
+#: towards the eyes): the eyes, the forehead and the nose bridge, not the mouth or the cheeks.
+UPPER_HALF_WIDTH = np.deg2rad(100.0)
+#: Face pairs compared per batch (bounds the gathered curve arrays to about 100 MB).
+_PAIR_CHUNK = 1500
+#: Version of the per-curve elastic distances (part of their cache keys).
+ELASTIC_REVISION = 1
+_WEIGHTS_FORMAT = 1
+
+
+@dataclass(frozen=True)
+class MatchConfig:
+    """How the curve matchers compare two faces.
+
+    Parameters
+    ----------
+    combine : {"mean", "trimmed", "median"}
+        How the per-curve distances of a pair of faces are combined (weighted
+        when weights are given): the mean, the mean without the ``trim``
+        fraction of largest distances (the curves an expression spoiled), or
+        the median.
+    trim : float
+        Fraction in [0, 1) dropped by ``"trimmed"``.
+    quality : float
+        In [0, 1): a curve shorter than this fraction of the face's median
+        curve or of its neighbours is left out (0 keeps every complete curve).
+    rotation : bool
+        Also optimize a rotation of each curve (the faces are already in their
+        radial frames, so by default no).
+    grid : int, optional
+        Samples per curve in the elastic DP (default: the descriptor's).
+    neighbourhood : int
+        Largest DP step (see :func:`tprl.elastic.elastic_distances`).
+    seed_window : int
+        Level curves: the start is searched this many samples either side of
+        the first sample (where the curve is nearest the reference half-plane,
+        the same place on every face); 0 (the default) takes it as it is and
+        lets the refinement move it continuously.
+    fusion : tuple of str
+        The metrics the fusion adds, from :data:`FUSABLE`.
+    fusion_weights : tuple of float, optional
+        One per fusion metric (default: equal).
+    """
+
+    combine: str = "trimmed"
+    trim: float = 0.2
+    quality: float = 0.5
+    rotation: bool = False
+    grid: int | None = None
+    neighbourhood: int = DEFAULT_NEIGHBOURHOOD
+    seed_window: int = 0
+    fusion: tuple = ("indexed_weighted", "elastic_radial", "elastic_levels")
+    fusion_weights: tuple | None = None
+
+    def __post_init__(self):
+        if self.combine not in COMBINE_RULES:
+            raise ValueError(f"combine must be one of {', '.join(COMBINE_RULES)}; got {self.combine!r}")
+        for name in ("trim", "quality"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0.0 <= value < 1.0:
+                raise ValueError(f"{name} must be a number in [0, 1); got {value!r}")
+        _check_options(closed=True, rotation=self.rotation, grid=self.grid, neighbourhood=self.neighbourhood,
+                       rotation_iterations=1, seed_step=None, refine=True, seed_window=self.seed_window)
+        fusion = tuple(m.strip() for m in self.fusion.split(",")) if isinstance(self.fusion, str) \
+            else tuple(self.fusion)
+        bad = [m for m in fusion if m not in FUSABLE]
+        if bad or not fusion or len(set(fusion)) != len(fusion):
+            raise ValueError(f"fusion must name distinct metrics from {', '.join(FUSABLE)}; got {self.fusion!r}")
+        object.__setattr__(self, "fusion", fusion)
+        if self.fusion_weights is not None:
+            w = tuple(float(v) for v in (self.fusion_weights.split(",") if isinstance(self.fusion_weights, str)
+                                         else self.fusion_weights))
+            if len(w) != len(fusion) or not all(np.isfinite(v) and v >= 0 for v in w) or sum(w) <= 0:
+                raise ValueError(f"fusion_weights must be {len(fusion)} non-negative numbers, not all zero "
+                                 f"(one per fusion metric); got {self.fusion_weights!r}")
+            object.__setattr__(self, "fusion_weights", w)
+
+    def elastic_options(self, closed: bool):
+        return _check_options(closed=closed, rotation=self.rotation, grid=self.grid,
+                              neighbourhood=self.neighbourhood, rotation_iterations=1, seed_step=None,
+                              refine=True, seed_window=self.seed_window if closed else None)
+
+
+# --------------------------------------------------------------------------- weights
+
+@dataclass(frozen=True, eq=False)
+class CurveWeights:
+    """Weights of the curves and cells of a (K, M) descriptor, and impostor statistics for the fusion.
+
+    Attributes
+    ----------
+    radial : (M,) float64
+        One per radial curve, non-negative, mean 1.
+    levels : (K,) float64
+        One per level curve, non-negative, mean 1.
+    cells : (K, M) float64
+        One per (k, j) point, for ``indexed_weighted``; non-negative, mean 1.
+    impostor : dict
+        Metric name -> (mean, std) of its impostor distances on the training
+        population (empty for fixed weights).
+    meta : dict
+        Where they come from (the training population, the config, the counts).
+    """
+
+    radial: np.ndarray
+    levels: np.ndarray
+    cells: np.ndarray
+    impostor: dict = field(default_factory=dict)
+    meta: dict = field(default_factory=dict)
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.cells.shape
+
+    def check(self, K: int, M: int, what: str = "descriptors") -> None:
+        if self.cells.shape != (K, M):
+            source = self.meta.get("path", "the weights")
+            raise TprlError(f"{source}: weights for {self.cells.shape[0]} levels x {self.cells.shape[1]} radial "
+                            f"curves, but the {what} have {K} x {M}; fit them with the same levels and lines")
+
+    def save(self, path) -> None:
+        """Write to a ``.npz`` (no pickle), atomically."""
+        from .io import atomic_write
+
+        meta = {"format": _WEIGHTS_FORMAT, "impostor": {k: list(map(float, v)) for k, v in self.impostor.items()},
+                "meta": self.meta}
+        with atomic_write(path) as handle:
+            np.savez(handle, radial=self.radial, levels=self.levels, cells=self.cells,
+                     metadata=np.array(json.dumps(meta)))
+
+
+def _normalized(w, name: str) -> np.ndarray:
+    w = np.asarray(w, dtype=np.float64)
+    if not np.isfinite(w).all() or (w < 0).any() or w.sum() <= 0:
+        raise ValueError(f"{name} weights must be finite, non-negative and not all zero")
+    return w / w.mean()
+
+
+def uniform_weights(K: int, M: int) -> CurveWeights:
+    return CurveWeights(np.ones(M), np.ones(K), np.ones((K, M)), meta={"kind": "uniform"})
+
+
+def upper_face_weights(K: int, M: int) -> CurveWeights:
+    """Fixed weights on the upper face: the radial curves within 100 degrees of up (eyes, forehead, nose bridge).
+
+    Angle 0 points from C_e towards the eye corners; the curves towards the
+    mouth and the lower cheeks, which expressions move most, get weight 0.
+    The level curves keep equal weights (each goes round the whole face).
+    """
+    angles = 2 * np.pi * np.arange(M) / M
+    upper = (np.abs(np.angle(np.exp(1j * angles))) <= UPPER_HALF_WIDTH).astype(np.float64)
+    if not upper.any():
+        upper[:] = 1.0
+    return CurveWeights(_normalized(upper, "radial"), np.ones(K), _normalized(np.tile(upper, (K, 1)), "cell"),
+                        meta={"kind": "upper", "half_width_degrees": float(np.rad2deg(UPPER_HALF_WIDTH))})
+
+
+def load_weights(path) -> CurveWeights:
+    """Read weights written by :meth:`CurveWeights.save` (``tprl fit-weights``)."""
+    path = Path(path)
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            missing = [k for k in ("radial", "levels", "cells", "metadata") if k not in data]
+            if missing:
+                raise TprlError(f"{path}: not a tprl weights file (no {missing[0]!r} array)")
+            radial, levels, cells = (np.asarray(data[k], dtype=np.float64) for k in ("radial", "levels", "cells"))
+            meta = json.loads(str(data["metadata"]))
+    except FileNotFoundError:
+        raise TprlError(f"{path}: no such weights file") from None
+    except (OSError, ValueError, json.JSONDecodeError) as exc:
+        raise TprlError(f"{path}: cannot read a weights file ({exc})") from exc
+    if meta.get("format") != _WEIGHTS_FORMAT:
+        raise TprlError(f"{path}: weights format {meta.get('format')!r}, this tprl reads {_WEIGHTS_FORMAT}")
+    if cells.ndim != 2 or radial.shape != (cells.shape[1],) or levels.shape != (cells.shape[0],):
+        raise TprlError(f"{path}: inconsistent weight shapes: radial {radial.shape}, levels {levels.shape}, "
+                        f"cells {cells.shape}")
+    for name, w in (("radial", radial), ("levels", levels), ("cells", cells)):
+        if not np.isfinite(w).all() or (w < 0).any() or w.sum() <= 0:
+            raise TprlError(f"{path}: the {name} weights must be finite, non-negative and not all zero")
+    impostor = {}
+    for name, stats in dict(meta.get("impostor", {})).items():
+        if name not in FUSABLE or len(stats) != 2 or not all(np.isfinite(stats)) or stats[1] <= 0:
+            raise TprlError(f"{path}: bad impostor statistics for {name!r}: {stats!r}")
+        impostor[name] = (float(stats[0]), float(stats[1]))
+    return CurveWeights(radial, levels, cells, impostor, {**dict(meta.get("meta", {})), "path": str(path)})
+
+
+def resolve_weights(weights, K: int, M: int) -> CurveWeights:
+    """``weights`` (None, ``"uniform"``, ``"upper"``, a path or a CurveWeights) as CurveWeights for (K, M)."""
+    if weights is None or (isinstance(weights, str) and weights == "uniform"):
+        return uniform_weights(K, M)
+    if isinstance(weights, str) and weights == "upper":
+        return upper_face_weights(K, M)
+    if not isinstance(weights, CurveWeights):
+        weights = load_weights(weights)
+    weights.check(K, M)
+    return weights
+
+
+# --------------------------------------------------------------------------- curve quality
+
+def _curve_lengths(curves: np.ndarray, closed: bool) -> np.ndarray:
+    """Polyline lengths (n,) of curve stacks (n, T, 3); NaN samples break nothing (they are dropped)."""
+    steps = np.linalg.norm(np.diff(curves, axis=1), axis=2)
+    if closed:
+        steps = np.concatenate([steps, np.linalg.norm(curves[:, :1] - curves[:, -1:], axis=2)], axis=1)
+    return np.nansum(steps, axis=1)
+
+
+def curve_quality(descriptor, threshold: float = 0.5) -> tuple[np.ndarray, np.ndarray]:
+    """Which radial and level curves of a descriptor are good enough to compare.
+
+    A radial curve is kept when every sample exists (it reaches the last level
+    on the mesh: a hole or the mesh border did not cut it) and its length is at
+    least ``threshold`` times both the median length of the face's complete
+    radial curves and the mean length of its two neighbours.  A level curve is
+    kept when it is closed and at least ``threshold`` times as long as the
+    closed level inside it.
+
+    Parameters
+    ----------
+    descriptor : Descriptor
+        One with curves (the ``"3prl"`` representation).
+    threshold : float
+        In [0, 1); 0 keeps every complete curve.
+
+    Returns
+    -------
+    radial : (M,) bool
+    levels : (K,) bool
+    """
+    if not getattr(descriptor, "has_curves", False):
+        raise TprlError(f"{descriptor.meta.get('mesh', 'a descriptor')}: no curves kept (describe it again "
+                        f"with this tprl and the 3prl representation to use the curve matchers)")
+    if not 0.0 <= threshold < 1.0:
+        raise ValueError(f"threshold must be in [0, 1); got {threshold!r}")
+    complete = descriptor.radial_mask.all(axis=1)
+    radial = complete.copy()
+    if complete.any():
+        length = _curve_lengths(descriptor.radial_curves, closed=False)
+        length = np.where(complete, length, np.nan)
+        median = np.nanmedian(length)
+        neighbours = np.nanmean(np.stack([np.roll(length, 1), np.roll(length, -1)]), axis=0)
+        with np.errstate(invalid="ignore"):
+            radial &= length >= threshold * median
+            radial &= ~(length < threshold * neighbours)  # a NaN neighbour mean (both incomplete) passes
+    levels = descriptor.level_closed.copy()
+    if levels.any():
+        length = np.where(levels, _curve_lengths(descriptor.level_curves, closed=True), np.nan)
+        inner = np.concatenate([[np.nan], length[:-1]])
+        with np.errstate(invalid="ignore"):
+            levels &= ~(length < threshold * inner)
+            levels &= length > 0
+    return radial, levels
+
+
+# --------------------------------------------------------------------------- per-curve distances
+
+def _present(descriptor, family: str) -> np.ndarray:
+    """The curves of a family that exist whole: complete radial curves, closed level curves."""
+    curve_quality(descriptor, 0.0)  # checks that the descriptor keeps curves
+    return descriptor.radial_mask.all(axis=1) if family == "radial" else descriptor.level_closed.copy()
+
+
+def _stack(descriptors: Sequence, family: str):
+    """Curves (n, c, T, 3), zero where absent, and which exist whole (n, c)."""
+    curves, present = [], []
+    for d in descriptors:
+        ok = _present(d, family)
+        c = d.radial_curves if family == "radial" else d.level_curves
+        curves.append(np.where(ok[:, None, None], c, 0.0))
+        present.append(ok)
+    shapes = {c.shape for c in curves}
+    if len(shapes) > 1:
+        raise ValueError(f"the descriptors' {family} curves differ in shape: {sorted(shapes)}; "
+                         f"describe every face with the same levels, lines and curve_samples")
+    return np.stack(curves), np.stack(present)
+
+
+def _pair_curve_distances(A, PA, B, PB, I, J, opts) -> np.ndarray:
+    """Per-curve distances (P, c) of face pairs (A[I[p]], B[J[p]]); NaN where a curve is absent from either."""
+    out = np.full((len(I), PA.shape[1]), np.nan)
+    for lo in range(0, len(I), _PAIR_CHUNK):
+        i, j = I[lo:lo + _PAIR_CHUNK], J[lo:lo + _PAIR_CHUNK]
+        p, c = np.nonzero(PA[i] & PB[j])
+        if p.size:
+            out[lo + p, c] = _distances(A[i[p], c], B[j[p], c], opts)
+    return out
+
+
+def usable_curves(descriptors: Sequence, metric: str, quality: float) -> np.ndarray:
+    """Which curves of each descriptor pass :func:`curve_quality` (n, c), for a curve metric."""
+    if metric not in FAMILIES:
+        raise ValueError(f"metric must be one of {', '.join(FAMILIES)}; got {metric!r}")
+    index = 0 if FAMILIES[metric] == "radial" else 1
+    return np.stack([curve_quality(d, quality)[index] for d in descriptors])
+
+
+def curve_distances(rows: Sequence, cols: Sequence, metric: str = "elastic_radial",
+                    config: MatchConfig | None = None, *, pairs=None, jobs: int = 1) -> np.ndarray:
+    """Elastic distances of each curve, for gallery x probe pairs or given pairs.
+
+    Every curve that exists whole in both faces is compared (a complete radial
+    curve, a closed level curve); the quality filter is applied afterwards, by
+    :func:`match_matrix` (so that the same distances serve every threshold).
+
+    Parameters
+    ----------
+    rows, cols : sequences of Descriptor
+    metric : {"elastic_radial", "elastic_levels"}
+    config : MatchConfig, optional
+        Its elastic options (``rotation``, ``grid``, ``neighbourhood``,
+        ``seed_window``); the others do not change these distances.
+    pairs : (I, J) int arrays, optional
+        Only the pairs ``(rows[I[p]], cols[J[p]])``; default every (row, col).
+    jobs : int
+        Worker processes (joblib).
+
+    Returns
+    -------
+    (len(rows), len(cols), c) or (P, c) float64
+        Radians; NaN where the curve is absent from either face.
+    """
+    if metric not in FAMILIES:
+        raise ValueError(f"metric must be one of {', '.join(FAMILIES)}; got {metric!r}")
+    config = config or MatchConfig()
+    family = FAMILIES[metric]
+    A, PA = _stack(rows, family)
+    B, PB = (A, PA) if cols is rows else _stack(cols, family)
+    if A.shape[1:] != B.shape[1:]:
+        raise ValueError(f"rows and columns hold {family} curves of different shapes: "
+                         f"{A.shape[1:]} and {B.shape[1:]}")
+    grid = np.indices((len(rows), len(cols)))
+    I, J = (np.asarray(pairs[0]), np.asarray(pairs[1])) if pairs is not None else (grid[0].ravel(), grid[1].ravel())
+    opts = config.elastic_options(closed=family == "levels")
+    if jobs == 1 or len(I) <= _PAIR_CHUNK:
+        out = _pair_curve_distances(A, PA, B, PB, I, J, opts)
+    else:
+        from joblib import Parallel, delayed
+
+        bounds = np.linspace(0, len(I), min(len(I) // _PAIR_CHUNK + 1, 8 * jobs) + 1).astype(int)
+        parts = Parallel(n_jobs=jobs)(delayed(_pair_curve_distances)(A, PA, B, PB, I[a:b], J[a:b], opts)
+                                      for a, b in zip(bounds[:-1], bounds[1:]))
+        out = np.concatenate(parts)
+    return out if pairs is not None else out.reshape(len(rows), len(cols), -1)
+
+
+def elastic_cache_options(config: MatchConfig, metric: str) -> dict:
+    """The options that change :func:`curve_distances` for ``metric`` (for cache keys)."""
+    closed = FAMILIES[metric] == "levels"
+    return {"metric": metric, "rotation": config.rotation, "grid": config.grid,
+            "neighbourhood": config.neighbourhood, "seed_window": config.seed_window if closed else None,
+            "revision": ELASTIC_REVISION}
+
+
+def combine_curve_distances(D: np.ndarray, weights=None, combine: str = "trimmed", trim: float = 0.2) -> np.ndarray:
+    """Face distances from per-curve distances (..., c), NaN where a curve is not compared.
+
+    The weighted mean of the curves compared (``"mean"``), of those left after
+    dropping the ``floor(trim * n)`` largest of the ``n`` compared
+    (``"trimmed"``, at least one kept), or the weighted median.  A pair with no
+    curve compared (or only curves of weight 0) gets :data:`NO_COMMON_CURVE`.
+    """
+    D = np.asarray(D, dtype=np.float64)
+    c = D.shape[-1]
+    w = np.ones(c) if weights is None else np.asarray(weights, dtype=np.float64)
+    if w.shape != (c,):
+        raise ValueError(f"weights must have shape ({c},), one per curve; got {w.shape}")
+    flat = D.reshape(-1, c)
+    present = np.isfinite(flat) & (w[None, :] > 0)
+    order = np.argsort(np.where(present, flat, np.inf), axis=1, kind="stable")
+    d = np.take_along_axis(np.where(present, flat, 0.0), order, axis=1)
+    wt = np.take_along_axis(np.where(present, w[None, :], 0.0), order, axis=1)
+    n = present.sum(axis=1)
+    if combine == "trimmed":
+        keep = np.maximum(1, n - np.floor(trim * n).astype(int))
+        wt = np.where(np.arange(c)[None, :] < keep[:, None], wt, 0.0)
+    total = wt.sum(axis=1)
+    if combine == "median":
+        cum = np.cumsum(wt, axis=1)
+        idx = np.argmax(cum >= 0.5 * total[:, None], axis=1)
+        value = d[np.arange(len(d)), idx]
+    else:
+        value = np.divide((wt * d).sum(axis=1), total, out=np.zeros(len(d)), where=total > 0)
+    none = total <= 0
+    if none.any():
+        log.warning("%d face pair(s) share no usable curve; their distance is %.4g (pi)", int(none.sum()),
+                    NO_COMMON_CURVE)
+        value[none] = NO_COMMON_CURVE
+    return value.reshape(D.shape[:-1])
+
+
+# --------------------------------------------------------------------------- weighted indexed distance
+
+def _cell_stack(descriptors):
+    from .pairwise import _stack_descriptors
+
+    return _stack_descriptors(descriptors)
+
+
+def _weighted_indexed_pairs(X, W, Y, V, cells, I, J, *, residuals=False, block=256):
+    """Weighted Kabsch + weighted RMS of the pairs (X[I[p]], Y[J[p]]); per-cell residuals (P, K*M) if asked."""
+    out = np.empty(len(I))
+    res = np.full((len(I), X.shape[1]), np.nan) if residuals else None
+    for s0 in range(0, len(I), block):
+        i, j = I[s0:s0 + block], J[s0:s0 + block]
+        common = W[i] * V[j]
+        few = common.sum(axis=1) < 2.5
+        if few.any():
+            b = int(np.flatnonzero(few)[0])
+            raise TprlError(f"indexed distance needs at least 3 points present in both descriptors, "
+                            f"got {int(round(common[b].sum()))} for the pair ({i[b]}, {j[b]})")
+        w = common * cells[None, :]
+        total = w.sum(axis=1)
+        if (total <= 0).any():
+            w = np.where((total <= 0)[:, None], common, w)  # no weighted point in common: unweighted
+            total = w.sum(axis=1)
+        P, Q = X[i], Y[j]
+        cp = np.einsum("bp,bpk->bk", w, P) / total[:, None]
+        cq = np.einsum("bp,bpk->bk", w, Q) / total[:, None]
+        Pc, Qc = P - cp[:, None, :], Q - cq[:, None, :]
+        H = np.einsum("bp,bpk,bpl->bkl", w, Pc, Qc)
+        U, _, Vt = np.linalg.svd(H)
+        Vm, Ut = np.swapaxes(Vt, 1, 2).copy(), np.swapaxes(U, 1, 2)
+        d = np.sign(np.linalg.det(Vm @ Ut))
+        d[d == 0] = 1.0
+        Vm[:, :, 2] *= d[:, None]
+        R = Vm @ Ut
+        diff = np.einsum("bkl,bpl->bpk", R, Pc) - Qc
+        sq = np.einsum("bpk,bpk->bp", diff, diff)
+        out[s0:s0 + block] = np.sqrt((w * sq).sum(axis=1) / total)
+        if residuals:
+            res[s0:s0 + block] = np.where(common > 0, np.sqrt(sq), np.nan)
+    return (out, res) if residuals else out
+
+
+def weighted_indexed(rows: Sequence, cols: Sequence, cells=None, *, pairs=None, residuals: bool = False):
+    """The indexed distance with a weight per (k, j) cell, for gallery x probe pairs or given pairs.
+
+    One rigid alignment (weighted Kabsch) of the points present in both faces,
+    then the weighted RMS of the residuals, in mm.  Uniform weights give the
+    plain ``indexed`` distance.
+
+    Returns
+    -------
+    (len(rows), len(cols)) or (P,) float64, and with ``residuals`` also the
+    per-cell residuals (..., K * M) in mm (NaN where a cell is not in both).
+    """
+    X, W = _cell_stack(rows)
+    Y, V = (X, W) if cols is rows else _cell_stack(cols)
+    if X.shape[1] != Y.shape[1]:
+        raise ValueError(f"rows and columns have different (K, M): {rows[0].mask.shape} and {cols[0].mask.shape}")
+    K, M = rows[0].mask.shape
+    cells = np.ones(K * M) if cells is None else np.asarray(cells, dtype=np.float64).reshape(-1)
+    if cells.shape != (K * M,):
+        raise ValueError(f"cell weights must have {K} x {M} entries, got {cells.size}")
+    grid = np.meshgrid(np.arange(len(rows)), np.arange(len(cols)), indexing="ij")
+    I, J = (np.asarray(pairs[0]), np.asarray(pairs[1])) if pairs is not None else (grid[0].ravel(), grid[1].ravel())
+    found = _weighted_indexed_pairs(X, W, Y, V, cells, I, J, residuals=residuals)
+    if pairs is not None:
+        return found
+    shape = (len(rows), len(cols))
+    if residuals:
+        return found[0].reshape(shape), found[1].reshape(*shape, -1)
+    return found.reshape(shape)
+
+
+# --------------------------------------------------------------------------- matrices and fusion
+
+def match_matrix(metric: str, rows: Sequence, cols: Sequence | None = None, config: MatchConfig | None = None,
+                 weights=None, *, jobs: int = 1, components: dict | None = None, tensors=None) -> np.ndarray:
+    """The distances of a matcher of this module: gallery x probes, or all pairs of ``rows``.
+
+    Parameters
+    ----------
+    metric : str
+        A name from :data:`CURVE_METRICS` (or ``"indexed"``, for a fusion).
+    rows : sequence of Descriptor
+    cols : sequence of Descriptor, optional
+        The probes; without them, the symmetric matrix of all pairs of ``rows``
+        (each pair computed once, zero diagonal).
+    config : MatchConfig, optional
+    weights : None, "uniform", "upper", a weights file or CurveWeights
+    jobs : int
+        Worker processes for the elastic distances.
+    components : dict, optional
+        For ``"fusion"``: matrices of its metrics already computed, by name.
+    tensors : callable (metric, compute) -> array, optional
+        Where the per-curve distances of ``elastic_*`` come from: called with
+        the metric and a function that computes them (:func:`curve_distances`
+        over the pairs), it returns them, e.g. from a cache.
+    """
+    config = config or MatchConfig()
+    if metric not in CURVE_METRICS and metric not in FUSABLE:
+        raise ValueError(f"metric must be one of {', '.join(CURVE_METRICS)}; got {metric!r}")
+    rows = list(rows)
+    square = cols is None
+    cols = rows if square else list(cols)
+    if not rows or not cols:
+        raise ValueError("match_matrix needs at least one descriptor on each side")
+    K, M = rows[0].mask.shape
+    w = resolve_weights(weights, K, M)
+    shape = (len(rows), len(cols))
+    if metric == "fusion":
+        components = dict(components or {})
+        for name in config.fusion:
+            if name not in components:
+                components[name] = match_matrix(name, rows, None if square else cols, config, w, jobs=jobs,
+                                                tensors=tensors)
+        return fuse_matrices(components, config, w, square=square)
+    I, J = np.triu_indices(len(rows), 1) if square else (a.ravel() for a in np.indices(shape))
+    if metric in FAMILIES:
+        def compute():
+            return curve_distances(rows, cols, metric, config, pairs=(I, J), jobs=jobs)
+
+        D = np.array(compute() if tensors is None else tensors(metric, compute), dtype=np.float64)
+        if D.shape != (len(I), rows[0].radial_curves.shape[0] if metric == "elastic_radial" else K):
+            raise ValueError(f"per-curve distances of shape {D.shape} for {len(I)} pairs")
+        usable_rows = usable_curves(rows, metric, config.quality)
+        usable_cols = usable_rows if square else usable_curves(cols, metric, config.quality)
+        D[~(usable_rows[I] & usable_cols[J])] = np.nan
+        values = combine_curve_distances(D, w.radial if metric == "elastic_radial" else w.levels, config.combine,
+                                         config.trim)
+    else:
+        values = weighted_indexed(rows, cols, w.cells if metric == "indexed_weighted" else None, pairs=(I, J))
+    out = np.zeros(shape)
+    out[I, J] = values
+    if square:
+        out[J, I] = values
+    return out
+
+
+def fuse_matrices(components: dict, config: MatchConfig | None = None, weights=None, *,
+                  square: bool = False) -> np.ndarray:
+    """Score fusion: ``sum_m a_m (D_m - mu_m) / sigma_m / sum_m a_m`` over the fusion metrics.
+
+    ``mu_m, sigma_m`` are the impostor statistics of metric ``m`` on the
+    training population when the weights were fitted (``weights.impostor``);
+    without them, the mean and standard deviation of the entries of ``D_m``
+    (off the diagonal when ``square``; no labels are used, and nearly all
+    entries are impostor pairs).  A square result keeps a zero diagonal.
+    """
+    config = config or MatchConfig()
+    stats = weights.impostor if isinstance(weights, CurveWeights) else {}
+    a = config.fusion_weights or (1.0,) * len(config.fusion)
+    total = None
+    for name, coef in zip(config.fusion, a):
+        D = np.asarray(components[name], dtype=np.float64)
+        if name in stats:
+            mu, sigma = stats[name]
+        else:
+            entries = D[~np.eye(*D.shape, dtype=bool)] if square else D.ravel()
+            if entries.size < 2:
+                raise TprlError(f"fusion of a single pair needs impostor statistics for {name!r}: "
+                                f"fit weights on a training population (tprl fit-weights) and pass them")
+            mu, sigma = float(entries.mean()), float(entries.std())
+        term = coef * (D - mu) / (sigma if sigma > 0 else 1.0)
+        total = term if total is None else total + term
+    total = total / sum(a)
+    if square:
+        np.fill_diagonal(total, 0.0)
+    return total
+
+
+def pair_distance(metric: str, a, b, config: MatchConfig | None = None, weights=None) -> float:
+    """One pair of descriptors under a matcher of this module (see :func:`match_matrix`)."""
+    return float(match_matrix(metric, [a], [b], config, weights)[0, 0])
+
+
+# --------------------------------------------------------------------------- learned weights
+
+def _separability(genuine: np.ndarray, impostor: np.ndarray) -> np.ndarray:
+    """Per column: max(mean impostor / mean genuine - 1, 0); 0 where a column was never compared."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        within = np.nanmean(genuine, axis=0)
+        between = np.nanmean(impostor, axis=0)
+        ratio = between / within
+    ratio = np.where(np.isfinite(ratio), ratio, np.where(np.isfinite(between) & (within == 0), np.inf, np.nan))
+    finite = np.isfinite(ratio)
+    cap = np.nanmax(ratio[finite]) if finite.any() else 1.0
+    ratio = np.where(np.isinf(ratio), max(cap, 1.0) * 10.0, ratio)  # a curve that never varies within a subject
+    return np.maximum(np.nan_to_num(ratio, nan=1.0) - 1.0, 0.0)
+
+
+def training_pairs(subjects, *, impostors: int = 20, seed: int = 0):
+    """Genuine pairs (every same-subject pair) and seeded random impostor pairs (``impostors`` per scan).
+
+    Returns ``(I, J, genuine)`` with ``I < J``.
+    """
+    subjects = np.asarray(subjects)
+    n = len(subjects)
+    I, J = np.triu_indices(n, 1)
+    same = subjects[I] == subjects[J]
+    rng = np.random.default_rng(seed)
+    diff = np.flatnonzero(~same)
+    take = rng.choice(diff, size=min(len(diff), impostors * n), replace=False) if len(diff) else diff
+    keep = np.concatenate([np.flatnonzero(same), np.sort(take)])
+    return I[keep], J[keep], same[keep]
+
+
+def fit_weights(descriptors: Sequence, subjects, config: MatchConfig | None = None, *, impostors: int = 20,
+                seed: int = 0, jobs: int = 1, meta: dict | None = None) -> CurveWeights:
+    """Learn curve and cell weights from a training population, with the fusion's impostor statistics.
+
+    Each curve's (or cell's) weight is ``max(B / W - 1, 0)``, normalized to mean 1,
+    where ``B`` and ``W`` are the mean of its distances over pairs of scans of
+    different subjects and of the same subject: a curve that expressions move
+    as much as identity does gets 0, a rigid one much more than 1.  Per-curve
+    distances are elastic (radial and level curves); per-cell distances are the
+    residuals of the plain indexed alignment.
+
+    Parameters
+    ----------
+    descriptors : sequence of Descriptor
+        The training scans (several per subject, e.g. a neutral and expressions).
+    subjects : sequence
+        The subject of each scan.
+    impostors : int
+        Impostor pairs per scan (drawn with ``seed``); every genuine pair is used.
+
+    Returns
+    -------
+    CurveWeights
+        With ``impostor`` statistics of every metric in :data:`FUSABLE`,
+        computed with the fitted weights.
+    """
+    config = config or MatchConfig()
+    descriptors = list(descriptors)
+    subjects = np.asarray(list(subjects))
+    if len(descriptors) != len(subjects):
+        raise ValueError(f"{len(descriptors)} descriptors for {len(subjects)} subjects")
+    I, J, genuine = training_pairs(subjects, impostors=impostors, seed=seed)
+    if not genuine.any() or genuine.all():
+        raise TprlError("fitting weights needs several scans of some subjects and more than one subject; "
+                        f"got {len(set(subjects.tolist()))} subject(s) for {len(descriptors)} scans")
+    K, M = descriptors[0].mask.shape
+    per_curve = {}
+    for name in FAMILIES:
+        D = curve_distances(descriptors, descriptors, name, config, pairs=(I, J), jobs=jobs)
+        usable = usable_curves(descriptors, name, config.quality)
+        D[~(usable[I] & usable[J])] = np.nan
+        per_curve[name] = D
+    _, residuals = weighted_indexed(descriptors, descriptors, pairs=(I, J), residuals=True)
+    radial = _separability(per_curve["elastic_radial"][genuine], per_curve["elastic_radial"][~genuine])
+    levels = _separability(per_curve["elastic_levels"][genuine], per_curve["elastic_levels"][~genuine])
+    cells = _separability(residuals[genuine], residuals[~genuine])
+    for name, w in (("radial", radial), ("levels", levels), ("cells", cells)):
+        if w.sum() <= 0:
+            raise TprlError(f"no {name} curve separates the training subjects (every between/within ratio <= 1)")
+    weights = CurveWeights(_normalized(radial, "radial"), _normalized(levels, "levels"),
+                           _normalized(cells, "cell").reshape(K, M))
+    scores = {
+        "elastic_radial": combine_curve_distances(per_curve["elastic_radial"], weights.radial, config.combine,
+                                                  config.trim),
+        "elastic_levels": combine_curve_distances(per_curve["elastic_levels"], weights.levels, config.combine,
+                                                  config.trim),
+        "indexed_weighted": weighted_indexed(descriptors, descriptors, weights.cells, pairs=(I, J)),
+        "indexed": weighted_indexed(descriptors, descriptors, pairs=(I, J)),
+    }
+    impostor = {name: (float(s[~genuine].mean()), float(s[~genuine].std())) for name, s in scores.items()}
+    info = {"kind": "fitted", "n_scans": len(descriptors), "n_subjects": int(len(set(subjects.tolist()))),
+            "n_genuine": int(genuine.sum()), "n_impostor": int((~genuine).sum()), "impostor_seed": int(seed),
+            "match": {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(config).items()},
+            **dict(meta or {})}
+    return dataclasses.replace(weights, impostor=impostor, meta=info)
