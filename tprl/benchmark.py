@@ -173,6 +173,9 @@ class BenchmarkConfig:
                 study = StudyConfig.from_dict(options)
             except (ValueError, TypeError) as exc:
                 raise ValueError(f"benchmark run {name!r}: {exc}") from None
+            if study.weights not in (None, "uniform", "upper") and not Path(study.weights).is_file():
+                raise ValueError(f"benchmark run {name!r}: weights file {study.weights} does not exist "
+                                 f"(fit it first with tprl fit-weights)")
             runs.append(BenchmarkRun(str(name), study))
         return cls(tuple(runs), tuple(data.get("seeds", (0,))), data.get("reference"))
 
