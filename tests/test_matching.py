@@ -326,3 +326,33 @@ def test_cli_fit_weights_then_study_with_them(tmp_path, capsys):
                  "--out", str(tmp_path / "t")]) != 0
     assert "none.npz: no such weights file" in capsys.readouterr().err
     assert not (tmp_path / "t").exists()
+
+
+def test_compare_api_and_cli(described, tmp_path, capsys):
+    import tprl
+
+    a, b = described[0], described[4]
+    a.save(tmp_path / "a.npz")
+    b.save(tmp_path / "b.npz")
+    expected = match_matrix("elastic_radial", [a], [b], MatchConfig(combine="median"), "upper")[0, 0]
+    assert tprl.compare(tmp_path / "a.npz", b, "elastic_radial", weights="upper", combine="median") == expected
+    assert tprl.compare(a, b, "indexed") == pytest.approx(METRICS["indexed"](a, b))
+    with pytest.raises(ValueError, match="weights and match options are for the curve matchers"):
+        tprl.compare(a, b, "hausdorff", combine="mean")
+    assert main(["compare", str(tmp_path / "a.npz"), str(tmp_path / "b.npz"), "--metric", "elastic_radial"]) == 0
+    assert float(capsys.readouterr().out) == pytest.approx(tprl.compare(a, b, "elastic_radial"), rel=1e-5)
+    assert main(["compare", str(tmp_path / "a.npz"), str(tmp_path / "b.npz"), "--metric", "fusion"]) != 0
+    assert "fusion of a single pair needs impostor statistics" in capsys.readouterr().err
+    assert main(["compare", str(tmp_path / "a.npz"), str(tmp_path / "nope.npz")]) != 0
+    assert "nope.npz: no such descriptor file" in capsys.readouterr().err
+
+
+def test_ablation_takes_a_curve_matcher():
+    from tprl.ablation import AblationConfig, run_ablation
+
+    study = StudyConfig(**{**CURVES, "metrics": None}, baselines=False, weights="upper")
+    config = AblationConfig(study=study, levels_grid=(8,), lines_grid=(12,), reference_sets=("three",),
+                            geodesics=("heat",), extractions=("exact",), alphas=("boundary",), metric="elastic_radial")
+    result = run_ablation(config)
+    m = run_study(StudyConfig(**{**CURVES, "metrics": ("elastic_radial",)}, weights="upper")).measures["elastic_radial"]
+    assert result.grid[0, 0] == pytest.approx(1 - m["retrieval_errors"] / m["retrieval_queries"])

@@ -7,7 +7,9 @@ The pipeline, one module per stage::
     tprl.geodesics   geodesic potentials (dijkstra, heat, exact)
     tprl.levels      three-polar potential and level curves
     tprl.radial      C_e, the radial frame and the radial curves
-    tprl.descriptor  3PRL points, the Descriptor record
+    tprl.descriptor  3PRL points (and the whole curves), the Descriptor record
+    tprl.distances   distances between descriptors; ``tprl.compare(a, b, metric)``
+    tprl.matching    elastic curve matchers, curve quality, weights, score fusion
     tprl.data        face populations and database readers
 
 The most used names are available here directly, e.g. ``tprl.describe``;
@@ -39,6 +41,9 @@ _PUBLIC = {
     "Descriptor": "descriptor",
     "DescriptorConfig": "descriptor",
     "load_descriptor": "descriptor",
+    "compare": "distances",
+    "MatchConfig": "matching",
+    "fit_weights": "matching",
 }
 
 __all__ = ["__version__", *_PUBLIC]

@@ -35,6 +35,7 @@ import numpy as np
 
 from . import __version__
 from .descriptor import _descriptor_from_stages, describe_stages
+from .matching import CURVE_METRICS, match_matrix
 from .config import config_from_dict, config_to_dict
 from .distances import METRICS, distance_matrix
 from .geodesics import METHODS, GeodesicSolver
@@ -74,7 +75,8 @@ class AblationConfig:
     alphas : tuple of str or float
     metric : str
         The distance under which retrieval is measured (a name of
-        :data:`tprl.distances.METRICS`).
+        :data:`tprl.distances.METRICS`; the curve matchers take their options
+        and weights from ``study``).
     """
 
     study: StudyConfig = StudyConfig(baselines=False)
@@ -228,10 +230,15 @@ def run_ablation(config: AblationConfig | None = None, *, progress: Callable = _
         n_pairs = len(descriptors) * (len(descriptors) - 1) // 2
         bar = progress(label, n_pairs)
         try:
-            matrix = distance_matrix(descriptors, config.metric, progress=bar.update)
+            if config.metric in CURVE_METRICS:
+                values = match_matrix(config.metric, descriptors, None, config.study.match_config(),
+                                      config.study.weights, jobs=config.study.jobs)
+                bar.update(n_pairs)
+            else:
+                values = distance_matrix(descriptors, config.metric, progress=bar.update).values
         finally:
             bar.close()
-        return retrieval_measures(matrix.values, faces.subjects, faces.is_query)
+        return retrieval_measures(values, faces.subjects, faces.is_query)
 
     grid = np.zeros((len(config.levels_grid), len(config.lines_grid)))
     grid_measures = []

@@ -114,6 +114,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_data_commands(sub)
     _add_study(sub)
+    _add_compare(sub)
     _add_benchmark(sub)
     _add_fit_weights(sub)
     _add_ablate(sub)
@@ -266,6 +267,33 @@ def _add_benchmark(sub):
     p.add_argument("--weights", help="curve weights (tprl fit-weights) for every run, instead of the file's")
     p.add_argument("--out", type=Path, required=True, help="output folder")
     p.set_defaults(run=_run_benchmark)
+
+
+def _add_compare(sub):
+    from .distances import METRICS
+
+    p = sub.add_parser(
+        "compare",
+        help="the distance between two described faces",
+        description="Print the distance between two descriptors written by tprl describe, under a metric: "
+                    "the paper's hausdorff, indexed, or a curve matcher (elastic_radial, elastic_levels, "
+                    "indexed_weighted, fusion; fusion needs --weights from tprl fit-weights).",
+    )
+    p.add_argument("a", type=Path, help="a descriptor (.npz)")
+    p.add_argument("b", type=Path, help="another descriptor (.npz)")
+    p.add_argument("--metric", default="hausdorff", choices=tuple(METRICS), help="default hausdorff")
+    p.add_argument("--weights", help="curve matchers: weights fitted by tprl fit-weights (W.npz), or 'upper'")
+    p.set_defaults(run=_run_compare)
+
+
+def _run_compare(args):
+    from .distances import compare
+
+    for path in (args.a, args.b):
+        if not path.is_file():
+            raise TprlError(f"{path}: no such descriptor file")
+    print(f"{compare(args.a, args.b, args.metric, weights=args.weights):.6g}")
+    return 0
 
 
 def _add_fit_weights(sub):

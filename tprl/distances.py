@@ -41,6 +41,7 @@ __all__ = [
     "canonical_points",
     "hausdorff_icp",
     "descriptor_distance",
+    "compare",
     "DistanceMatrix",
     "distance_matrix",
     "load_distance_matrix",
@@ -279,6 +280,51 @@ def descriptor_distance(a, b, metric: str = "hausdorff") -> float:
     """The distance between two descriptors under a named metric (see :data:`METRICS`)."""
     if metric not in METRICS:
         raise ValueError(f"unknown metric {metric!r}; choose from {', '.join(METRICS)}")
+    return METRICS[metric](a, b)
+
+
+def compare(a, b, metric: str = "hausdorff", *, weights=None, **match_options) -> float:
+    """The distance between two faces' descriptors (objects or ``.npz`` files) under a named metric.
+
+    Parameters
+    ----------
+    a, b : Descriptor or path
+        Descriptors, or files written by :meth:`Descriptor.save` (``tprl describe``).
+    metric : str
+        A name of :data:`METRICS`: ``hausdorff``, ``hausdorff_normalized``,
+        ``indexed``, or a curve matcher (``elastic_radial``, ``elastic_levels``,
+        ``indexed_weighted``, ``fusion``; see :mod:`tprl.matching`).
+    weights : optional
+        The curve matchers' weights: ``"upper"``, a file from ``tprl fit-weights``
+        or :class:`~tprl.matching.CurveWeights` (default uniform).  ``fusion``
+        of one pair needs fitted ones (their impostor statistics normalize it).
+    **match_options
+        Fields of :class:`~tprl.matching.MatchConfig` (``combine``, ``trim``,
+        ``quality``, ``rotation``, ...), for the curve matchers.
+
+    Examples
+    --------
+    >>> import tprl
+    >>> from tprl.study import StudyConfig, load_source
+    >>> faces = load_source(StudyConfig(subjects=1, expressions=("NE", "HA")))
+    >>> a, b = (tprl.describe(tprl.preprocess.preprocess(faces[i].mesh, target_vertices=3000).mesh)
+    ...         for i in range(2))
+    >>> tprl.compare(a, a, "elastic_radial")
+    0.0
+    >>> tprl.compare(a, b, "indexed") > 0
+    True
+    """
+    from .descriptor import Descriptor, load_descriptor
+
+    a, b = (d if isinstance(d, Descriptor) else load_descriptor(d) for d in (a, b))
+    if metric not in METRICS:
+        raise ValueError(f"unknown metric {metric!r}; choose from {', '.join(METRICS)}")
+    from .matching import CURVE_METRICS, MatchConfig, pair_distance
+
+    if metric in CURVE_METRICS:
+        return pair_distance(metric, a, b, MatchConfig(**match_options), weights)
+    if weights is not None or match_options:
+        raise ValueError(f"weights and match options are for the curve matchers, not {metric!r}")
     return METRICS[metric](a, b)
 
 

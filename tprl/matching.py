@@ -82,6 +82,8 @@ NO_COMMON_CURVE = math.pi
 UPPER_HALF_WIDTH = np.deg2rad(100.0)
 #: Face pairs compared per batch (bounds the gathered curve arrays to about 100 MB).
 _PAIR_CHUNK = 1500
+#: Fewest face pairs per worker task (below twice this, one process does all).
+_MIN_PARALLEL_PAIRS = 100
 #: Version of the per-curve elastic distances (part of their cache keys).
 ELASTIC_REVISION = 1
 _WEIGHTS_FORMAT = 1
@@ -412,12 +414,13 @@ def curve_distances(rows: Sequence, cols: Sequence, metric: str = "elastic_radia
     grid = np.indices((len(rows), len(cols)))
     I, J = (np.asarray(pairs[0]), np.asarray(pairs[1])) if pairs is not None else (grid[0].ravel(), grid[1].ravel())
     opts = config.elastic_options(closed=family == "levels")
-    if jobs == 1 or len(I) <= _PAIR_CHUNK:
+    if jobs == 1 or len(I) < 2 * _MIN_PARALLEL_PAIRS:
         out = _pair_curve_distances(A, PA, B, PB, I, J, opts)
     else:
         from joblib import Parallel, delayed
 
-        bounds = np.linspace(0, len(I), min(len(I) // _PAIR_CHUNK + 1, 8 * jobs) + 1).astype(int)
+        chunks = min(8 * jobs, len(I) // _MIN_PARALLEL_PAIRS)
+        bounds = np.linspace(0, len(I), chunks + 1).astype(int)
         parts = Parallel(n_jobs=jobs)(delayed(_pair_curve_distances)(A, PA, B, PB, I[a:b], J[a:b], opts)
                                       for a, b in zip(bounds[:-1], bounds[1:]))
         out = np.concatenate(parts)

@@ -1,0 +1,67 @@
+"""Benchmark of the curve matchers on real descriptors (prints a table; not a test).
+
+The 30 faces of the paper's protocol (6 subjects x 5 expressions at intensity 4)
+are described (through the cache), then each elastic matcher's 30 x 30 matrix
+(435 face pairs) is timed from scratch, with 1 and 2 worker processes, and the
+rate in curve pairs per second is printed (the curves compared are those that
+exist whole in both faces: complete radial curves, closed level curves).
+
+    python benchmarks/bench_matching.py [--source synthetic|sfm] [--data-dir DIR] [--repeat 3]
+
+Targets (issue 12): the elastic matcher's 30-face matrix in <= 10 s and >= 2,000
+curve pairs per second on this 2-core machine.  The first call of each kernel
+compiles it (numba); one untimed warm-up call runs before the timings.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import numpy as np
+
+from tprl.matching import MatchConfig, _present, match_matrix
+from tprl.study import StudyConfig, run_study
+
+TARGET_MATRIX_S = 10.0
+TARGET_PAIRS_PER_S = 2000.0
+
+
+def curve_pairs(descriptors, metric: str) -> int:
+    family = "radial" if metric == "elastic_radial" else "levels"
+    P = np.stack([_present(d, family) for d in descriptors]).astype(np.int64)
+    both = P @ P.T
+    return int(np.triu(both, 1).sum())
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--source", default="synthetic", choices=("synthetic", "sfm"))
+    parser.add_argument("--data-dir")
+    parser.add_argument("--repeat", type=int, default=3)
+    args = parser.parse_args(argv)
+    result = run_study(StudyConfig(source=args.source, data_dir=args.data_dir, metrics=("indexed",)))
+    descriptors = result.descriptors
+    config = MatchConfig()
+    print(f"{len(descriptors)} faces ({args.source}), {len(descriptors) * (len(descriptors) - 1) // 2} face pairs; "
+          f"{descriptors[0].radial_curves.shape[1]} samples per curve")
+    print(f"{'matcher':<16} {'jobs':>4} {'curve pairs':>11} {'matrix s':>9} {'pairs/s':>8}  target")
+    for metric in ("elastic_radial", "elastic_levels"):
+        match_matrix(metric, descriptors[:3], config=config)  # compile the kernels
+        n = curve_pairs(descriptors, metric)
+        for jobs in (1, 2):
+            times = []
+            for _ in range(args.repeat):
+                start = time.perf_counter()
+                match_matrix(metric, descriptors, config=config, jobs=jobs)
+                times.append(time.perf_counter() - start)
+            t = statistics.median(times)
+            ok = t <= TARGET_MATRIX_S and n / t >= TARGET_PAIRS_PER_S
+            print(f"{metric:<16} {jobs:>4} {n:>11,} {t:>9.2f} {n / t:>8,.0f}  "
+                  f"{'met' if ok else 'missed'} (<= {TARGET_MATRIX_S:g} s, >= {TARGET_PAIRS_PER_S:,.0f}/s)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

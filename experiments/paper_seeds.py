@@ -1,0 +1,86 @@
+"""The paper's retrieval protocol over several populations: wrong retrievals of 24, per seed and on average.
+
+    python experiments/paper_seeds.py --source sfm --data-dir ../shared/data/sfm --seeds 0-9 \
+        [--weights results/weights/synthetic_seed100.npz] [--metrics indexed,elastic_radial,...] \
+        [--out results/paper_seeds_sfm]
+
+Each seed is one study of the paper's protocol (6 subjects x 5 expressions at
+intensity 4, the 6 neutral faces as queries, 4 retrievals each).  Printed and
+written (``report.md``, ``report.json``, ``config.json``): per metric, the wrong
+retrievals of each seed, their mean, and a 95% percentile bootstrap interval of
+the mean over the seeds (seeded, 10,000 resamples).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from tprl.io import write_text_atomic
+from tprl.study import StudyConfig, run_study
+
+METRICS = ("hausdorff", "indexed", "elastic_radial", "elastic_levels", "indexed_weighted", "fusion")
+
+
+def seeds_from(text: str) -> list[int]:
+    """``"0-9"`` or ``"0,3,5"`` as a list of seeds."""
+    if "-" in text and "," not in text:
+        lo, hi = (int(v) for v in text.split("-"))
+        return list(range(lo, hi + 1))
+    return [int(v) for v in text.split(",") if v.strip()]
+
+
+def mean_interval(values, *, resamples: int = 10_000, seed: int = 0) -> tuple[float, float]:
+    """95% percentile bootstrap interval of the mean of ``values``."""
+    values = np.asarray(values, dtype=np.float64)
+    rng = np.random.default_rng(seed)
+    means = values[rng.integers(0, len(values), size=(resamples, len(values)))].mean(axis=1)
+    return float(np.percentile(means, 2.5)), float(np.percentile(means, 97.5))
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--source", default="sfm", choices=("synthetic", "sfm"))
+    parser.add_argument("--data-dir", help="the SFM folder (else TPRL_SFM_DIR)")
+    parser.add_argument("--seeds", default="0-9", help="e.g. 0-9 or 0,1,2 (default 0-9)")
+    parser.add_argument("--metrics", default=",".join(METRICS))
+    parser.add_argument("--weights", help="curve weights (tprl fit-weights), 'upper', or none (uniform)")
+    parser.add_argument("--jobs", type=int, default=1)
+    parser.add_argument("--cache-dir")
+    parser.add_argument("--out", type=Path, default=Path("results") / "paper_seeds")
+    args = parser.parse_args(argv)
+    seeds = seeds_from(args.seeds)
+    base = StudyConfig(source=args.source, data_dir=args.data_dir, metrics=args.metrics, weights=args.weights,
+                       jobs=args.jobs, cache_dir=args.cache_dir)
+    wrong = {m: [] for m in base.metric_names()}
+    queries = None
+    for seed in seeds:
+        result = run_study(StudyConfig.from_dict({**base.to_dict(), "seed": seed}))
+        for m, measures in result.measures.items():
+            wrong[m].append(int(measures["retrieval_errors"]))
+            queries = int(measures["retrieval_queries"])
+        print(f"seed {seed}: " + ", ".join(f"{m} {w[-1]}" for m, w in wrong.items()), file=sys.stderr)
+    summary = {m: {"wrong": w, "mean": float(np.mean(w)), "ci": mean_interval(w)} for m, w in wrong.items()}
+    lines = [f"# The paper's protocol over {len(seeds)} populations", "",
+             f"Source `{args.source}`, seeds {', '.join(map(str, seeds))}; 6 subjects x 5 expressions at intensity 4; "
+             f"wrong retrievals of {queries}; weights: {args.weights or 'uniform'}. Interval: 95% percentile "
+             f"bootstrap of the mean over the seeds.", "",
+             "| metric | wrong per seed | mean [95% CI] |", "| --- | --- | --- |"]
+    for m, s in summary.items():
+        lines.append(f"| {m} | {' '.join(map(str, s['wrong']))} | {s['mean']:.2f} [{s['ci'][0]:.2f}, {s['ci'][1]:.2f}] |")
+    text = "\n".join(lines) + "\n"
+    args.out.mkdir(parents=True, exist_ok=True)
+    write_text_atomic(args.out / "report.md", text)
+    write_text_atomic(args.out / "report.json", json.dumps({"seeds": seeds, "queries": queries, "metrics": summary},
+                                                            indent=2))
+    write_text_atomic(args.out / "config.json", json.dumps(base.to_dict(), indent=2))
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
