@@ -277,6 +277,29 @@ def test_closed_reparametrization_is_at_a_small_distance():
     assert elastic_distance(f(th), f(warped), closed=True) < 0.01
 
 
+def test_a_seed_window_finds_a_shared_start_and_stays_symmetric(rng):
+    th = 2 * np.pi * np.arange(60) / 60
+    f = lambda s: np.stack([np.cos(s) + 0.3 * np.cos(2 * s), np.sin(s), 0.2 * np.sin(3 * s)], axis=1)  # noqa: E731
+    # the same start (a warp that fixes 0, as two faces' level curves started at the reference half-plane)
+    same_start = th + 0.3 * np.sin(th)
+    for window in (0, 1):
+        assert elastic_distance(f(th), f(same_start), closed=True, seed_window=window) < 0.01
+    # a start 2 samples away: the window reaches it, and the refinement moves the seed the rest
+    shifted = same_start + 2 * (2 * np.pi / 60)
+    assert elastic_distance(f(th), f(shifted), closed=True, seed_window=2) < 0.01
+    # the window trades the global search for speed: a far start is not found
+    far = same_start + np.pi
+    assert elastic_distance(f(th), f(far), closed=True, seed_window=1) > 10 * elastic_distance(
+        f(th), f(far), closed=True)
+    for _ in range(4):
+        a, b = _closed_curve(rng), _closed_curve(rng)
+        for window in (0, 2):
+            assert elastic_distance(a, b, closed=True, seed_window=window) == pytest.approx(
+                elastic_distance(b, a, closed=True, seed_window=window), abs=1e-9)
+    with pytest.raises(ValueError, match="seed_window must be >= 0"):
+        elastic_distance(f(th), f(th), closed=True, seed_window=-1)
+
+
 # ---------------------------------------------------------------------------
 # faces
 

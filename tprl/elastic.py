@@ -910,6 +910,14 @@ def _align(q1, q2, opts: "_Options", *, periodic=False):
     return np.maximum(best, _refine_both_ways(q1, q2, best_R, best_gamma, periodic, True))
 
 
+def _canonical_swap(q1: np.ndarray, q2: np.ndarray) -> np.ndarray:
+    """Per pair (B,), whether ``(q2, q1)`` comes before ``(q1, q2)``: at their first differing value."""
+    a, b = q1.reshape(len(q1), -1), q2.reshape(len(q2), -1)
+    first = np.argmax(a != b, axis=1)
+    rows = np.arange(len(a))
+    return a[rows, first] > b[rows, first]
+
+
 def _closed_grid(q: np.ndarray, shifts: np.ndarray) -> np.ndarray:
     """Closed SRVs (B, T, 3) started at sample ``shifts[b]``, the seed repeated at the end: (B, T+1, 3)."""
     T = q.shape[1]
@@ -993,10 +1001,12 @@ def _distances(a: np.ndarray, b: np.ndarray, opts: _Options) -> np.ndarray:
     for lo in range(0, a.shape[0], chunk):
         q1, q2 = Q1[lo:lo + chunk], Q2[lo:lo + chunk]
         if opts.closed and opts.seed_window is not None:
-            # a window of seeds around the shared start is the same searched either way
-            # (a shift s of q2 against q1 is a shift -s of q1 against q2, and the DP value
-            # is symmetric), and the refinement already runs both ways: one way suffices
-            values = _align_closed(q1, q2, opts)
+            # a window of seeds around the shared start is the same searched either way (a
+            # shift s of q2 against q1 is a shift -s of q1 against q2), so one way suffices;
+            # each pair is put in a canonical order first, so that the refinement's local
+            # optima cannot make d(a, b) differ from d(b, a)
+            swap = _canonical_swap(q1, q2)[:, None, None]
+            values = _align_closed(np.where(swap, q2, q1), np.where(swap, q1, q2), opts)
         elif opts.closed:  # both ways (the seed search runs over the samples of the second curve)
             values = np.maximum(_align_closed(q1, q2, opts), _align_closed(q2, q1, opts))
         else:

@@ -84,8 +84,9 @@ UPPER_HALF_WIDTH = np.deg2rad(100.0)
 _PAIR_CHUNK = 1500
 #: Fewest face pairs per worker task (below twice this, one process does all).
 _MIN_PARALLEL_PAIRS = 100
-#: Version of the per-curve elastic distances (part of their cache keys).
-ELASTIC_REVISION = 1
+#: Version of the per-curve elastic distances of each family (part of their cache keys);
+#: level curves 2: each pair in a canonical order (exactly symmetric distances).
+ELASTIC_REVISION = {"radial": 1, "levels": 2}
 _WEIGHTS_FORMAT = 1
 
 
@@ -432,7 +433,7 @@ def elastic_cache_options(config: MatchConfig, metric: str) -> dict:
     closed = FAMILIES[metric] == "levels"
     return {"metric": metric, "rotation": config.rotation, "grid": config.grid,
             "neighbourhood": config.neighbourhood, "seed_window": config.seed_window if closed else None,
-            "revision": ELASTIC_REVISION}
+            "revision": ELASTIC_REVISION[FAMILIES[metric]]}
 
 
 def combine_curve_distances(D: np.ndarray, weights=None, combine: str = "trimmed", trim: float = 0.2) -> np.ndarray:
