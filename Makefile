@@ -4,7 +4,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.tprl-installed
 OUT    ?= out
 
-.PHONY: study benchmark geodesics-check figures test test-all bench bench-scale bench-recognition setup clean
+.PHONY: study benchmark weights benchmark-curves bench-matching geodesics-check figures test test-all bench bench-scale bench-recognition setup clean
 
 $(STAMP): pyproject.toml tools/setup.sh
 	bash tools/setup.sh
@@ -20,6 +20,22 @@ study: $(STAMP)
 benchmark: $(STAMP)
 	$(VENV)/bin/tprl benchmark --config experiments/configs/benchmark_synthetic.toml --jobs 2 --out $(OUT)/benchmark_synthetic
 	$(VENV)/bin/tprl benchmark --config experiments/configs/benchmark_sfm.toml --jobs 2 --out $(OUT)/benchmark_sfm
+
+## Curve weights learned on training populations (seed 100, other subjects than any benchmark's), for the curve matchers.
+TRAIN := --seed 100 --subjects 30 --expressions NE,AN,DI,FE,HA,SA,SU --intensity 2,4 --jobs 2
+weights: $(STAMP)
+	$(VENV)/bin/tprl fit-weights --source synthetic $(TRAIN) --out results/weights/synthetic_seed100.npz
+	$(VENV)/bin/tprl fit-weights --source sfm $(TRAIN) --out results/weights/sfm_seed100.npz
+
+## Issue 12's evaluation: the curve matchers on the recognition benchmark, weights from the other population.
+benchmark-curves: weights
+	$(VENV)/bin/tprl benchmark --config experiments/configs/benchmark_curves_sfm.toml --jobs 2 --out $(OUT)/benchmark_curves_sfm
+	$(VENV)/bin/tprl benchmark --config experiments/configs/benchmark_curves_synthetic.toml --jobs 2 --out $(OUT)/benchmark_curves_synthetic
+	$(PY) experiments/paper_seeds.py --source sfm --seeds 0-9 --weights results/weights/synthetic_seed100.npz --jobs 2 --out $(OUT)/paper_seeds_sfm
+
+## The speed of the curve matchers on the 30 faces of the paper's protocol (prints a table).
+bench-matching: $(STAMP)
+	$(PY) benchmarks/bench_matching.py
 
 ## The geodesics cross-check on the built-in surfaces with known geodesics.
 geodesics-check: $(STAMP)

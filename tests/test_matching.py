@@ -270,6 +270,21 @@ def test_weights_files_round_trip_and_bad_files(rng, tmp_path):
         load_weights(tmp_path / "junk.npz")
 
 
+def test_the_weights_figure_draws_every_weight(rng):
+    from tprl.viz import plot_curve_weights
+
+    descriptors, subjects = _fake_population(rng, n_subjects=3, n_scans=2)
+    w = fit_weights(descriptors, subjects, MatchConfig(quality=0.0), impostors=2)
+    fig = plot_curve_weights(w)
+    polar, levels, cells = fig.axes[:3]
+    np.testing.assert_allclose([b.get_height() for b in polar.patches], w.radial)
+    np.testing.assert_allclose([b.get_x() for b in polar.patches][0], -np.pi / 8 * 0.9)  # curve 0 centred at 0
+    np.testing.assert_allclose([b.get_height() for b in levels.patches], w.levels)
+    np.testing.assert_array_equal(cells.images[0].get_array(), w.cells)
+    with pytest.raises(TypeError, match="weights must be CurveWeights"):
+        plot_curve_weights(w.radial)
+
+
 def test_upper_face_weights_keep_the_curves_towards_the_eyes():
     w = upper_face_weights(5, 36)
     degrees = 10 * np.arange(36)
@@ -312,7 +327,9 @@ def test_cli_fit_weights_then_study_with_them(tmp_path, capsys):
     cache = str(tmp_path / "cache")
     small = ["--subjects", "2", "--expressions", "NE,HA,SU", "--target-vertices", "3000", "--levels", "8",
              "--lines", "12", "--cache-dir", cache]
-    assert main(["fit-weights", *small, "--seed", "5", "--out", str(tmp_path / "W.npz")]) == 0
+    assert main(["fit-weights", *small, "--seed", "5", "--out", str(tmp_path / "W.npz"),
+                 "--figure", str(tmp_path / "W.png")]) == 0
+    assert (tmp_path / "W.png").stat().st_size > 1000
     out = capsys.readouterr().out
     assert "fitted on 6 scans of 2 subjects (synthetic, seed 5): 6 genuine" in out and "radial curve weights" in out
     w = load_weights(tmp_path / "W.npz")

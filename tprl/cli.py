@@ -311,6 +311,7 @@ def _add_fit_weights(sub):
                    help="which scans of the subjects (default identification: neutral and every expression "
                         "at --intensity)")
     p.add_argument("--impostors", type=int, default=20, help="impostor pairs per scan (default 20)")
+    p.add_argument("--figure", type=Path, help="also draw the weights (.png, .svg or .pdf)")
     p.add_argument("--jobs", type=int, help="worker processes (default 1)")
     _add_match_options(p)
     p.add_argument("--cache-dir", help="where cached meshes, potentials and descriptors live")
@@ -330,10 +331,16 @@ def _run_fit_weights(args):
     out = Path(args.out)
     if out.suffix != ".npz":
         raise ValueError(f"--out must name a .npz file, got {out}")
+    if args.figure is not None and args.figure.suffix.lower().lstrip(".") not in ("png", "svg", "pdf"):
+        raise ValueError(f"--figure must end in .png, .svg or .pdf, got {args.figure}")
     start = time.perf_counter()
     weights = fit_population_weights(config, impostors=args.impostors, progress=_progress_bars)
     out.parent.mkdir(parents=True, exist_ok=True)
     weights.save(out)
+    if args.figure is not None:
+        from .viz import plot_curve_weights, save_figure
+
+        save_figure(plot_curve_weights(weights), args.figure)
     info = weights.meta
     print(f"fitted on {info['n_scans']} scans of {info['n_subjects']} subjects ({config.source}, seed {config.seed}):"
           f" {info['n_genuine']} genuine and {info['n_impostor']} impostor pairs, "
@@ -389,7 +396,9 @@ def _add_ablate(sub):
     p.add_argument("--lines-grid", help="comma-separated M values (default 8,18,36,54,72)")
     p.add_argument("--reference-sets", help="comma-separated from nose,eyes,three,five (default all)")
     p.add_argument("--geodesics", help="comma-separated geodesic methods to compare (default heat,dijkstra)")
-    p.add_argument("--metric", help="distance for retrieval (default hausdorff)")
+    p.add_argument("--metric", help="distance for retrieval (default hausdorff; or a curve matcher, e.g. "
+                                    "elastic_radial)")
+    _add_match_options(p)
     p.set_defaults(run=_run_ablate)
 
 
@@ -470,7 +479,9 @@ def _add_describe(sub):
         help="compute the 3PRL points of a face",
         description="Pre-process a face (unless --no-preprocess), compute its three-polar potential, "
                     "level curves and radial curves, and write their intersection points (3PRL) "
-                    "to an .npz file with arrays points (K, M, 3) and mask (K, M).",
+                    "to an .npz file with arrays points (K, M, 3) and mask (K, M), and the whole curves the "
+                    "curve matchers compare: radial_curves (M, T, 3), radial_mask, level_curves (K, T, 3), "
+                    "level_closed.",
     )
     p.add_argument("mesh", type=Path, help="face mesh file (.obj .ply .off .stl .wrl)")
     p.add_argument("--landmarks", type=Path, required=True,

@@ -57,6 +57,7 @@ __all__ = [
     "plot_cmc",
     "plot_roc",
     "plot_rank1_breakdown",
+    "plot_curve_weights",
     "ROC_MARKED_FARS",
     "save_figure",
     "interactive_view",
@@ -1115,6 +1116,64 @@ def _plot_rank1_breakdown(checked, *, title, ylabel):
     ax.set_axisbelow(True)
     ax.set_title(title if title is not None else f"{ylabel} by category, with 95% intervals", fontsize=10)
     _legend_below(fig, ax, columns)
+    return fig
+
+
+def plot_curve_weights(weights, *, title: str | None = None):
+    """The weights of the curve matchers: per radial curve (polar, up at the top), per level, per (k, j) cell.
+
+    Parameters
+    ----------
+    weights : CurveWeights
+        From :func:`tprl.matching.fit_weights` (``tprl fit-weights``), or fixed ones.
+    title : str, optional
+        ``""`` for none; by default where the weights come from.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        Three axes: a polar bar chart of the radial weights (angle 0, towards
+        the eyes, at the top; the bars in curve order, a bar's height its
+        weight), the level weights as bars (level 1 to K), and the cell
+        weights as an image (levels x radial curves).
+
+    Examples
+    --------
+    >>> from tprl.matching import upper_face_weights
+    >>> fig = plot_curve_weights(upper_face_weights(4, 12))
+    >>> [round(float(b.get_height()), 2) for b in fig.axes[0].patches]
+    [1.71, 1.71, 1.71, 1.71, 0.0, 0.0, 0.0, 0.0, 0.0, 1.71, 1.71, 1.71]
+    """
+    from .matching import CurveWeights
+
+    if not isinstance(weights, CurveWeights):
+        raise TypeError(f"weights must be CurveWeights, got {type(weights).__name__}")
+    plt = _pyplot()
+    K, M = weights.shape
+    fig = plt.figure(figsize=(12.0, 4.0))
+    ax = fig.add_subplot(1, 3, 1, projection="polar")
+    angles = 2 * np.pi * np.arange(M) / M
+    ax.bar(angles, weights.radial, width=2 * np.pi / M * 0.9, color="tab:blue", edgecolor="white", linewidth=0.5)
+    ax.set_theta_zero_location("N")
+    ax.set_theta_direction(-1)
+    ax.set_title("radial curves (0 deg: towards the eyes)", fontsize=9)
+    ax = fig.add_subplot(1, 3, 2)
+    ax.bar(np.arange(1, K + 1), weights.levels, color="tab:orange")
+    ax.set_xlabel("level k")
+    ax.set_ylabel("weight")
+    ax.set_title("level curves", fontsize=9)
+    ax = fig.add_subplot(1, 3, 3)
+    image = ax.imshow(weights.cells, aspect="auto", origin="lower", cmap="viridis",
+                      extent=(-0.5, M - 0.5, 0.5, K + 0.5))
+    ax.set_xlabel("radial curve j")
+    ax.set_ylabel("level k")
+    ax.set_title("(k, j) cells", fontsize=9)
+    fig.colorbar(image, ax=ax)
+    info = weights.meta
+    default = (f"weights fitted on {info.get('source', '?')} (seed {info.get('seed', '?')}, "
+               f"{info.get('n_subjects', '?')} subjects)" if info.get("kind", "fitted") == "fitted"
+               else f"{info.get('kind')} weights")
+    fig.suptitle(title if title is not None else default, fontsize=10)
     return fig
 
 
