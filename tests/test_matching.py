@@ -165,8 +165,16 @@ def test_weighted_indexed_equals_indexed_and_a_subset(described):
     np.testing.assert_allclose(Dw, weighted_indexed(sub[:2], sub[2:4]), atol=1e-9)
 
 
-def test_match_matrix_square_is_symmetric_and_matches_the_cross_blocks(described):
+def test_match_matrix_square_is_symmetric_and_matches_the_cross_blocks(described, monkeypatch):
     config = MatchConfig()
+    done = []
+    S = match_matrix("elastic_levels", described, config=config, progress=done.append)
+    assert sum(done) == 15
+    monkeypatch.setattr(matching, "_MIN_PARALLEL_PAIRS", 3)  # spread 15 pairs over worker processes
+    done.clear()
+    np.testing.assert_array_equal(match_matrix("elastic_levels", described, config=config, progress=done.append,
+                                               jobs=2), S)
+    assert sum(done) == 15 and len(done) == 5
     for metric in ("elastic_radial", "elastic_levels", "indexed_weighted"):
         S = match_matrix(metric, described, config=config)
         assert np.all(np.diag(S) == 0) and np.array_equal(S, S.T)

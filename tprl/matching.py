@@ -379,7 +379,8 @@ def usable_curves(descriptors: Sequence, metric: str, quality: float) -> np.ndar
 
 
 def curve_distances(rows: Sequence, cols: Sequence, metric: str = "elastic_radial",
-                    config: MatchConfig | None = None, *, pairs=None, jobs: int = 1) -> np.ndarray:
+                    config: MatchConfig | None = None, *, pairs=None, jobs: int = 1,
+                    progress=None) -> np.ndarray:
     """Elastic distances of each curve, for gallery x probe pairs or given pairs.
 
     Every curve that exists whole in both faces is compared (a complete radial
@@ -397,6 +398,8 @@ def curve_distances(rows: Sequence, cols: Sequence, metric: str = "elastic_radia
         Only the pairs ``(rows[I[p]], cols[J[p]])``; default every (row, col).
     jobs : int
         Worker processes (joblib).
+    progress : callable, optional
+        Called with the number of face pairs done, after each batch.
 
     Returns
     -------
@@ -415,16 +418,23 @@ def curve_distances(rows: Sequence, cols: Sequence, metric: str = "elastic_radia
     grid = np.indices((len(rows), len(cols)))
     I, J = (np.asarray(pairs[0]), np.asarray(pairs[1])) if pairs is not None else (grid[0].ravel(), grid[1].ravel())
     opts = config.elastic_options(closed=family == "levels")
-    if jobs == 1 or len(I) < 2 * _MIN_PARALLEL_PAIRS:
-        out = _pair_curve_distances(A, PA, B, PB, I, J, opts)
-    else:
+    report = progress or (lambda n: None)
+    parallel = jobs > 1 and len(I) >= 2 * _MIN_PARALLEL_PAIRS
+    chunks = min(8 * jobs, len(I) // _MIN_PARALLEL_PAIRS) if parallel else -(-len(I) // _PAIR_CHUNK)
+    bounds = np.linspace(0, len(I), max(chunks, 1) + 1).astype(int)
+    spans = list(zip(bounds[:-1], bounds[1:]))
+    if parallel:
         from joblib import Parallel, delayed
 
-        chunks = min(8 * jobs, len(I) // _MIN_PARALLEL_PAIRS)
-        bounds = np.linspace(0, len(I), chunks + 1).astype(int)
-        parts = Parallel(n_jobs=jobs)(delayed(_pair_curve_distances)(A, PA, B, PB, I[a:b], J[a:b], opts)
-                                      for a, b in zip(bounds[:-1], bounds[1:]))
-        out = np.concatenate(parts)
+        parts = Parallel(n_jobs=jobs, return_as="generator")(
+            delayed(_pair_curve_distances)(A, PA, B, PB, I[a:b], J[a:b], opts) for a, b in spans)
+    else:
+        parts = (_pair_curve_distances(A, PA, B, PB, I[a:b], J[a:b], opts) for a, b in spans)
+    out = []
+    for (a, b), part in zip(spans, parts):
+        out.append(part)
+        report(int(b - a))
+    out = np.concatenate(out) if out else np.zeros((0, PA.shape[1]))
     return out if pairs is not None else out.reshape(len(rows), len(cols), -1)
 
 
@@ -551,7 +561,8 @@ def weighted_indexed(rows: Sequence, cols: Sequence, cells=None, *, pairs=None, 
 # --------------------------------------------------------------------------- matrices and fusion
 
 def match_matrix(metric: str, rows: Sequence, cols: Sequence | None = None, config: MatchConfig | None = None,
-                 weights=None, *, jobs: int = 1, components: dict | None = None, tensors=None) -> np.ndarray:
+                 weights=None, *, jobs: int = 1, components: dict | None = None, tensors=None,
+                 progress=None) -> np.ndarray:
     """The distances of a matcher of this module: gallery x probes, or all pairs of ``rows``.
 
     Parameters
@@ -572,6 +583,9 @@ def match_matrix(metric: str, rows: Sequence, cols: Sequence | None = None, conf
         Where the per-curve distances of ``elastic_*`` come from: called with
         the metric and a function that computes them (:func:`curve_distances`
         over the pairs), it returns them, e.g. from a cache.
+    progress : callable, optional
+        Called with the number of face pairs whose elastic distances were
+        computed, as they are (not for distances found in ``tensors``).
     """
     config = config or MatchConfig()
     if metric not in CURVE_METRICS and metric not in FUSABLE:
@@ -594,7 +608,7 @@ def match_matrix(metric: str, rows: Sequence, cols: Sequence | None = None, conf
     I, J = np.triu_indices(len(rows), 1) if square else (a.ravel() for a in np.indices(shape))
     if metric in FAMILIES:
         def compute():
-            return curve_distances(rows, cols, metric, config, pairs=(I, J), jobs=jobs)
+            return curve_distances(rows, cols, metric, config, pairs=(I, J), jobs=jobs, progress=progress)
 
         D = np.array(compute() if tensors is None else tensors(metric, compute), dtype=np.float64)
         if D.shape != (len(I), rows[0].radial_curves.shape[0] if metric == "elastic_radial" else K):

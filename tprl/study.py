@@ -763,11 +763,18 @@ def run_study(config: StudyConfig | None = None, *, dataset: FaceDataset | None 
                     done = {n: m.values for n, m in matrices.items()}
                     row_keys = [keys[i] for i in rows] if split is not None else keys
                     col_keys = [keys[j] for j in cols] if split is not None else None
+                    counted = [0]
+
+                    def advance(n, counted=counted):
+                        counted[0] += n
+                        bar.update(n)
+
                     values = match_matrix(metric, [these[i] for i in rows] if split is not None else these,
                                           [these[j] for j in cols] if split is not None else None,
                                           config.match_config(), weights, jobs=config.jobs, components=done,
-                                          tensors=_curve_tensors(config, row_keys, col_keys))
-                    bar.update(n_pairs)
+                                          tensors=_curve_tensors(config, row_keys, col_keys),
+                                          progress=advance if metric != "fusion" else None)
+                    bar.update(max(0, n_pairs - counted[0]))
                 elif split is not None and metric == "indexed":
                     values = cross_indexed_matrix([these[i] for i in rows], [these[j] for j in cols])
                     bar.update(n_pairs)
