@@ -10,7 +10,9 @@ exist whole in both faces: complete radial curves, closed level curves).
 
 Targets (issue 12): the elastic matcher's 30-face matrix in <= 10 s and >= 2,000
 curve pairs per second on this 2-core machine.  The first call of each kernel
-compiles it (numba); one untimed warm-up call runs before the timings.
+compiles it (numba); one untimed warm-up call runs before the timings.  The
+CPU time of the one-process rows stays meaningful when other jobs share the
+machine; the wall times are the targets' measure.
 """
 
 from __future__ import annotations
@@ -46,19 +48,23 @@ def main(argv=None) -> int:
     config = MatchConfig()
     print(f"{len(descriptors)} faces ({args.source}), {len(descriptors) * (len(descriptors) - 1) // 2} face pairs; "
           f"{descriptors[0].radial_curves.shape[1]} samples per curve")
-    print(f"{'matcher':<16} {'jobs':>4} {'curve pairs':>11} {'matrix s':>9} {'pairs/s':>8}  target")
+    print(f"{'matcher':<16} {'jobs':>4} {'curve pairs':>11} {'wall s':>7} {'pairs/s':>8} {'CPU s':>6} "
+          f"{'pairs/CPU s':>11}  target (wall)")
     for metric in ("elastic_radial", "elastic_levels"):
         match_matrix(metric, descriptors[:3], config=config)  # compile the kernels
         n = curve_pairs(descriptors, metric)
         for jobs in (1, 2):
-            times = []
+            walls, cpus = [], []
             for _ in range(args.repeat):
-                start = time.perf_counter()
+                start, cpu = time.perf_counter(), time.process_time()
                 match_matrix(metric, descriptors, config=config, jobs=jobs)
-                times.append(time.perf_counter() - start)
-            t = statistics.median(times)
+                walls.append(time.perf_counter() - start)
+                cpus.append(time.process_time() - cpu)
+            t, c = statistics.median(walls), statistics.median(cpus)
             ok = t <= TARGET_MATRIX_S and n / t >= TARGET_PAIRS_PER_S
-            print(f"{metric:<16} {jobs:>4} {n:>11,} {t:>9.2f} {n / t:>8,.0f}  "
+            # with workers, this process's CPU time leaves theirs out: only the one-process row has it
+            cpu_cells = f"{c:>6.2f} {n / c:>11,.0f}" if jobs == 1 else f"{'-':>6} {'-':>11}"
+            print(f"{metric:<16} {jobs:>4} {n:>11,} {t:>7.2f} {n / t:>8,.0f} {cpu_cells}  "
                   f"{'met' if ok else 'missed'} (<= {TARGET_MATRIX_S:g} s, >= {TARGET_PAIRS_PER_S:,.0f}/s)")
     return 0
 
