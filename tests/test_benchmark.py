@@ -136,6 +136,21 @@ def test_bad_suite_through_the_cli_writes_nothing(tmp_path, capsys):
     assert "repeat a seed" in capsys.readouterr().err and not (tmp_path / "out").exists()
 
 
+def test_a_missing_weights_file_stops_the_suite_before_it_starts(tmp_path, capsys, monkeypatch):
+    import tprl.benchmark as benchmark
+
+    path = tmp_path / "suite.toml"
+    path.write_text("[benchmark]\n[benchmark.study]\nsubjects = 2\nmetrics = ['elastic_radial']\n"
+                    "[[benchmark.runs]]\nname = 'uniform'\n"
+                    "[[benchmark.runs]]\nname = 'fitted'\nweights = 'no/such/W.npz'\n")
+    load_benchmark_config(path)  # a suite names files that may not exist yet
+    monkeypatch.setattr(benchmark, "run_study", lambda *a, **k: pytest.fail("a study ran"))
+    assert main(["benchmark", "--config", str(path), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert "benchmark run 'fitted': weights file no/such/W.npz does not exist" in err
+    assert not (tmp_path / "out").exists()
+
+
 def test_config_needs_runs_of_the_identification_protocol():
     from tprl.benchmark import BenchmarkRun
     from tprl.study import StudyConfig

@@ -173,9 +173,6 @@ class BenchmarkConfig:
                 study = StudyConfig.from_dict(options)
             except (ValueError, TypeError) as exc:
                 raise ValueError(f"benchmark run {name!r}: {exc}") from None
-            if study.weights not in (None, "uniform", "upper") and not Path(study.weights).is_file():
-                raise ValueError(f"benchmark run {name!r}: weights file {study.weights} does not exist "
-                                 f"(fit it first with tprl fit-weights)")
             runs.append(BenchmarkRun(str(name), study))
         return cls(tuple(runs), tuple(data.get("seeds", (0,))), data.get("reference"))
 
@@ -282,10 +279,16 @@ def run_benchmark(config: BenchmarkConfig, *, progress: Callable | None = None,
     Raises
     ------
     TprlError
-        As :func:`~tprl.study.run_study`, with the run and seed named.
+        A run's weights file does not exist (before anything is computed); as
+        :func:`~tprl.study.run_study`, with the run and seed named.
     """
     if not isinstance(config, BenchmarkConfig):
         raise TypeError(f"config must be a BenchmarkConfig, got {type(config).__name__}")
+    for run in config.runs:  # before anything is computed: a missing file would stop the suite half-way
+        weights = run.study.weights
+        if weights not in (None, "uniform", "upper") and not Path(weights).is_file():
+            raise TprlError(f"benchmark run {run.name!r}: weights file {weights} does not exist "
+                            f"(fit it first with tprl fit-weights)")
     start = time.perf_counter()
     per_seed = {run.name: {} for run in config.runs}
     blocks = {run.name: {} for run in config.runs}
