@@ -1150,7 +1150,8 @@ def plot_curve_weights(weights, *, title: str | None = None):
         raise TypeError(f"weights must be CurveWeights, got {type(weights).__name__}")
     plt = _pyplot()
     K, M = weights.shape
-    fig = plt.figure(figsize=(12.0, 4.0))
+    fig = plt.figure(figsize=(13.0, 4.2))
+    fig.subplots_adjust(wspace=0.45)
     ax = fig.add_subplot(1, 3, 1, projection="polar")
     angles = 2 * np.pi * np.arange(M) / M
     ax.bar(angles, weights.radial, width=2 * np.pi / M * 0.9, color="tab:blue", edgecolor="white", linewidth=0.5)
