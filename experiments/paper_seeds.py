@@ -71,7 +71,8 @@ def main(argv=None) -> int:
              f"bootstrap of the mean over the seeds.", "",
              "| metric | wrong per seed | mean [95% CI] |", "| --- | --- | --- |"]
     for m, s in summary.items():
-        lines.append(f"| {m} | {' '.join(map(str, s['wrong']))} | {s['mean']:.2f} [{s['ci'][0]:.2f}, {s['ci'][1]:.2f}] |")
+        lo, hi = s["ci"]
+        lines.append(f"| {m} | {' '.join(map(str, s['wrong']))} | {s['mean']:.2f} [{lo:.2f}, {hi:.2f}] |")
     text = "\n".join(lines) + "\n"
     args.out.mkdir(parents=True, exist_ok=True)
     write_text_atomic(args.out / "report.md", text)

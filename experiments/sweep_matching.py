@@ -53,15 +53,16 @@ def main(argv=None) -> int:
                     rows.append({"weights": weights, "combine": combine, "trim": trim, "quality": quality,
                                  "metric": metric, "rank1": m["rank1"], "rank1_ci": m["rank1_ci"], "eer": m["eer"],
                                  "eer_ci": m["eer_ci"]})
+                    rank1, eer = format_interval(m, "rank1", "rank1_ci"), format_interval(m, "eer", "eer_ci")
                     print(f"{weights:>12} {combine:>8} {trim:4.2f} q={quality:3.1f} {metric:<17} "
-                          f"rank-1 {format_interval(m, 'rank1', 'rank1_ci')}  EER {format_interval(m, 'eer', 'eer_ci')}",
-                          file=sys.stderr)
+                          f"rank-1 {rank1}  EER {eer}", file=sys.stderr)
     lines = [f"# Curve matcher options on `{args.source}` seed {args.seed} ({args.subjects} subjects; a training "
              f"population)", "", "| weights | combine | trim | quality | metric | rank-1 [95% CI] | EER [95% CI] |",
              "| --- | --- | ---: | ---: | --- | --- | --- |"]
     for r in rows:
+        rank1, eer = format_interval(r, "rank1", "rank1_ci"), format_interval(r, "eer", "eer_ci")
         lines.append(f"| {Path(r['weights']).name} | {r['combine']} | {r['trim']:.1f} | {r['quality']:.1f} | "
-                     f"{r['metric']} | {format_interval(r, 'rank1', 'rank1_ci')} | {format_interval(r, 'eer', 'eer_ci')} |")
+                     f"{r['metric']} | {rank1} | {eer} |")
     args.out.mkdir(parents=True, exist_ok=True)
     write_text_atomic(args.out / "report.md", "\n".join(lines) + "\n")
     write_text_atomic(args.out / "report.json", json.dumps({"config": base, "rows": rows}, indent=2, default=list))

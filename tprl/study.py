@@ -49,15 +49,16 @@ from .evaluation import recognition_measures
 from .pairwise import cross_indexed_matrix, cross_matrix, indexed_matrix, pairwise_matrix
 from .errors import TprlError
 from .matching import CURVE_METRICS, match_matrix, resolve_weights
-from .cache import CacheStats, curves_key, descriptor_key, file_key, key, mesh_key, open_cache, potentials_key, preprocess_key
+from .cache import (CacheStats, curves_key, descriptor_key, file_key, key, mesh_key, open_cache, potentials_key,
+                    preprocess_key)
 from .geodesics import GeodesicSolver
 from .preprocess import PreprocessConfig, preprocess
 from .retrieval import RetrievalResult, paper_retrieval, retrieval_measures
 from .data.scan import EXPRESSIONS, FaceDataset
 
-__all__ = ["fit_population_weights", "SOURCES", "PROTOCOLS", "GALLERY_FALLBACKS", "METRIC_NAMES", "StudyConfig", "StudyResult",
+__all__ = ["SOURCES", "PROTOCOLS", "GALLERY_FALLBACKS", "METRIC_NAMES", "StudyConfig", "StudyResult",
            "IdentificationSplit", "identification_split", "load_source", "each_scan", "run_study", "write_study",
-           "recognition_table", "recognition_figures", "format_interval"]
+           "recognition_table", "recognition_figures", "format_interval", "fit_population_weights"]
 
 log = logging.getLogger("tprl.study")
 
