@@ -381,3 +381,18 @@ def test_ablation_takes_a_curve_matcher():
     result = run_ablation(config)
     m = run_study(StudyConfig(**{**CURVES, "metrics": ("elastic_radial",)}, weights="upper")).measures["elastic_radial"]
     assert result.grid[0, 0] == pytest.approx(1 - m["retrieval_errors"] / m["retrieval_queries"])
+
+
+def test_quality_of_a_curve_between_two_incomplete_ones(described):
+    import warnings
+
+    d = described[0]
+    mask = d.radial_mask.copy()
+    mask[[3, 5], -5:] = False                            # curves 3 and 5 left the mesh: curve 4's neighbours
+    curves = np.where(mask[..., None], d.radial_curves, np.nan)
+    cut = Descriptor(d.points, d.mask, d.level_values, d.angles, d.center, d.frame, d.reference_points, d.config,
+                     radial_curves=curves, radial_mask=mask, level_curves=d.level_curves, level_closed=d.level_closed)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")                   # no "mean of empty slice"
+        radial, _ = curve_quality(cut)
+    assert not radial[3] and not radial[5] and radial[4]

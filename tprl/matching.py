@@ -322,7 +322,9 @@ def curve_quality(descriptor, threshold: float = 0.5) -> tuple[np.ndarray, np.nd
         length = _curve_lengths(descriptor.radial_curves, closed=False)
         length = np.where(complete, length, np.nan)
         median = np.nanmedian(length)
-        neighbours = np.nanmean(np.stack([np.roll(length, 1), np.roll(length, -1)]), axis=0)
+        pair = np.stack([np.roll(length, 1), np.roll(length, -1)])
+        seen = np.isfinite(pair).sum(axis=0)
+        neighbours = np.divide(np.nansum(pair, axis=0), seen, out=np.full(len(length), np.nan), where=seen > 0)
         with np.errstate(invalid="ignore"):
             radial &= length >= threshold * median
             radial &= ~(length < threshold * neighbours)  # a NaN neighbour mean (both incomplete) passes
