@@ -16,7 +16,7 @@ and :func:`tprl.compare`):
 ``elastic_levels``    the closed level curves, in radians
 ``indexed_weighted``  the indexed distance (one rigid alignment of the (k, j)
                       points) with a weight per (k, j) cell, in mm
-``fusion``            a weighted sum of the above, each normalized by the mean
+``fusion``            a weighted mean of the above, each normalized by the mean
                       and standard deviation of its impostor scores
 
 Curve quality (:func:`curve_quality`): a radial curve is used when it reaches
@@ -289,6 +289,12 @@ def _curve_lengths(curves: np.ndarray, closed: bool) -> np.ndarray:
     return np.nansum(steps, axis=1)
 
 
+def _require_curves(descriptor) -> None:
+    if not getattr(descriptor, "has_curves", False):
+        raise TprlError(f"{descriptor.meta.get('mesh', 'a descriptor')}: no curves kept (describe it again "
+                        f"with this tprl and the 3prl representation to use the curve matchers)")
+
+
 def curve_quality(descriptor, threshold: float = 0.5) -> tuple[np.ndarray, np.ndarray]:
     """Which radial and level curves of a descriptor are good enough to compare.
 
@@ -311,9 +317,7 @@ def curve_quality(descriptor, threshold: float = 0.5) -> tuple[np.ndarray, np.nd
     radial : (M,) bool
     levels : (K,) bool
     """
-    if not getattr(descriptor, "has_curves", False):
-        raise TprlError(f"{descriptor.meta.get('mesh', 'a descriptor')}: no curves kept (describe it again "
-                        f"with this tprl and the 3prl representation to use the curve matchers)")
+    _require_curves(descriptor)
     if not 0.0 <= threshold < 1.0:
         raise ValueError(f"threshold must be in [0, 1); got {threshold!r}")
     complete = descriptor.radial_mask.all(axis=1)
@@ -342,7 +346,7 @@ def curve_quality(descriptor, threshold: float = 0.5) -> tuple[np.ndarray, np.nd
 
 def _present(descriptor, family: str) -> np.ndarray:
     """The curves of a family that exist whole: complete radial curves, closed level curves."""
-    curve_quality(descriptor, 0.0)  # checks that the descriptor keeps curves
+    _require_curves(descriptor)
     return descriptor.radial_mask.all(axis=1) if family == "radial" else descriptor.level_closed.copy()
 
 
@@ -739,7 +743,7 @@ def fit_weights(descriptors: Sequence, subjects, config: MatchConfig | None = No
         usable = usable_curves(descriptors, name, config.quality)
         D[~(usable[I] & usable[J])] = np.nan
         per_curve[name] = D
-    _, residuals = weighted_indexed(descriptors, descriptors, pairs=(I, J), residuals=True)
+    plain_indexed, residuals = weighted_indexed(descriptors, descriptors, pairs=(I, J), residuals=True)
     radial = _separability(per_curve["elastic_radial"][genuine], per_curve["elastic_radial"][~genuine])
     levels = _separability(per_curve["elastic_levels"][genuine], per_curve["elastic_levels"][~genuine])
     cells = _separability(residuals[genuine], residuals[~genuine])
@@ -754,7 +758,7 @@ def fit_weights(descriptors: Sequence, subjects, config: MatchConfig | None = No
         "elastic_levels": combine_curve_distances(per_curve["elastic_levels"], weights.levels, config.combine,
                                                   config.trim),
         "indexed_weighted": weighted_indexed(descriptors, descriptors, weights.cells, pairs=(I, J)),
-        "indexed": weighted_indexed(descriptors, descriptors, pairs=(I, J)),
+        "indexed": plain_indexed,
     }
     impostor = {name: (float(s[~genuine].mean()), float(s[~genuine].std())) for name, s in scores.items()}
     info = {"kind": "fitted", "n_scans": len(descriptors), "n_subjects": int(len(set(subjects.tolist()))),
