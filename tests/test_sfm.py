@@ -133,6 +133,18 @@ def test_artifacts_work_on_the_sfm(sfm_dir, population):
 
 
 @pytest.mark.sfm
+@needs_eos
+def test_raw_scan_artifacts_work_on_the_sfm(sfm_dir):
+    """The raw-scan preset (the mouth is a second border loop here) keeps the points on the surface."""
+    raw = sfm_population(1, sfm_dir=sfm_dir, seed=2, artifacts=Artifacts.raw())
+    for scan in (raw[0], raw[len(raw) - 1]):
+        V, F = scan.mesh.V, scan.mesh.F
+        assert 2250 < len(V) < 3750
+        points = np.vstack([scan.mesh.landmark_points(list(LANDMARK_VERTICES)), scan.annotation])
+        assert np.sqrt(igl.point_mesh_squared_distance(points, V, F)[0]).max() < 1.0
+
+
+@pytest.mark.sfm
 def test_comparable_region(model):
     region = comparable_region(model)
     assert region.dtype == bool and 0.7 * len(region) < region.sum() < len(region)

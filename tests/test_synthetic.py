@@ -8,7 +8,7 @@ import igl
 import numpy as np
 import pytest
 
-from tprl.data.artifacts import Artifacts, apply_artifacts, random_pose
+from tprl.data.artifacts import Artifacts, apply_artifacts, random_pose, range_resample
 from tprl.data.population import (
     EXPRESSION_CODES,
     FaceStatistics,
@@ -24,8 +24,8 @@ from tprl.data.synthetic import (
     synthetic_face,
     synthetic_population,
 )
-from tprl.errors import TprlError
-from tprl.mesh import boundary_edges, connected_components
+from tprl.errors import MissingLandmarkError, TprlError
+from tprl.mesh import FaceMesh, boundary_edges, connected_components, mesh_edges
 
 
 @pytest.fixture(scope="module")
@@ -333,6 +333,157 @@ def test_unknown_artifact_option():
 def test_too_many_holes_is_a_data_error():
     with pytest.raises(TprlError, match="holes of radius 20.0 mm fit"):
         synthetic_face(artifacts=Artifacts(holes=40, hole_radius=20.0))
+
+
+# --- raw-scan artifacts: spikes, eye and brow holes, range resampling, depth noise ----------------
+
+def _surface_distance(points, V, F):
+    return np.sqrt(igl.point_mesh_squared_distance(np.ascontiguousarray(points, dtype=np.float64), V, F)[0])
+
+
+def _eye_centres(scan):
+    """Each eye's corner midpoint (from the annotation), moved onto the clean surface."""
+    rows = ANNOTATION_GROUPS["right_eye"][0], ANNOTATION_GROUPS["left_eye"][0]
+    mid = np.array([(scan.annotation[r] + scan.annotation[r + 4]) / 2 for r in rows])
+    return igl.point_mesh_squared_distance(mid, scan.mesh.V, scan.mesh.F)[2]
+
+
+def test_new_artifacts_are_off_by_default():
+    default = Artifacts()
+    assert (default.spikes, default.eye_holes, default.brow_holes, default.resample, default.depth_noise) == (
+        0, False, False, 0, 0.0)
+    assert not default.enabled
+    for options in ({"spikes": 1}, {"eye_holes": True}, {"brow_holes": True}, {"resample": 500},
+                    {"depth_noise": 0.1}):
+        assert Artifacts.from_mapping(options).enabled
+    assert Artifacts.raw(rotation=0).rotation == 0.0 and Artifacts.raw().resample == 3000
+
+
+def test_spikes_stand_off_the_surface_on_long_edges(clean):
+    scan = _with(Artifacts(spikes=6), seed=1)
+    np.testing.assert_array_equal(scan.mesh.F, clean.mesh.F)
+    off = _surface_distance(scan.mesh.V, clean.mesh.V, clean.mesh.F)
+    spikes = np.flatnonzero(off > 5.0)
+    assert len(spikes) == 6
+    assert off[np.setdiff1d(np.arange(len(off)), spikes)].max() < 1e-9
+    E = mesh_edges(scan.mesh.F)
+    length = np.linalg.norm(scan.mesh.V[E[:, 0]] - scan.mesh.V[E[:, 1]], axis=1)
+    limit = 3 * np.median(length)
+    F = scan.mesh.F
+    for v in spikes:
+        for a, b, c in F[(F == v).any(axis=1)]:
+            T = scan.mesh.V[[a, b, c]]
+            assert max(np.linalg.norm(T[i] - T[j]) for i, j in ((0, 1), (1, 2), (2, 0))) > limit
+    np.testing.assert_array_equal(scan.annotation, clean.annotation)
+    for name in LANDMARK_NAMES:
+        np.testing.assert_array_equal(scan.landmarks[name], clean.landmarks[name])
+
+
+def test_eye_holes_cover_the_eyes_and_spare_the_corners(clean):
+    scan = _with(Artifacts(eye_holes=True), seed=3)
+    loops = sorted(igl.boundary_loop_all(scan.mesh.F), key=len)
+    assert len(loops) == 3  # the outer border and one hole per eye
+    centres = _eye_centres(clean)
+    for loop, centre in zip(sorted(loops[:2], key=lambda l: scan.mesh.V[l, 0].mean()), centres):
+        assert np.linalg.norm(scan.mesh.V[loop].mean(axis=0) - centre) < 5.0  # right eye (x < 0) first
+    assert _surface_distance(centres, scan.mesh.V, scan.mesh.F).min() > 1.0
+    marks = scan.mesh.landmark_points(LANDMARK_NAMES)
+    assert _distance_to_vertices(marks, scan.mesh.V).max() == 0.0
+    np.testing.assert_array_equal(marks, clean.mesh.landmark_points(LANDMARK_NAMES))
+    assert _surface_distance(scan.annotation, scan.mesh.V, scan.mesh.F).max() < 1e-9
+
+
+def test_eye_holes_from_the_corner_landmarks_alone(clean):
+    out, _ = apply_artifacts(clean.mesh, Artifacts(eye_holes=True, brow_holes=True), np.random.default_rng(5))
+    assert _boundary_loops(out.F) >= 3
+    assert _surface_distance(_eye_centres(clean), out.V, out.F).min() > 1.0
+    no_corner = FaceMesh(clean.mesh.V, clean.mesh.F, {"nose_tip": clean.landmarks["nose_tip"]}, "bare")
+    with pytest.raises(MissingLandmarkError, match="bare: eye and brow holes need the eye corners.*'right_eye_inner'"):
+        apply_artifacts(no_corner, Artifacts(eye_holes=True), np.random.default_rng(0))
+
+
+def test_brow_holes_lie_along_the_brows(clean):
+    scan = _with(Artifacts(brow_holes=True), seed=4)
+    loops = sorted(igl.boundary_loop_all(scan.mesh.F), key=len)[:-1]
+    assert 2 <= len(loops) <= 6
+    brows = [clean.annotation[slice(*ANNOTATION_GROUPS[side])] for side in ("right_brow", "left_brow")]
+    for loop in loops:
+        centre = scan.mesh.V[loop].mean(axis=0)
+        assert min(np.linalg.norm(brow - centre, axis=1).min() for brow in brows) < 10.0
+    np.testing.assert_array_equal(scan.annotation, clean.annotation)  # clear of every annotation point
+
+
+def test_resample_lies_on_the_surface_with_about_the_asked_count(clean):
+    scan = _with(Artifacts(resample=2500), seed=2)
+    assert abs(scan.mesh.n_vertices - 2500) <= 0.25 * 2500
+    assert _surface_distance(scan.mesh.V, clean.mesh.V, clean.mesh.F).max() < 0.05
+    marks = scan.mesh.landmark_points(LANDMARK_NAMES)
+    assert _surface_distance(marks, scan.mesh.V, scan.mesh.F).max() < 0.5
+    assert np.linalg.norm(marks - clean.mesh.landmark_points(LANDMARK_NAMES), axis=1).max() < 2.0
+    assert _surface_distance(scan.annotation, scan.mesh.V, scan.mesh.F).max() < 0.5
+    assert igl.per_face_normals(scan.mesh.V, scan.mesh.F, np.zeros(3))[:, 2].mean() > 0.5  # facing the viewer
+
+
+def test_range_resample_keeps_the_layer_nearest_the_viewer():
+    # two parallel tilted squares, the smaller one 5 mm nearer the viewer over the middle of the larger
+    y, x = np.mgrid[0:11, 0:11] * 10.0
+    grid = np.arange(10)[:, None] * 11 + np.arange(10)[None, :]
+    quad = np.concatenate([np.stack([grid, grid + 1, grid + 12], -1), np.stack([grid, grid + 12, grid + 11], -1)])
+    plane = np.stack([x.ravel(), y.ravel(), 0.1 * x.ravel()], axis=1)
+    small = np.stack([30 + 0.4 * x.ravel(), 30 + 0.4 * y.ravel(), 0.1 * (30 + 0.4 * x.ravel()) + 5.0], axis=1)
+    V = np.vstack([plane, small])
+    F = np.vstack([quad.reshape(-1, 3), quad.reshape(-1, 3) + 121])
+    W, G = range_resample(V, F, 1500, np.random.default_rng(1))
+    assert abs(len(W) - 1500) <= 0.05 * 1500
+    over = (W[:, 0] > 30.5) & (W[:, 0] < 69.5) & (W[:, 1] > 30.5) & (W[:, 1] < 69.5)
+    np.testing.assert_allclose(W[over, 2], 0.1 * W[over, 0] + 5.0, atol=1e-9)  # the upper layer only
+    np.testing.assert_allclose(W[~over & ((W[:, 0] < 29.5) | (W[:, 0] > 70.5)), 2],
+                               0.1 * W[~over & ((W[:, 0] < 29.5) | (W[:, 0] > 70.5)), 0], atol=1e-9)
+    with pytest.raises(ValueError, match="count must be an integer >= 200"):
+        range_resample(V, F, 50, np.random.default_rng(1))
+
+
+def test_depth_noise_moves_vertices_along_z_by_about_sigma(clean):
+    noisy = _with(Artifacts(depth_noise=0.3))
+    np.testing.assert_array_equal(noisy.mesh.F, clean.mesh.F)
+    np.testing.assert_array_equal(noisy.mesh.V[:, :2], clean.mesh.V[:, :2])
+    rms = np.sqrt(((noisy.mesh.V[:, 2] - clean.mesh.V[:, 2]) ** 2).mean())
+    assert rms == pytest.approx(0.3, rel=0.05)
+
+
+def test_raw_preset_keeps_the_landmarks_on_the_surface():
+    first = synthetic_face(expression="HA", intensity=4, artifacts=Artifacts.raw(), seed=0)
+    again = synthetic_face(expression="HA", intensity=4, artifacts=Artifacts.raw(), seed=0)
+    np.testing.assert_array_equal(first.mesh.V, again.mesh.V)
+    np.testing.assert_array_equal(first.mesh.F, again.mesh.F)
+    for seed in (0, 1, 2):
+        scan = first if seed == 0 else synthetic_face(expression="HA", intensity=4, artifacts=Artifacts.raw(), seed=seed)
+        V, F = scan.mesh.V, scan.mesh.F
+        assert 2250 < scan.mesh.n_vertices < 3750
+        assert connected_components(F, len(V))[0] >= 2  # the face and the fragment
+        assert _surface_distance(scan.mesh.landmark_points(LANDMARK_NAMES), V, F).max() < 1.0
+        assert _surface_distance(scan.annotation, V, F).max() < 1.0
+        border = V[np.unique(boundary_edges(F))]
+        for name in ("right_eye_outer", "left_eye_outer", "nose_tip"):  # not in (or at the rim of) a hole
+            assert np.linalg.norm(border - scan.landmarks[name], axis=1).min() > 1.0
+    assert not np.array_equal(first.landmarks["nose_tip"], scan.landmarks["nose_tip"])
+
+
+@pytest.mark.parametrize("options, error, message", [
+    ({"spikes": 1.5}, TypeError, "spikes must be an integer"),
+    ({"spikes": -1}, ValueError, "spikes must be >= 0"),
+    ({"resample": 100}, ValueError, r"resample must be 0 \(off\) or a vertex count >= 200"),
+    ({"resample": True}, TypeError, "resample must be an integer"),
+    ({"eye_holes": "yes"}, TypeError, "eye_holes must be True or False"),
+    ({"brow_holes": 1}, TypeError, "brow_holes must be True or False"),
+    ({"depth_noise": -0.1}, ValueError, "depth_noise must be a finite number >= 0"),
+    ({"depth_noise": "x"}, TypeError, "depth_noise must be a number"),
+])
+def test_bad_raw_scan_artifact_values(options, error, message):
+    with pytest.raises(error, match=message):
+        Artifacts(**options)
+    with pytest.raises(error, match=message):
+        Artifacts.raw(**options)
 
 
 # --- statistics helpers ----------------------------------------------------------------------------
