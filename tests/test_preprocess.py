@@ -10,7 +10,7 @@ import pytest
 
 from tprl import surfaces
 from tprl.errors import LandmarkError, PreprocessError
-from tprl.mesh import FaceMesh, connected_components, mean_edge_length
+from tprl.mesh import FaceMesh, boundary_edges, connected_components, mean_edge_length
 from tprl.preprocess import PreprocessConfig, PreprocessResult, preprocess
 
 HOLE_CENTRES = [(20.0, 5.0), (-25.0, 10.0), (0.0, -30.0)]
@@ -404,3 +404,233 @@ def test_heat_geodesics_on_a_zero_area_face_is_a_geodesic_error(clean_disk):
     V, F = _with_border_needle(*clean_disk)
     with pytest.raises(GeodesicError, match="smallest triangle area"):
         geodesic_distances(V, F, np.array([0]), method="heat")
+
+
+# -- raw scans: spikes, outliers, holes by size, upsampling, unusable scans ------------------
+
+
+@pytest.fixture(scope="module")
+def synthetic():
+    """The built-in synthetic face (8,428 vertices, mean edge 2.3 mm)."""
+    from tprl.data.synthetic import synthetic_face
+
+    return synthetic_face().mesh
+
+
+def _plant_spikes(mesh, count, height, *, seed=0, gap=20.0):
+    """``mesh`` with ``count`` interior vertices, ``gap`` mm apart and 15 mm from every landmark,
+    moved ``height`` along their normal; and the indices of those vertices."""
+    V, F = np.array(mesh.V), mesh.F
+    border = np.zeros(len(V), dtype=bool)
+    border[boundary_edges(F).ravel()] = True
+    marks = np.stack(list(mesh.landmarks.values()))
+    chosen = []
+    for v in np.random.default_rng(seed).permutation(len(V)):
+        if border[v] or np.linalg.norm(marks - V[v], axis=1).min() < 15.0:
+            continue
+        if all(np.linalg.norm(V[v] - V[c]) > gap for c in chosen):
+            chosen.append(int(v))
+        if len(chosen) == count:
+            break
+    chosen = np.array(chosen)
+    V[chosen] += height * igl.per_vertex_normals(V, F)[chosen]
+    return FaceMesh(V, F, mesh.landmarks, name="spiky"), chosen
+
+
+def _removed_exactly(result, mesh, removed):
+    """The result is ``mesh`` without the vertices ``removed`` and their faces, nothing else."""
+    keep = np.ones(mesh.n_vertices, dtype=bool)
+    keep[removed] = False
+    np.testing.assert_array_equal(result.V, mesh.V[keep])
+    faces = mesh.F[keep[mesh.F].all(axis=1)]
+    np.testing.assert_array_equal(result.F, (np.cumsum(keep) - 1)[faces])
+
+
+@pytest.mark.parametrize("height, option", [(15.0, {"remove_spikes": 4.0}), (15.0, {"remove_outliers": 3.0}),
+                                            (6.0, {"remove_outliers": 3.0})])
+def test_spikes_are_removed_and_nothing_else(synthetic, height, option):
+    # 15 mm on a 2.2 mm mesh: every edge of a spike is about 7 median edges; 6 mm: under 3,
+    # too short for remove_spikes, but the vertex stands 3 ring radii off its neighbours' plane
+    spiky, tips = _plant_spikes(synthetic, 5, height)
+    result = preprocess(spiky, remesh=False, close_holes=None, **option)
+    _removed_exactly(result.mesh, spiky, tips)
+    (step,) = [s for s in result.log if s.name == next(iter(option))]
+    assert step.n_vertices_before - step.n_vertices_after == 5
+    assert step.detail.startswith("removed ")
+
+
+def test_short_spikes_pass_the_edge_test_and_are_caught_as_outliers(synthetic):
+    spiky, tips = _plant_spikes(synthetic, 5, 6.0)
+    result = preprocess(spiky, remesh=False, close_holes=None, remove_spikes=4.0, remove_outliers=3.0)
+    outliers, spikes = (s for s in result.log if s.name.startswith("remove_"))
+    assert spikes.detail.startswith("no triangle has an edge longer than 4 times the median")
+    assert outliers.n_vertices_before - outliers.n_vertices_after == 5
+    _removed_exactly(result.mesh, spiky, tips)
+
+
+def test_a_spike_beside_the_border_leaves_no_non_manifold_vertex(bumpy):
+    V, F = bumpy
+    border = np.unique(boundary_edges(F))
+    # an interior vertex whose removal would leave a border neighbour with two fans (a bow tie)
+    for v in np.setdiff1d(np.unique(F[np.isin(F, border).any(axis=1)]), border):
+        left = F[~(F == v).any(axis=1)]
+        if not igl.is_vertex_manifold(left)[np.unique(left)].all():
+            break
+    else:
+        pytest.fail("no vertex beside the border makes a bow tie")
+    V = V.copy()
+    V[v] += 15.0 * igl.per_vertex_normals(V, F)[v]
+    result = preprocess(FaceMesh(V, F), remove_spikes=4.0, remesh=False, close_holes=None)
+    assert "splitting the non-manifold vertices it left" in result.log[2].detail
+    assert igl.is_vertex_manifold(result.mesh.F).all()
+    assert result.mesh.n_vertices == len(V)  # the spike went (-1), one vertex was split in two (+1)
+
+
+def _raw_cleaning(result):
+    return [s for s in result.log if s.name in ("remove_spikes", "remove_outliers")]
+
+
+@pytest.mark.parametrize("fixture", ["synthetic", "dome_face", "bumpy"])
+def test_clean_built_in_faces_lose_nothing_to_the_raw_scan_cleaning(request, fixture):
+    mesh = request.getfixturevalue(fixture)
+    if isinstance(mesh, tuple):
+        mesh = FaceMesh(*mesh)
+    result = preprocess(mesh, PreprocessConfig.for_raw_scans(remesh=False))
+    assert [s.name for s in _raw_cleaning(result)] == ["remove_outliers", "remove_spikes"]
+    for step in _raw_cleaning(result):
+        assert step.detail.startswith("no ")
+    np.testing.assert_array_equal(result.mesh.V, mesh.V)
+    np.testing.assert_array_equal(result.mesh.F, mesh.F)
+
+
+@pytest.mark.sfm
+def test_a_surrey_face_loses_nothing_to_the_raw_scan_cleaning(sfm_dir):
+    pytest.importorskip("eos")
+    from tprl.data.sfm import sfm_population
+
+    mesh = sfm_population(1, sfm_dir=sfm_dir)[0].mesh
+    result = preprocess(mesh, PreprocessConfig.for_raw_scans(remesh=False))
+    for step in _raw_cleaning(result):
+        assert (step.n_vertices_before, step.n_faces_before) == (step.n_vertices_after, step.n_faces_after)
+
+
+@pytest.fixture(scope="module")
+def holed_fine_disk():
+    """A fine bumpy disk (mean edge 1.4 mm) with an elliptic 30 x 12 mm hole, a round 40 mm hole
+    (both of more than 30 boundary edges) and a round 5 mm one (fewer)."""
+    V, F = surfaces.bumpy_disk(60.0, n_vertices=8000, seed=2)
+    C = V[F].mean(axis=1)
+    x, y = C[:, 0], C[:, 1]
+    eye = ((x + 28.0) / 15.0) ** 2 + (y / 6.0) ** 2 < 1.0
+    big = np.hypot(x - 20.0, y) < 20.0
+    small = np.hypot(x + 28.0, y + 30.0) < 2.5
+    return FaceMesh(V, F[~(eye | big | small)], name="holed")
+
+
+def _holes(mesh):
+    """Boundary loops other than the outer border (the longest), as (centre x, y, number of edges)."""
+    loops = sorted(igl.boundary_loop_all(mesh.F), key=len)
+    outer = loops.pop()
+    assert np.hypot(mesh.V[outer, 0], mesh.V[outer, 1]).min() > 59.0
+    return [(*np.round(mesh.V[loop, :2].mean(axis=0)), len(loop)) for loop in loops]
+
+
+def test_the_holes_of_the_fine_disk(holed_fine_disk):
+    holes = _holes(holed_fine_disk)
+    assert [(x, y) for x, y, _ in holes] == [(-28.0, -30.0), (-28.0, 0.0), (20.0, 0.0)]
+    assert [n > 30 for _, _, n in holes] == [False, True, True]
+
+
+def test_close_holes_diameter_fills_an_eye_hole_but_not_a_larger_one(holed_fine_disk):
+    result = preprocess(holed_fine_disk, close_holes=None, close_holes_diameter=25.0, remesh=False)
+    assert [(x, y) for x, y, _ in _holes(result.mesh)] == [(20.0, 0.0)]
+    (step,) = [s for s in result.log if s.name == "close_holes"]
+    assert step.detail.startswith("closed 2 of 2 holes of at most diameter 25")
+    assert "1 larger holes left open" in step.detail
+    # the edge count alone (the default, 30) closes only the small hole on this fine mesh
+    by_edges = preprocess(holed_fine_disk, remesh=False)
+    assert [(x, y) for x, y, _ in _holes(by_edges.mesh)] == [(-28.0, 0.0), (20.0, 0.0)]
+
+
+def test_either_criterion_fills_a_hole_and_never_the_border(holed_fine_disk):
+    # 10 mm is below the eye hole's 19 mm, but 30 edges take the small hole
+    both = preprocess(holed_fine_disk, close_holes=30, close_holes_diameter=10.0, remesh=False)
+    assert [(x, y) for x, y, _ in _holes(both.mesh)] == [(-28.0, 0.0), (20.0, 0.0)]
+    everything = preprocess(holed_fine_disk, close_holes=None, close_holes_diameter=1000.0, remesh=False)
+    assert _holes(everything.mesh) == []  # _holes checks that the outer border is still there
+
+
+def test_upsample_brings_a_coarse_remeshing_closer_to_the_surface():
+    # a 750-vertex bumpy disk (mean edge 4.7 mm) remeshed to 3,000 vertices (edge 2.3 mm); the
+    # surface is known: z = f(x, y).  Measured: 0.084 mm mean |z error| without, 0.029 with.
+    def z_error(mesh):
+        x, y = mesh.V[:, 0] / 60.0, mesh.V[:, 1] / 60.0
+        z = 8.0 * (2.0 * (1 - x**2 - y**2) + 0.5 * np.sin(3 * np.pi * x) * np.cos(2 * np.pi * y))
+        return float(np.abs(mesh.V[:, 2] - z).mean())
+
+    coarse = FaceMesh(*surfaces.bumpy_disk(60.0, n_vertices=800, seed=3))
+    plain = preprocess(coarse, target_vertices=3000)
+    raw = preprocess(coarse, PreprocessConfig.for_raw_scans(target_vertices=3000))
+    assert [s.name for s in raw.log] == ["clean", "repair_non_manifold", "remove_outliers", "remove_spikes",
+                                         "keep_component", "close_holes", "upsample", "remesh", "landmarks"]
+    assert raw.log[6].detail.startswith("LS3 Loop subdivision, 1 iteration")
+    for result in (plain, raw):
+        assert abs(result.mesh.n_vertices - 3000) <= 0.05 * 3000
+    assert z_error(raw.mesh) < 0.5 * z_error(plain.mesh)
+
+
+def test_upsample_changes_nothing_on_a_fine_enough_mesh(clean_disk):
+    mesh = FaceMesh(*clean_disk)  # mean edge 2.0 mm, remeshed to edges of 2.6 mm
+    plain = preprocess(mesh, target_vertices=2000)
+    upsampled = preprocess(mesh, target_vertices=2000, upsample=True)
+    (step,) = [s for s in upsampled.log if s.name == "upsample"]
+    assert step.detail.endswith("no subdivision needed")
+    np.testing.assert_array_equal(plain.mesh.V, upsampled.mesh.V)
+    # without a remeshing target there is nothing to aim at
+    assert "upsample" not in [s.name for s in preprocess(mesh, upsample=True, remesh=False).log]
+
+
+def test_a_scan_too_small_after_cleaning_is_an_error(clean_disk):
+    # the landmarks sit on a 15 mm patch; a large fragment beside it goes with keep_component
+    V, F = surfaces.bumpy_disk(15.0, n_vertices=600, seed=4)
+    V_big, F_big = clean_disk
+    mesh = FaceMesh(np.concatenate([V, V_big + (200.0, 0.0, 0.0)]), np.concatenate([F, F_big + len(V)]),
+                    {"nose_tip": _point_on_surface(V, F, (0.0, 0.0))}, name="scans/s01.obj")
+    preprocess(mesh, remesh=False)  # without min_area, a small patch is fine
+    with pytest.raises(PreprocessError, match=r"^scans/s01\.obj: unusable scan after cleaning: its area is "
+                                              r"\d+, below min_area=2000 .*keep_component \d+ -> \d+"):
+        preprocess(mesh, PreprocessConfig.for_raw_scans(remesh=False))
+
+
+def test_a_scan_with_too_few_vertices_is_an_error():
+    V, F = surfaces.flat_disk(60.0, n_vertices=60)
+    with pytest.raises(PreprocessError, match=r"^tiny: unusable scan after cleaning: \d\d vertices are left, "
+                                              r"fewer than 100"):
+        preprocess(FaceMesh(V, F, name="tiny"), min_area=1.0, remesh=False)
+
+
+@pytest.mark.parametrize(
+    "options, message",
+    [
+        ({"remove_spikes": 1.0}, "remove_spikes must be a ratio to the median edge length greater than 1"),
+        ({"remove_spikes": -4.0}, "remove_spikes must be a finite positive number, got -4.0"),
+        ({"remove_outliers": 0}, "remove_outliers must be a finite positive number, got 0.0"),
+        ({"remove_outliers": float("inf")}, "remove_outliers must be a finite positive number"),
+        ({"close_holes_diameter": "25"}, "close_holes_diameter must be a number, got '25'"),
+        ({"min_area": -1.0}, "min_area must be a finite positive number, got -1.0"),
+        ({"upsample": 1}, "upsample must be True or False, got 1"),
+    ],
+)
+def test_bad_raw_scan_options_are_value_errors(options, message):
+    with pytest.raises(ValueError, match=message):
+        PreprocessConfig(**options)
+    with pytest.raises(ValueError, match=message):
+        PreprocessConfig.for_raw_scans(**options)
+
+
+def test_the_raw_scan_preset():
+    config = PreprocessConfig.for_raw_scans(target_vertices=8000, remove_spikes=None)
+    assert config == PreprocessConfig(remove_outliers=3.0, close_holes_diameter=25.0, upsample=True,
+                                      min_area=2000.0, target_vertices=8000)
+    with pytest.raises(TypeError, match="unknown pre-processing option 'spikes'"):
+        PreprocessConfig.for_raw_scans(spikes=4.0)

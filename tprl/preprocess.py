@@ -5,7 +5,11 @@ potentials -> ...).  As in the paper, a raw scan is cleaned with MeshLab
 (through pymeshlab), the parts not connected to the face are removed, small
 holes are filled, and the surface is remeshed isotropically so that every face
 of a study has the same number of points at a fine resolution.  Optionally the
-face is cropped to a (geodesic or Euclidean) disk around the nose tip.
+face is cropped to a (geodesic or Euclidean) disk around the nose tip.  Raw
+scans (stereo or structured light, phones) can also have their spikes and
+outlying vertices removed, their eye and brow holes filled by size in mm, and
+a coarse sampling subdivided before remeshing
+(:meth:`PreprocessConfig.for_raw_scans` turns these on).
 
 The steps run in this order, each one only if the configuration asks for it:
 
@@ -13,12 +17,20 @@ The steps run in this order, each one only if the configuration asks for it:
    faces and unreferenced vertices;
 2. ``repair_non_manifold`` -- remove the faces on non-manifold edges, split
    non-manifold vertices;
-3. ``keep_component`` -- keep the connected component holding the landmarks
+3. ``remove_outliers`` -- remove the vertices that stand far off the plane of
+   their neighbours, with their faces;
+4. ``remove_spikes`` -- remove the triangles with an edge far longer than the
+   median edge, then the vertices no face uses;
+5. ``keep_component`` -- keep the connected component holding the landmarks
    (or the largest one);
-4. ``close_holes`` -- fill the holes up to a given size, never the outer border;
-5. ``crop`` -- keep the surface within a radius of the nose tip;
-6. ``remesh`` -- isotropic explicit remeshing to a vertex count or edge length;
-7. ``landmarks`` -- carry every landmark over to a vertex of the new mesh.
+6. ``close_holes`` -- fill the holes up to a given number of edges or size in
+   mesh units, never the outer border;
+7. (a check, not a step: with ``min_area`` set, a scan left too small by the
+   cleaning is a :class:`~tprl.errors.PreprocessError`);
+8. ``crop`` -- keep the surface within a radius of the nose tip;
+9. ``upsample`` -- subdivide a mesh far coarser than the remeshing target;
+10. ``remesh`` -- isotropic explicit remeshing to a vertex count or edge length;
+11. ``landmarks`` -- carry every landmark over to a vertex of the new mesh.
 
 pymeshlab's ``MeshSet`` never leaves this module: :func:`preprocess` takes and
 returns a :class:`~tprl.mesh.FaceMesh`.
@@ -35,6 +47,7 @@ import numpy as np
 import pymeshlab
 import scipy.sparse as sp
 from scipy.sparse import csgraph
+from scipy.spatial import ConvexHull, QhullError
 
 from tprl.config import with_overrides
 from tprl.errors import LandmarkError, PreprocessError
@@ -43,7 +56,9 @@ from tprl.mesh import (
     FaceMesh,
     boundary_edges,
     connected_components,
+    edge_lengths,
     mean_edge_length,
+    mesh_edges,
 )
 
 __all__ = ["PreprocessConfig", "PreprocessStep", "PreprocessResult", "preprocess"]
@@ -64,6 +79,20 @@ VERTEX_COUNT_TOLERANCE = 0.05
 MAX_REMESH_ROUNDS = 6
 #: Default landmark tolerance, as a fraction of the bounding-box diagonal.
 DEFAULT_LANDMARK_TOLERANCE = 0.02
+#: ``remove_outliers`` never removes a vertex that stands less than this many ring radii off the
+#: plane of its neighbours, whatever the statistics say.  A smooth surface sampled by its mesh stays
+#: far below it (at most 0.42 measured on the built-in faces, 0.36 on their range-grid resamplings);
+#: 1 is a vertex raised 45 degrees above its ring.
+OUTLIER_MIN_HEIGHT = 1.0
+#: Most rounds of ``remove_outliers`` (each removes the worst vertex of every neighbourhood).
+MAX_OUTLIER_ROUNDS = 5
+#: ``upsample`` subdivides when the mean edge is more than this many target edge lengths.
+UPSAMPLE_RATIO = 1.5
+#: Most subdivision iterations of ``upsample`` (each one quadruples the faces).
+MAX_UPSAMPLE_ITERATIONS = 3
+#: Smallest area of a usable face scan in mm^2 (a face is about 30,000 mm^2, the area inside the
+#: eyes, nose and mouth about 5,000 mm^2): ``min_area`` of :meth:`PreprocessConfig.for_raw_scans`.
+MIN_FACE_AREA = 2000.0
 
 # pymeshlab renamed its absolute-value parameter type (AbsoluteValue -> PureValue in 2022.2).
 _ABSOLUTE_VALUE = getattr(pymeshlab, "PureValue", None) or getattr(pymeshlab, "AbsoluteValue")
@@ -81,6 +110,41 @@ class PreprocessConfig:
     repair_non_manifold : bool
         Remove the faces that make an edge non-manifold, then split the
         non-manifold vertices.  Hole filling needs an edge-manifold mesh.
+        Also splits the non-manifold vertices that ``remove_outliers`` and
+        ``remove_spikes`` leave (two fans left touching at one vertex).
+    remove_outliers : float or None
+        Remove the vertices that stand off the surface of their neighbours,
+        with their faces, as statistical outlier removal does (open3d, PCL)
+        but measured on the mesh: the *height* of an interior vertex is its
+        distance from the least-squares plane of its one-ring neighbours,
+        divided by the ring's root-mean-square radius (so it does not depend
+        on the mesh resolution).  A vertex is an outlier when its height is
+        above the mean height plus this many standard deviations (e.g. 3; the
+        statistics of the step's input, over its interior vertices),
+        and also above :data:`OUTLIER_MIN_HEIGHT` (1, a vertex raised 45
+        degrees above its ring: a smooth surface sampled by the mesh stays far
+        below it, so a clean mesh loses nothing).  Each round removes only the
+        highest vertex of each neighbourhood and then measures again (the
+        neighbours of a spike look raised only until it is gone), for at most
+        :data:`MAX_OUTLIER_ROUNDS` rounds.  Border vertices are not judged
+        (they have no ring around them): their spikes are found by
+        ``remove_spikes``.  This finds spikes whose edges are not long enough
+        for ``remove_spikes`` (a vertex pushed 10 mm off a 3 mm mesh).  None
+        skips the step.
+    remove_spikes : float or None
+        Remove every triangle with an edge longer than this many times the
+        median edge length of the mesh (a ratio greater than 1, such as 6),
+        then the vertices no face uses.  A vertex moved far off the surface
+        (a range-sensor spike) has only long edges and goes; so do the long
+        triangles bridging a depth jump.  It runs after ``remove_outliers``
+        (which removes a spike's tip whole, where cutting its longest
+        triangles could leave it on a border) and before ``keep_component``,
+        which then drops the fragments it may cut off.  A clean mesh has no
+        such edges: the longest edge is at most 3.6 times the median on the
+        built-in neutral face, 4.3 on other synthetic subjects, 5.1 on Surrey
+        faces; but the synthetic faces with the mouth open (``DI``, ``HA``
+        and ``SU`` at high intensity) stretch triangles across it up to 16
+        times the median, and lose them.  None skips the step.
     keep_component : {"landmarks", "largest", "all"}
         Which connected component to keep.  ``"landmarks"`` keeps the one that
         holds the reference landmarks (the paper's three points, or every
@@ -91,10 +155,47 @@ class PreprocessConfig:
         Fill every hole whose boundary has at most this many edges (the size
         unit of MeshLab's *Close Holes* filter: the number of boundary edges
         around the hole).  The outer border of each component (its longest
-        boundary loop) is never closed, whatever the size.  None skips the step.
+        boundary loop) is never closed, whatever the size.  None fills no hole
+        by this criterion.
+    close_holes_diameter : float or None
+        Also fill every hole at most this large, in mesh units (mm for a
+        face), whatever its number of edges: the same eye hole has 20 boundary
+        edges on a coarse scan and 80 on a fine one.  The size of a hole is
+        the diameter of the disk of the same area as the convex hull of its
+        boundary loop, projected on the loop's least-squares plane: 19 mm for
+        an elliptic 30 x 12 mm eye hole, 40 mm for a round 40 mm one (the
+        staircase of triangles along a cut adds about 1 mm; the perimeter,
+        which it lengthens by a quarter, would not do).  A hole is filled if
+        it meets either criterion; the outer border never is.  MeshLab fills
+        a hole with a fan of large triangles (edges up to 14 mm in a 30 x 12
+        mm hole of a 1.4 mm mesh); the remeshing step makes them like the
+        rest of the surface (there 1.6 mm on average, 2.3 at most).  MeshLab's
+        own *refine hole* was not used: it costs about 2 s a hole and brings
+        the patch no closer to the true surface.  None fills no hole by size;
+        the step ``close_holes`` is skipped when both criteria are None.
+    min_area : float or None
+        Smallest usable scan: after the cleaning steps (up to ``close_holes``),
+        a mesh with fewer than :data:`MIN_TARGET_VERTICES` vertices or an area
+        below this (mesh units squared; :data:`MIN_FACE_AREA`, 2,000 mm^2,
+        in :meth:`for_raw_scans`) is a :class:`~tprl.errors.PreprocessError`
+        naming the mesh and what each step removed.  None skips the check.
     remesh : bool
         Remesh with MeshLab's isotropic explicit remeshing.  Without a target
         the edge length is the mean edge length of the mesh.
+    upsample : bool
+        Before remeshing to ``target_vertices`` or ``target_edge_length``,
+        subdivide a mesh whose mean edge is more than :data:`UPSAMPLE_RATIO`
+        (1.5) times the target edge, with MeshLab's LS3 Loop subdivision
+        (smooth, and the closest to the true surface of MeshLab's schemes),
+        until the mean edge is at most 1.5 target edges (at most
+        :data:`MAX_UPSAMPLE_ITERATIONS` iterations).  Remeshing reprojects its
+        vertices on the surface it is given: a coarse scan gives a faceted
+        result, a subdivided one a smooth result.  Remeshing a 2,500-vertex
+        remeshing of the built-in face back to 8,000 vertices lands 0.021 mm
+        from the original surface on average with it, 0.040 mm without; a
+        1,500-vertex bumpy disk remeshed to 6,000 vertices, 0.013 mm from its
+        formula with it, 0.045 mm without.  Nothing is done without a
+        remeshing target.
     target_vertices : int or None
         Vertex count of the remeshed mesh, met within 5 % (the edge length is
         corrected over a few rounds, aiming at 3 %).
@@ -131,13 +232,26 @@ class PreprocessConfig:
     ------
     ValueError
         If a value has the wrong type or is out of range.
+
+    Examples
+    --------
+    >>> PreprocessConfig().remove_spikes is None  # the raw-scan steps are off by default
+    True
+    >>> config = PreprocessConfig.for_raw_scans(target_vertices=8000)
+    >>> config.remove_spikes, config.remove_outliers, config.close_holes_diameter, config.upsample
+    (6.0, 3.0, 25.0, True)
     """
 
     clean: bool = True
     repair_non_manifold: bool = True
+    remove_outliers: float | None = None
+    remove_spikes: float | None = None
     keep_component: str = "landmarks"
     close_holes: int | None = 30
+    close_holes_diameter: float | None = None
+    min_area: float | None = None
     remesh: bool = True
+    upsample: bool = False
     target_vertices: int | None = None
     target_edge_length: float | None = None
     remesh_iterations: int = 10
@@ -147,7 +261,7 @@ class PreprocessConfig:
     landmark_tolerance: float | None = None
 
     def __post_init__(self):
-        for name in ("clean", "repair_non_manifold", "remesh", "remesh_check_surface"):
+        for name in ("clean", "repair_non_manifold", "remesh", "upsample", "remesh_check_surface"):
             value = getattr(self, name)
             if not isinstance(value, (bool, np.bool_)):
                 raise ValueError(f"{name} must be True or False, got {value!r}")
@@ -167,9 +281,18 @@ class PreprocessConfig:
         object.__setattr__(
             self, "remesh_iterations", _integer("remesh_iterations", self.remesh_iterations, minimum=1)
         )
-        for name in ("target_edge_length", "crop_radius"):
+        for name in ("target_edge_length", "crop_radius", "remove_outliers", "close_holes_diameter",
+                     "min_area"):
             if getattr(self, name) is not None:
                 object.__setattr__(self, name, _positive(name, getattr(self, name)))
+        if self.remove_spikes is not None:
+            ratio = _positive("remove_spikes", self.remove_spikes)
+            if ratio <= 1.0:
+                raise ValueError(
+                    f"remove_spikes must be a ratio to the median edge length greater than 1 "
+                    f"(such as 6), got {self.remove_spikes!r}"
+                )
+            object.__setattr__(self, "remove_spikes", ratio)
         if self.landmark_tolerance is not None:
             object.__setattr__(
                 self,
@@ -185,6 +308,39 @@ class PreprocessConfig:
         if not self.remesh and (self.target_vertices is not None or self.target_edge_length is not None):
             which = "target_vertices" if self.target_vertices is not None else "target_edge_length"
             raise ValueError(f"{which}={getattr(self, which)!r} is set but remesh is False")
+
+    @classmethod
+    def for_raw_scans(cls, **overrides) -> "PreprocessConfig":
+        """The configuration for raw scans: spikes, outliers and eye holes removed, coarse scans subdivided.
+
+        Parameters
+        ----------
+        **overrides
+            Fields to set differently from the preset, e.g.
+            ``PreprocessConfig.for_raw_scans(target_vertices=8000)``.
+
+        Returns
+        -------
+        PreprocessConfig
+            The defaults with ``remove_spikes=6.0``, ``remove_outliers=3.0``,
+            ``close_holes_diameter=25.0`` (mm: an eye hole of about 30 x 12 mm
+            is 19 mm across), ``upsample=True`` and ``min_area`` =
+            :data:`MIN_FACE_AREA` (2,000 mm^2).  Their cleaning steps remove
+            no vertex from the built-in synthetic face nor from Surrey faces
+            (but the Surrey model's open mouth, 18 mm across, is a hole it
+            fills; and see ``remove_spikes`` on synthetic faces with the
+            mouth open).
+
+        Raises
+        ------
+        TypeError
+            If an override is not a configuration field.
+        ValueError
+            If an override has a bad value.
+        """
+        preset = cls(remove_spikes=6.0, remove_outliers=3.0, close_holes_diameter=25.0, upsample=True,
+                     min_area=MIN_FACE_AREA)
+        return with_overrides(cls, preset, overrides, what="pre-processing")
 
 
 def _integer(name, value, *, minimum):
@@ -216,8 +372,9 @@ class PreprocessStep:
     Attributes
     ----------
     name : str
-        The step: ``"clean"``, ``"repair_non_manifold"``, ``"keep_component"``,
-        ``"close_holes"``, ``"crop"``, ``"remesh"``, ``"remove_degenerate"`` (after
+        The step: ``"clean"``, ``"repair_non_manifold"``, ``"remove_spikes"``,
+        ``"remove_outliers"``, ``"keep_component"``, ``"close_holes"``,
+        ``"crop"``, ``"upsample"``, ``"remesh"``, ``"remove_degenerate"`` (after
         remeshing, when it left faces of zero area) or ``"landmarks"``.
     n_vertices_before, n_vertices_after, n_faces_before, n_faces_after : int
         Mesh size around the step.
@@ -301,8 +458,10 @@ def preprocess(mesh: FaceMesh, config: PreprocessConfig | None = None, **overrid
         landmarks lie on different components with ``keep_component="landmarks"``,
         or if a crop is asked of a mesh without a ``"nose_tip"``.
     PreprocessError
-        If a step leaves the mesh empty, a pymeshlab filter fails, or the
-        remeshing target is absurd or cannot be met within 5 %.
+        If a step leaves the mesh empty, the cleaned scan is smaller than
+        ``min_area`` or has fewer than :data:`MIN_TARGET_VERTICES` vertices
+        (with ``min_area`` set), a pymeshlab filter fails, or the remeshing
+        target is absurd or cannot be met within 5 %.
 
     Examples
     --------
@@ -346,11 +505,24 @@ class _Run:
             self._step("clean", _clean)
         if c.repair_non_manifold:
             self._step("repair_non_manifold", _repair_non_manifold)
+        # Outliers first: removing a spike's long triangles can leave its tip on a border, where
+        # no ring surrounds it to judge it by; the outlier test removes the whole vertex.
+        if c.remove_outliers is not None:
+            self._step("remove_outliers", lambda V, F: _remove_outliers(
+                V, F, c.remove_outliers, split_non_manifold=c.repair_non_manifold))
+        if c.remove_spikes is not None:
+            self._step("remove_spikes", lambda V, F: _remove_spikes(
+                V, F, c.remove_spikes, split_non_manifold=c.repair_non_manifold))
         self._step("keep_component", self._keep_component)
-        if c.close_holes is not None:
-            self._step("close_holes", lambda V, F: _close_holes(V, F, max_edges=c.close_holes))
+        if c.close_holes is not None or c.close_holes_diameter is not None:
+            self._step("close_holes", lambda V, F: _close_holes(
+                V, F, max_edges=c.close_holes, max_diameter=c.close_holes_diameter))
+        if c.min_area is not None:
+            self._check_usable()
         if c.crop_radius is not None:
             self._step("crop", self._crop)
+        if c.remesh and c.upsample and (c.target_vertices is not None or c.target_edge_length is not None):
+            self._step("upsample", self._upsample)
         if c.remesh:
             self._step("remesh", self._remesh)
             # Remeshing can leave needle triangles of numerically zero area at the border (a
@@ -388,6 +560,26 @@ class _Run:
             self.mesh.name, name, detail, step.n_vertices_before, step.n_vertices_after,
             step.n_faces_before, step.n_faces_after,
         )
+
+    def _check_usable(self):
+        """Raise PreprocessError if the cleaned mesh is too small to be a face scan."""
+        n = len(self.V)
+        area = float(igl.doublearea(self.V, self.F).sum()) / 2.0
+        if n >= MIN_TARGET_VERTICES and area >= self.config.min_area:
+            return
+        why = []
+        if n < MIN_TARGET_VERTICES:
+            why.append(f"{n} vertices are left, fewer than {MIN_TARGET_VERTICES}")
+        if area < self.config.min_area:
+            why.append(f"its area is {area:.4g}, below min_area={self.config.min_area:g} "
+                       "(mesh units squared, mm^2 for a face)")
+        changed = [s for s in self.log if s.n_vertices_before != s.n_vertices_after]
+        if changed:
+            steps = ", ".join(f"{s.name} {s.n_vertices_before} -> {s.n_vertices_after}" for s in changed)
+            how = f"vertices: {steps}"
+        else:
+            how = f"no step removed a vertex: the input has {self.mesh.n_vertices}"
+        raise PreprocessError(f"{self.mesh.name}: unusable scan after cleaning: {' and '.join(why)} ({how})")
 
     # -- landmarks ---------------------------------------------------------
 
@@ -510,6 +702,18 @@ class _Run:
             V, F = _compact(V, F[labels == labels[face]])
         return V, F, f"kept the surface within {metric} distance {radius:.4g} of the nose tip"
 
+    def _upsample(self, V, F):
+        c = self.config
+        area = float(igl.doublearea(V, F).sum()) / 2.0
+        if c.target_vertices is not None:
+            target = _edge_for_count(c.target_vertices, area, _diagonal(V))
+            what = f"the edge length {target:.4g} that target_vertices={c.target_vertices} needs"
+        else:
+            target = c.target_edge_length
+            _check_edge_length(target, area, _diagonal(V))
+            what = f"target_edge_length={target:.4g}"
+        return _upsample(V, F, target, what)
+
     def _remesh(self, V, F):
         c = self.config
         diagonal = _diagonal(V)
@@ -623,17 +827,104 @@ def _repair_non_manifold(V, F):
     return V, F, detail
 
 
-def _close_holes(V, F, *, max_edges):
-    """Fill the holes with at most ``max_edges`` boundary edges, never an outer border.
+def _split_non_manifold_vertices(V, F):
+    """Split the vertices where two fans of faces touch (MeshLab); ``(V, F, number of vertices added)``."""
+    if igl.is_vertex_manifold(F)[np.unique(F)].all():
+        return V, F, 0
+    ms = _meshset(V, F)
+    n_v = _counts(ms)[0]
+    _apply(ms, "meshing_repair_non_manifold_vertices", vertdispratio=0)
+    added = _counts(ms)[0] - n_v
+    V, F = _arrays(ms)
+    return V, F, added
+
+
+def _after_removal(V, F, detail, split_non_manifold):
+    """Finish a removal step: split the non-manifold vertices it left, if asked, and say so."""
+    if not split_non_manifold or len(F) == 0:  # an empty mesh is reported by the step
+        return V, F, detail
+    V, F, added = _split_non_manifold_vertices(V, F)
+    if added:
+        detail += f"; added {added} vertices splitting the non-manifold vertices it left"
+    return V, F, detail
+
+
+def _remove_spikes(V, F, ratio, *, split_non_manifold):
+    """Remove the triangles with an edge longer than ``ratio`` times the median edge, then unused vertices."""
+    median = float(np.median(edge_lengths(V, mesh_edges(F))))
+    limit = ratio * median
+    longest = np.max([np.linalg.norm(V[F[:, i]] - V[F[:, (i + 1) % 3]], axis=1) for i in range(3)], axis=0)
+    long = longest > limit
+    criterion = f"an edge longer than {ratio:g} times the median edge length {median:.4g} (= {limit:.4g})"
+    if not long.any():
+        return V, F, f"no triangle has {criterion}"
+    V_new, F_new = _compact(V, F[~long])
+    detail = (f"removed {int(long.sum())} triangles with {criterion} and the {len(V) - len(V_new)} "
+              "vertices no face used any more")
+    return _after_removal(V_new, F_new, detail, split_non_manifold)
+
+
+def _remove_outliers(V, F, deviations, *, split_non_manifold):
+    """Remove the vertices far off the plane of their ring (see ``PreprocessConfig.remove_outliers``)."""
+    height = _ring_heights(V, F)
+    judged = np.isfinite(height)
+    if not judged.any():
+        return V, F, "no interior vertex to judge"
+    values = height[judged]
+    mean, deviation = float(values.mean()), float(values.std())
+    limit = max(mean + deviations * deviation, OUTLIER_MIN_HEIGHT)
+    criterion = (f"standing more than {limit:.3g} ring radii off the plane of their neighbours "
+                 f"(the larger of mean + {deviations:g} sd of the heights, "
+                 f"{mean + deviations * deviation:.3g}, and the floor {OUTLIER_MIN_HEIGHT:g})")
+    n_vertices, n_faces = len(V), len(F)
+    rounds = 0
+    while rounds < MAX_OUTLIER_ROUNDS:
+        outlier = height > limit  # NaN (border, unused) compares False
+        if not outlier.any():
+            break
+        # Only the highest vertex of each neighbourhood goes: a spike's neighbours stand off
+        # the (tilted) plane of their ring only as long as the spike is there.
+        E = mesh_edges(F)
+        neighbour_max = np.full(len(V), -np.inf)
+        h = np.where(np.isfinite(height), height, -np.inf)
+        np.maximum.at(neighbour_max, E[:, 0], h[E[:, 1]])
+        np.maximum.at(neighbour_max, E[:, 1], h[E[:, 0]])
+        remove = outlier & (height >= neighbour_max)
+        V, F = _compact(V, F[~remove[F].any(axis=1)])
+        rounds += 1
+        if len(F) == 0:
+            break
+        height = _ring_heights(V, F)
+    if rounds == 0:
+        return V, F, f"no vertex {criterion}"
+    detail = (f"removed {n_vertices - len(V)} vertices {criterion} and their {n_faces - len(F)} faces, "
+              f"in {rounds} round" + ("s" if rounds > 1 else ""))
+    return _after_removal(V, F, detail, split_non_manifold)
+
+
+def _close_holes(V, F, *, max_edges, max_diameter=None):
+    """Fill the holes of at most ``max_edges`` boundary edges or ``max_diameter`` across, never an outer border.
 
     The holes are chosen here (every boundary loop but the longest of each
     component); MeshLab's *Close Holes* fills those whose faces are selected.
+    Either criterion may be None (not both).
     """
     loops = _boundary_loops(V, F)
-    holes = [loop for loop in loops if not loop.outer and loop.n_edges <= max_edges]
-    too_big = sum(1 for loop in loops if not loop.outer and loop.n_edges > max_edges)
+    inner = [loop for loop in loops if not loop.outer]
+    diameters = [_loop_diameter(V, loop) if max_diameter is not None else math.inf for loop in inner]
+    chosen = [(loop, d) for loop, d in zip(inner, diameters)
+              if (max_edges is not None and loop.n_edges <= max_edges)
+              or (max_diameter is not None and d <= max_diameter)]
+    holes = [loop for loop, _ in chosen]
+    too_big = len(inner) - len(holes)
+    criteria = []
+    if max_edges is not None:
+        criteria.append(f"{max_edges} edges")
+    if max_diameter is not None:
+        criteria.append(f"diameter {max_diameter:g}")
+    limit = " or ".join(criteria)
     if not holes:
-        return V, F, f"no hole of at most {max_edges} edges ({too_big} larger left open)"
+        return V, F, f"no hole of at most {limit} ({too_big} larger left open)"
     on_hole = np.zeros(len(V), dtype=bool)
     for loop in holes:
         on_hole[loop.vertices] = True
@@ -650,16 +941,42 @@ def _close_holes(V, F, *, max_edges):
     loops_after = _boundary_loops(V_new, F_new)
     if sum(1 for loop in loops_after if loop.outer) < outer_before:
         raise PreprocessError(
-            f"close_holes: MeshLab closed an outer border (close_holes={max_edges}); "
-            "use a smaller size"
+            f"close_holes: MeshLab closed an outer border (close_holes={max_edges}, "
+            f"close_holes_diameter={max_diameter}); use a smaller size"
         )
     closed = len(loops) - len(loops_after)
-    sizes = ", ".join(str(loop.n_edges) for loop in sorted(holes, key=lambda h: h.n_edges))
-    detail = f"closed {closed} of {len(holes)} holes of at most {max_edges} edges (sizes {sizes})"
+    if max_diameter is None:
+        sizes = ", ".join(str(loop.n_edges) for loop in sorted(holes, key=lambda h: h.n_edges))
+    else:
+        sizes = "; ".join(f"{loop.n_edges} edges, diameter {d:.3g}"
+                          for loop, d in sorted(chosen, key=lambda hole: hole[1]))
+    detail = f"closed {closed} of {len(holes)} holes of at most {limit} (sizes {sizes})"
     if isinstance(out, dict) and "new_faces" in out:
         detail += f" with {out['new_faces']} new faces"
+    if closed < len(holes):
+        detail += (f"; {len(holes) - closed} left partly open (MeshLab refuses the triangles that "
+                   "would cross the surface)")
     if too_big:
         detail += f"; {too_big} larger holes left open"
+    return V_new, F_new, detail
+
+
+def _upsample(V, F, target, what):
+    """LS3 Loop subdivision until the mean edge is at most ``UPSAMPLE_RATIO * target`` (if it is more)."""
+    mean = mean_edge_length(V, F)
+    if mean <= UPSAMPLE_RATIO * target:
+        return V, F, (f"mean edge length {mean:.4g} is at most {UPSAMPLE_RATIO:g} times {what}: "
+                      "no subdivision needed")
+    iterations = min(MAX_UPSAMPLE_ITERATIONS, max(1, math.ceil(math.log2(mean / (UPSAMPLE_RATIO * target)))))
+    ms = _meshset(V, F)
+    # threshold 0: every edge is split, at each iteration
+    _apply(ms, "meshing_surface_subdivision_ls3_loop", iterations=iterations, loopweight="Loop",
+           threshold=_ABSOLUTE_VALUE(0.0))
+    _apply(ms, "meshing_remove_unreferenced_vertices")
+    V_new, F_new = _arrays(ms)
+    detail = (f"LS3 Loop subdivision, {iterations} iteration" + ("s" if iterations > 1 else "")
+              + f": mean edge length {mean:.4g} -> {mean_edge_length(V_new, F_new):.4g}, "
+              f"it was more than {UPSAMPLE_RATIO:g} times {what}")
     return V_new, F_new, detail
 
 
@@ -673,8 +990,8 @@ def _isotropic_remesh(V, F, length, iterations, *, check_surface):
     return _arrays(ms)
 
 
-def _remesh_to_count(V, F, target, iterations, area, diagonal, *, check_surface):
-    """Remesh to ``target`` vertices, correcting the edge length round after round."""
+def _edge_for_count(target, area, diagonal):
+    """The edge length of an equilateral mesh of ``target`` vertices and this area; absurd targets raise."""
     if target < MIN_TARGET_VERTICES:
         raise PreprocessError(
             f"remesh: target_vertices={target} is absurd, at least {MIN_TARGET_VERTICES} are needed"
@@ -685,6 +1002,12 @@ def _remesh_to_count(V, F, target, iterations, area, diagonal, *, check_surface)
             f"remesh: target_vertices={target} is absurd for this mesh: it needs edges of about "
             f"{length:.3g}, below {MIN_EDGE_FRACTION:g} of the bounding-box diagonal {diagonal:.4g}"
         )
+    return length
+
+
+def _remesh_to_count(V, F, target, iterations, area, diagonal, *, check_surface):
+    """Remesh to ``target`` vertices, correcting the edge length round after round."""
+    length = _edge_for_count(target, area, diagonal)
     reached = []
     best = None
     for _ in range(MAX_REMESH_ROUNDS):
@@ -760,6 +1083,52 @@ def _boundary_loops(V, F):
             outer[component] = i
     outer_indices = set(outer.values())
     return [_Loop(v, k, length, i in outer_indices) for i, (v, k, length, _) in enumerate(loops)]
+
+
+def _loop_diameter(V, loop):
+    """Size of a hole: the diameter of the disk of the area of its loop's convex hull in the loop's plane."""
+    P = V[loop.vertices]
+    P = P - P.mean(axis=0)
+    axes = np.linalg.svd(P, full_matrices=False)[2][:2]
+    try:
+        area = ConvexHull(P @ axes.T).volume  # in 2-D the "volume" is the area
+    except QhullError:  # all on a line: a hole of no area
+        return 0.0
+    return 2.0 * math.sqrt(area / math.pi)
+
+
+def _ring_heights(V, F):
+    """(n,) height of each interior vertex above the least-squares plane of its one-ring neighbours.
+
+    The height is divided by the ring's root-mean-square radius (distance of
+    the neighbours from their centroid), so that it does not depend on the
+    resolution: about h * curvature / 2 on a smooth surface of edge length h,
+    the height over the edge length for a spike.  NaN for the vertices not
+    judged: on the border, unused, or with a degenerate ring.
+    """
+    n = len(V)
+    E = mesh_edges(F)
+    I = np.concatenate([E[:, 0], E[:, 1]])
+    J = np.concatenate([E[:, 1], E[:, 0]])
+    D = V[J] - V[I]  # neighbours relative to the vertex
+    degree = np.bincount(I, minlength=n).astype(np.float64)
+    weight = 1.0 / np.maximum(degree, 1.0)
+    centroid = np.stack([np.bincount(I, D[:, a], minlength=n) for a in range(3)], axis=1) * weight[:, None]
+    covariance = np.empty((n, 3, 3))
+    for a in range(3):
+        for b in range(a, 3):
+            covariance[:, a, b] = covariance[:, b, a] = np.bincount(I, D[:, a] * D[:, b], minlength=n) * weight
+    covariance -= centroid[:, :, None] * centroid[:, None, :]
+    eigenvalues, eigenvectors = np.linalg.eigh(covariance)
+    normal = eigenvectors[:, :, 0]  # the direction of least spread
+    height = np.abs((centroid * normal).sum(axis=1))
+    radius = np.sqrt(np.maximum(eigenvalues.sum(axis=1), 0.0))
+    on_border = np.zeros(n, dtype=bool)
+    on_border[boundary_edges(F).ravel()] = True
+    judged = (degree >= 3) & ~on_border & (eigenvalues[:, 1] > 1e-6 * eigenvalues[:, 2]) & (radius > 0)
+    out = np.full(n, np.nan)
+    out[judged] = height[judged] / radius[judged]
+    return out
 
 
 def _face_components(F, n_vertices):
