@@ -7,6 +7,7 @@ and exit status 2; it never leaves a half-written output file.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import logging
 import sys
@@ -17,6 +18,7 @@ import numpy as np
 
 from . import __version__
 from .errors import TprlError
+from .mesh import FaceMesh
 
 __all__ = ["main", "build_parser"]
 
@@ -109,6 +111,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     _add_geodesics_check(sub)
     _add_preprocess(sub)
+    _add_landmarks(sub)
     _add_describe(sub)
     from .data.commands import add_data_commands
 
@@ -484,9 +487,13 @@ def _add_describe(sub):
                     "level_closed.",
     )
     p.add_argument("mesh", type=Path, help="face mesh file (.obj .ply .off .stl .wrl)")
-    p.add_argument("--landmarks", type=Path, required=True,
+    p.add_argument("--landmarks", type=_landmarks_argument, required=True,
                    help="landmark file: three rows 'x y z' (optionally preceded by a name): "
-                        "right eye outer corner, left eye outer corner, nose tip")
+                        "right eye outer corner, left eye outer corner, nose tip; or 'auto' to detect "
+                        "them from the geometry (recorded in the .npz's metadata as detected)")
+    p.add_argument("--raw", action="store_true",
+                   help="the scan is raw: remove spikes and outliers, fill eye and brow holes, upsample a "
+                        "coarse scan (PreprocessConfig.for_raw_scans)")
     p.add_argument("-o", "--output", type=Path, required=True, help="output .npz")
     p.add_argument("--levels", type=int, default=20, help="K, number of level curves (default 20)")
     p.add_argument("--lines", type=int, default=36, help="M, number of radial curves (default 36)")
@@ -524,14 +531,26 @@ def _run_describe(args):
     )
     if args.figure is not None and args.figure.suffix.lower() not in (".png", ".svg", ".pdf"):
         raise ValueError(f"{args.figure}: --figure must end in .png, .svg or .pdf")
-    mesh = read_mesh(args.mesh)
-    mesh = mesh.with_landmarks(read_landmarks(args.landmarks, mesh=mesh))
-    if not args.no_preprocess:
-        from .preprocess import preprocess
+    from .preprocess import PreprocessConfig, preprocess
 
-        mesh = preprocess(mesh, target_vertices=args.target_vertices).mesh
+    if args.no_preprocess and args.raw:
+        raise ValueError("--raw cleans the scan in pre-processing: it cannot go with --no-preprocess")
+    clean = PreprocessConfig.for_raw_scans() if args.raw else PreprocessConfig()
+    mesh = read_mesh(args.mesh)
+    detected = None
+    if args.landmarks == "auto":
+        from .landmarks import with_detected_landmarks
+
+        mesh, detected = with_detected_landmarks(mesh, clean=PreprocessConfig.for_raw_scans())
+        print(f"{args.mesh}: landmarks detected, {detected.summary()}")
+    else:
+        mesh = mesh.with_landmarks(read_landmarks(args.landmarks, mesh=mesh))
+    if not args.no_preprocess:
+        mesh = preprocess(mesh, clean, target_vertices=args.target_vertices).mesh
     stages = describe_stages(mesh, config)
     descriptor = descriptor_from_stages(stages)
+    if detected is not None:
+        descriptor = dataclasses.replace(descriptor, meta={**descriptor.meta, "landmarks": detected.record()})
     if args.figure is not None:
         from .viz import plot_description, save_figure
 
@@ -540,6 +559,47 @@ def _run_describe(args):
     descriptor.save(args.output)
     print(f"{args.output}: {descriptor.n_found} points found, {descriptor.n_missing} missing "
           f"(K={config.levels} x M={config.lines}) in {time.perf_counter() - start:.2f} s")
+    return 0
+
+
+def _landmarks_argument(value: str):
+    """``--landmarks``: a landmark file, or ``auto`` to detect the points."""
+    return "auto" if value == "auto" else Path(value)
+
+
+def _add_landmarks(sub):
+    p = sub.add_parser(
+        "landmarks",
+        help="find the eye corners and the nose tip of a face from its geometry",
+        description="Detect the three reference points (right eye outer corner, left eye outer corner, nose "
+                    "tip) of a face scan in any pose by fitting the built-in average face, and write them as a "
+                    "landmark file ('name x y z' rows) that --landmarks reads.  A mesh with no face, two faces, "
+                    "or a face too incomplete to trust is refused with the reason.",
+    )
+    p.add_argument("mesh", type=Path, help="face mesh file (.obj .ply .off .stl .wrl), in millimetres")
+    p.add_argument("-o", "--output", type=Path, required=True, help="output landmark file (.txt)")
+    p.add_argument("--figure", type=Path, help="also draw the face and the points found (.png, .svg or .pdf)")
+    p.add_argument("--min-confidence", type=float, help="refuse detections below this confidence (default 0.3)")
+    p.set_defaults(run=_run_landmarks)
+
+
+def _run_landmarks(args):
+    from .io import read_mesh, write_landmarks
+    from .landmarks import DetectConfig, with_detected_landmarks
+
+    start = time.perf_counter()
+    if args.figure is not None and args.figure.suffix.lower() not in (".png", ".svg", ".pdf"):
+        raise ValueError(f"{args.figure}: --figure must end in .png, .svg or .pdf")
+    config = DetectConfig() if args.min_confidence is None else DetectConfig(min_confidence=args.min_confidence)
+    mesh, found = with_detected_landmarks(read_mesh(args.mesh), config)
+    write_landmarks(args.output, found.points)
+    if args.figure is not None:
+        from .viz import plot_mesh, save_figure
+
+        shown = FaceMesh(mesh.V, mesh.F, found.points, mesh.name)
+        save_figure(plot_mesh(shown, title=f"{args.mesh.name}: confidence {found.confidence:.2f}"), args.figure)
+    print(f"{args.mesh}: {found.summary()}")
+    print(f"wrote {args.output} in {time.perf_counter() - start:.2f} s")
     return 0
 
 
