@@ -3,14 +3,17 @@
 from __future__ import annotations
 
 import gzip
+import json
 
 import numpy as np
 import pytest
+from scipy.interpolate import LinearNDInterpolator
 
 import analytic_face as af
 from tprl.data.frgc import frgc_dataset, frgc_nose_tip, parse_frgc_name, read_abs, read_frgc_scan
 from tprl.errors import MeshFormatError
-from tprl.mesh import FaceMesh
+from tprl.data.synthetic import synthetic_face
+from tprl.mesh import REFERENCE_LANDMARKS, FaceMesh
 
 INVALID = -999999.0
 
@@ -39,6 +42,36 @@ def grid():
     return face_grid()
 
 
+def builtin_grid(spacing=1.5, depth=-1200.0, expression="HA", intensity=2):
+    """A built-in face (its subject's right on the viewer's left) as an FRGC range image, and its landmarks."""
+    scan = synthetic_face(expression=expression, intensity=intensity)
+    V = scan.mesh.V
+    x = np.arange(-74.0, 74.0 + 1e-9, spacing)
+    y = np.arange(100.0, -80.0 - 1e-9, -spacing)
+    X, Y = np.meshgrid(x, y)
+    Z = LinearNDInterpolator(V[:, :2], V[:, 2])(X, Y)
+    flags = np.isfinite(Z).astype(int)
+    X, Y, Z = (np.where(flags == 1, A, INVALID) for A in (X, Y, Z + depth))
+    truth = {name: p + [0.0, 0.0, depth] for name, p in scan.landmarks.items()}
+    return (flags, X, Y, Z), truth
+
+
+@pytest.fixture(scope="module")
+def face():
+    return builtin_grid()
+
+
+def test_frgc_scans_get_their_reference_points_detected(tmp_path, face):
+    (tmp_path / "04201d302.abs").write_text(abs_text(*face[0]))
+    scan = read_frgc_scan(tmp_path / "04201d302.abs")
+    record = json.loads(scan.info.meta["landmarks"])
+    assert record["source"] == "detected" and record["confidence"] > 0.5
+    for name in REFERENCE_LANDMARKS:
+        error = float(np.linalg.norm(scan.landmarks[name] - face[1][name]))
+        assert error < (3.0 if name == "nose_tip" else 6.0), (name, error)
+        np.testing.assert_allclose(record["points"][name], scan.landmarks[name], atol=1e-5)
+
+
 @pytest.mark.parametrize("newline", ["\n", "\r\n"])
 def test_read_abs(tmp_path, grid, newline):
     flags, X, Y, Z = grid
@@ -61,7 +94,7 @@ def test_read_abs_gz_and_other_line_breaks(tmp_path, grid):
 
 def test_nose_tip_estimate(tmp_path, grid):
     (tmp_path / "04201d302.abs").write_text(abs_text(*grid))
-    scan = read_frgc_scan(tmp_path / "04201d302.abs")
+    scan = read_frgc_scan(tmp_path / "04201d302.abs", detect=False)
     truth = af.nose_tip() + [0, 0, -1200.0]
     error = float(np.linalg.norm(scan.landmarks["nose_tip"] - truth))
     print(f"\nFRGC nose-tip error on the analytic face (1.5 mm grid): {error:.2f} mm")
@@ -101,9 +134,9 @@ def test_names():
         parse_frgc_name("2463d452.abs")
 
 
-def test_dataset(tmp_path, grid):
+def test_dataset(tmp_path, face):
     (tmp_path / "Fall2003").mkdir()
-    text = abs_text(*grid)
+    text = abs_text(*face[0])
     for name in ("04201d302.abs", "02463d452.abs", "02463d454.abs"):
         (tmp_path / "Fall2003" / name).write_text(text)
     (tmp_path / "Fall2003" / "scan.abs").write_text(text)

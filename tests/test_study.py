@@ -90,6 +90,57 @@ def test_manifest_study_and_bad_rows(small_result, tmp_path):
     assert len(r.skipped) == 1 and "missing.ply" in r.skipped[0][1]
 
 
+def test_manifest_rows_without_landmarks_get_them_detected(tmp_path):
+    from tprl.data.artifacts import Artifacts
+    from tprl.data.manifest import manifest_dataset
+    from tprl.data.synthetic import synthetic_face
+
+    scans = [synthetic_face(expression=e, intensity=i, artifacts=Artifacts(rotation=90.0), seed=k)
+             for k, (e, i) in enumerate([("NE", 0), ("HA", 3)])]
+    write_mesh(tmp_path / "a.ply", scans[0].mesh)
+    write_mesh(tmp_path / "b.ply", scans[1].mesh)
+    write_landmarks(tmp_path / "b.lmk", {n: scans[1].landmarks[n] for n in ("right_eye_outer", "left_eye_outer",
+                                                                            "nose_tip")})
+    (tmp_path / "scans.csv").write_text("mesh,landmarks,subject,expression\na.ply,,S1,NE\nb.ply,b.lmk,S1,HA\n")
+    data = manifest_dataset(tmp_path / "scans.csv")
+    assert [len(data.content_files(i)) for i in range(2)] == [1, 2]  # a detected row is keyed on its mesh alone
+    assert "detector" in data.reader
+    detected, given = data[0], data[1]
+    record = json.loads(detected.info.meta["landmarks"])
+    assert record["source"] == "detected"
+    e = np.linalg.norm(detected.mesh.landmark_points() - scans[0].mesh.landmark_points(), axis=1)
+    assert e.max() < 6.0
+    np.testing.assert_allclose(given.mesh.landmark_points(), scans[1].mesh.landmark_points(), atol=1e-9)
+
+
+def test_study_with_detected_landmarks_on_raw_faces():
+    config = StudyConfig(subjects=2, expressions=("NE", "HA"), target_vertices=3000, levels=8, lines=12,
+                         metrics=("indexed",), artifacts="raw", landmarks="auto", raw=True, cache=False)
+    assert config.preprocess_config().remove_spikes is not None
+    r = run_study(config)
+    assert len(r.infos) == 4 and not r.skipped
+    from tprl.data.artifacts import Artifacts
+    from tprl.data.synthetic import synthetic_population
+
+    raw = {scan.key: scan for scan in synthetic_population(2, seed=0, artifacts=Artifacts.raw())}
+    for info, mesh in zip(r.infos, r.meshes):
+        truth = raw[info.key].mesh.landmark_points()
+        e = np.linalg.norm(mesh.landmark_points() - truth, axis=1)
+        assert e.max() < 8.0, (info.key, e)  # detected on the raw scan, then carried to a remeshed vertex
+
+
+@pytest.mark.parametrize("options, message", [
+    ({"landmarks": "guess"}, "landmarks must be one of given, auto"),
+    ({"artifacts": "noisy"}, "artifacts must be one of raw"),
+    ({"source": "frgc"}, "needs the database folder"),
+    ({"source": "bu3dfe", "data_dir": "x", "artifacts": "raw"}, "artifacts are added to generated faces"),
+    ({"raw": "yes"}, "raw must be true or false"),
+])
+def test_bad_landmark_and_raw_options(options, message):
+    with pytest.raises(ValueError, match=message):
+        StudyConfig(**options)
+
+
 def test_empty_selection_and_no_match(tmp_path, small_result):
     with pytest.raises(TprlError, match="holds no scan"):
         path = _manifest(tmp_path, small_result)

@@ -134,11 +134,11 @@ def _add_study_options(p, out_help: str = "output folder"):
     """The options that choose the faces and the base description (shared by study, ablate, fit-weights)."""
     from .descriptor import EXTRACTIONS
     from .geodesics import METHODS
-    from .study import SOURCES
+    from .study import ARTIFACT_PRESETS, LANDMARK_SOURCES, SOURCES
 
     p.add_argument("--config", type=Path, help="a TOML file of options (see experiments/configs/)")
     p.add_argument("--source", choices=SOURCES, help="where the faces come from (default synthetic)")
-    p.add_argument("--data-dir", help="the SFM folder (else TPRL_SFM_DIR), or the BU-3DFE / Bosphorus root")
+    p.add_argument("--data-dir", help="the SFM folder (else TPRL_SFM_DIR), or the BU-3DFE / Bosphorus / FRGC root")
     p.add_argument("--manifest", help="a CSV with columns mesh,landmarks,subject,expression")
     p.add_argument("--subjects", type=int, help="the first N subjects (default 6)")
     p.add_argument("--expressions", help="comma-separated BU-3DFE codes (default NE,HA,SU,AN,DI)")
@@ -152,12 +152,20 @@ def _add_study_options(p, out_help: str = "output folder"):
     p.add_argument("--alpha", type=_alpha, help="boundary (default), max, or a span in mm")
     p.add_argument("--target-vertices", type=int, help="remesh every face to this many vertices (default 8000)")
     p.add_argument("--skip-bad", action="store_true", default=None,
-                   help="report and skip scans that cannot be read or described")
+                   help="report and skip scans that cannot be read or described (or where no face is found)")
+    p.add_argument("--landmarks", choices=LANDMARK_SOURCES,
+                   help="reference points: the data's own (given, default) or detected from the geometry (auto)")
+    p.add_argument("--raw", action="store_true", default=None,
+                   help="pre-process as raw scans: remove spikes and outliers, fill eye and brow holes, "
+                        "upsample coarse scans")
+    p.add_argument("--artifacts", choices=ARTIFACT_PRESETS,
+                   help="give the generated faces raw-scan artifacts (spikes, holes, coarse resampling, any pose)")
     p.add_argument("--out", type=Path, required=True, help=out_help)
 
 
 _STUDY_FLAGS = ("source", "data_dir", "manifest", "subjects", "expressions", "intensity", "seed", "geodesic",
-                "levels", "lines", "extract", "alpha", "target_vertices", "baselines", "skip_bad", "protocol",
+                "levels", "lines", "extract", "alpha", "target_vertices", "baselines", "skip_bad", "landmarks",
+                "raw", "artifacts", "protocol",
                 "distractors", "gallery_fallback", "jobs", "scheduler", "dask_local", "cache", "cache_dir", "metrics",
                 "weights", "curve_combine", "curve_trim", "curve_quality", "elastic_rotation", "fusion",
                 "fusion_weights")

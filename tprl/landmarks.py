@@ -136,7 +136,7 @@ class DetectConfig:
     max_scale: float = 1.25
     robust_scale: float = 1000.0
     max_residual: float = 3.0
-    min_coverage: float = 0.5
+    min_coverage: float = 0.35
     near: float = 6.0
     patch_radius: float = 24.0
     max_refinement: float = 15.0
@@ -506,7 +506,8 @@ class _Detection:
         """The fine template's core fitted from each start; the fit that ends closest to the scan."""
         fine = _template(_FINE_RESOLUTION)
         core = fine.points[fine.core]
-        fits = [self._fit_to_scan(core, start, scale=True, iterations=8) for start in starts]
+        few = core[::_CANDIDATE_STRIDE]  # the candidates are told apart on every few points
+        fits = [self._fit_to_scan(few, start, scale=True, iterations=8) for start in starts]
         best = min(fits, key=lambda pose: self._core_residual(pose, fine)[0])
         return self._fit_to_scan(core, best, scale=True)
 
@@ -575,10 +576,12 @@ class _Detection:
         c = self.config
         scale = np.broadcast_to(pose.scale, 3)
         lo, hi = _scale_range(c)
-        if not (lo * 1.001 < scale).all() or not (scale < hi * 0.999).all():
+        # the width and height say whether this is a face in millimetres; the depth varies more
+        # (and a frontal range scan loses the steep sides), so it may rest on its bounds
+        if not (lo[:2] * 1.001 < scale[:2]).all() or not (scale[:2] < hi[:2] * 0.999).all():
             self._refuse(f"the face template fits only at scales {np.round(scale, 3).tolist()} (width, "
-                         f"height, depth), at the edge of "
-                         f"[{c.min_scale:g}, {c.max_scale:g}]: is the mesh a face, in millimetres?")
+                         f"height, depth), at the edge of their ranges {np.round(lo, 2).tolist()} to "
+                         f"{np.round(hi, 2).tolist()}: is the mesh a face, in millimetres?")
         if residual > c.max_residual:
             self._refuse(f"the face template's eyes, nose and forehead lie {residual:.2f} mm (trimmed RMS) "
                          f"from the surface at best, more than max_residual={c.max_residual:g} mm")
@@ -592,7 +595,7 @@ class _Detection:
     def _confidence(self, residual: float, coverage: dict) -> float:
         c = self.config
         fit = np.clip((c.max_residual - residual) / max(c.max_residual - 1.0, 1e-9), 0.0, 1.0)
-        cover = np.clip((min(coverage.values()) - c.min_coverage) / max(0.9 - c.min_coverage, 1e-9), 0.0, 1.0)
+        cover = np.clip((min(coverage.values()) - c.min_coverage) / max(0.8 - c.min_coverage, 1e-9), 0.0, 1.0)
         return float(min(fit, cover))
 
     # -- 3. local refinement ------------------------------------------------------------------
@@ -666,8 +669,11 @@ class _Detection:
 
 #: Area (mm^2) of the built-in average face (the template at scale 1), measured once.
 _TEMPLATE_AREA = 32800.0
-#: The depth scale's range, relative to min_scale and max_scale.
-_DEPTH_SPREAD = (0.85, 1.2)
+#: The ranges of the width, height and depth scales, relative to min_scale and max_scale: a face's
+#: depth varies most between faces, and raised brows or an open mouth stretch its height.
+_SPREAD = np.array([[1.0, 0.95, 0.85], [1.0, 1.12, 1.2]])
+#: Every how many core points fit the candidate poses before the best is refined on all.
+_CANDIDATE_STRIDE = 3
 #: Scan samples that score each start of the global fit.
 _START_SAMPLES = 400
 
@@ -743,10 +749,8 @@ def _similarity(P, Q, min_scale, max_scale) -> Similarity:
 
 
 def _scale_range(config: DetectConfig):
-    """Bounds (3,) of the template's width, height and depth scales: depth varies most between faces."""
-    lo = np.array([config.min_scale, config.min_scale, config.min_scale * _DEPTH_SPREAD[0]])
-    hi = np.array([config.max_scale, config.max_scale, config.max_scale * _DEPTH_SPREAD[1]])
-    return lo, hi
+    """Bounds (3,) of the template's width, height and depth scales (:data:`_SPREAD`)."""
+    return config.min_scale * _SPREAD[0], config.max_scale * _SPREAD[1]
 
 
 def _invert(pose: Similarity) -> Similarity:

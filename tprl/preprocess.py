@@ -793,7 +793,7 @@ def _clean(V, F):
 DEGENERATE_AREA = 1e-8
 #: The pre-processing algorithm's revision: part of the cache key of a pre-processed mesh
 #: (bump it when a change to the steps changes their output for the same config).
-PREPROCESS_REVISION = 2
+PREPROCESS_REVISION = 3
 
 
 def _degenerate_faces(V, F) -> np.ndarray:
@@ -1008,7 +1008,7 @@ def _edge_for_count(target, area, diagonal):
 def _remesh_to_count(V, F, target, iterations, area, diagonal, *, check_surface):
     """Remesh to ``target`` vertices, correcting the edge length round after round."""
     length = _edge_for_count(target, area, diagonal)
-    reached = []
+    reached, tried = [], []
     best = None
     for _ in range(MAX_REMESH_ROUNDS):
         V_new, F_new = _isotropic_remesh(V, F, length, iterations, check_surface=check_surface)
@@ -1019,7 +1019,8 @@ def _remesh_to_count(V, F, target, iterations, area, diagonal, *, check_surface)
             best = (error, V_new, F_new, length)
         if error <= VERTEX_COUNT_AIM:
             break
-        length *= math.sqrt(n / target)
+        tried.append((length, n))
+        length = _next_edge_length(tried, target)
     error, V_new, F_new, length = best
     counts = ", ".join(str(n) for n in reached)
     rounds = f"{len(reached)} round" + ("s" if len(reached) > 1 else "")
@@ -1033,6 +1034,27 @@ def _remesh_to_count(V, F, target, iterations, area, diagonal, *, check_surface)
         f"target {target} vertices ({rounds}: {counts})"
     )
     return V_new, F_new, detail
+
+
+def _next_edge_length(tried, target):
+    """The next edge length to try for ``target`` vertices, from the ``(length, count)`` pairs tried so far.
+
+    The count goes as ``1 / length^2``, so the first correction scales the
+    length by ``sqrt(count / target)``.  Remeshing is not smooth in the length,
+    though: once one length gave too many vertices and another too few, the
+    next is interpolated between the closest two (in ``log count`` against
+    ``log length``), so the rounds close in instead of swinging around the target.
+    """
+    length, n = tried[-1]
+    above = [(l, c) for l, c in tried if c > target]
+    below = [(l, c) for l, c in tried if c < target]
+    if not above or not below:
+        return length * math.sqrt(n / target)
+    (l1, c1), (l2, c2) = min(above, key=lambda p: p[1]), max(below, key=lambda p: p[1])
+    if c1 == c2:
+        return math.sqrt(l1 * l2)
+    f = (math.log(target) - math.log(c1)) / (math.log(c2) - math.log(c1))
+    return math.exp(math.log(l1) + f * (math.log(l2) - math.log(l1)))
 
 
 def _check_edge_length(length, area, diagonal):

@@ -52,6 +52,7 @@ from .matching import CURVE_METRICS, match_matrix, resolve_weights
 from .cache import (CacheStats, curves_key, descriptor_key, file_key, key, mesh_key, open_cache, potentials_key,
                     preprocess_key)
 from .geodesics import GeodesicSolver
+from .landmarks import DETECTOR_REVISION, with_detected_landmarks
 from .preprocess import PreprocessConfig, preprocess
 from .retrieval import RetrievalResult, paper_retrieval, retrieval_measures
 from .data.scan import EXPRESSIONS, FaceDataset
@@ -62,7 +63,11 @@ __all__ = ["SOURCES", "PROTOCOLS", "GALLERY_FALLBACKS", "METRIC_NAMES", "StudyCo
 
 log = logging.getLogger("tprl.study")
 
-SOURCES = ("synthetic", "sfm", "bu3dfe", "bosphorus", "manifest")
+SOURCES = ("synthetic", "sfm", "bu3dfe", "bosphorus", "frgc", "manifest")
+#: Where the reference points come from: the data's own, or detected from the geometry.
+LANDMARK_SOURCES = ("given", "auto")
+#: Scanner artifacts a generated population can be given (:meth:`tprl.data.artifacts.Artifacts.raw`).
+ARTIFACT_PRESETS = ("raw",)
 PROTOCOLS = ("paper", "full", "identification")
 #: What the identification protocol does with a gallery subject that has no neutral scan.
 GALLERY_FALLBACKS = ("first", "skip", "error")
@@ -82,10 +87,11 @@ class StudyConfig:
 
     Parameters
     ----------
-    source : {"synthetic", "sfm", "bu3dfe", "bosphorus", "manifest"}
+    source : {"synthetic", "sfm", "bu3dfe", "bosphorus", "frgc", "manifest"}
         The built-in faces (default), the Surrey Face Model population, a
-        BU-3DFE or Bosphorus folder, or a manifest CSV (any scans, e.g. FRGC's
-        with landmarks of one's own).
+        BU-3DFE, Bosphorus or FRGC folder (FRGC's reference points are detected
+        from the geometry when a scan is read), or a manifest CSV (any scans,
+        with landmarks of one's own or, in an empty cell, detected).
     data_dir : str, optional
         The SFM folder (else ``TPRL_SFM_DIR``) or the BU-3DFE root.
     manifest : str, optional
@@ -119,7 +125,21 @@ class StudyConfig:
         fastest full-protocol run).  Fig. 3 and Fig. 4 show ``hausdorff``
         when it is computed, else the first.
     skip_bad : bool
-        Report and skip scans that cannot be read or described, instead of stopping.
+        Report and skip scans that cannot be read or described (or, with
+        detected landmarks, where no face is found), instead of stopping.
+    landmarks : {"given", "auto"}
+        The reference points: the data's own (default), or detected from the
+        geometry of every scan (:func:`tprl.landmarks.with_detected_landmarks`),
+        the data's own being ignored.
+    raw : bool
+        Pre-process the scans as raw scans
+        (:meth:`~tprl.preprocess.PreprocessConfig.for_raw_scans`: spikes and
+        outliers removed, eye and brow holes filled, coarse scans upsampled).
+    artifacts : {None, "raw"}
+        Give a generated population (``synthetic``, ``sfm``) the raw-scan
+        artifacts of :meth:`~tprl.data.artifacts.Artifacts.raw` (spikes, eye
+        and brow holes, a coarse range-image resampling, depth noise, a
+        fragment, a ragged border, any pose), each scan its own seeded draw.
     protocol : {"paper", "full", "identification"}
         ``"paper"``: the expressions at one intensity (with the neutral
         scans); ``"full"``: every scan of the selected subjects, all
@@ -184,6 +204,9 @@ class StudyConfig:
     baselines: bool = True
     metrics: tuple | None = None
     skip_bad: bool = False
+    landmarks: str = "given"
+    raw: bool = False
+    artifacts: str | None = None
     protocol: str = "paper"
     distractors: int = 0
     gallery_fallback: str = "first"
@@ -206,8 +229,18 @@ class StudyConfig:
             raise ValueError(f"source must be one of {', '.join(SOURCES)}; got {self.source!r}")
         if self.source == "manifest" and not self.manifest:
             raise ValueError("source 'manifest' needs a manifest CSV (--manifest FILE.csv)")
-        if self.source in ("bu3dfe", "bosphorus") and not self.data_dir:
+        if self.source in ("bu3dfe", "bosphorus", "frgc") and not self.data_dir:
             raise ValueError(f"source {self.source!r} needs the database folder (--data-dir DIR)")
+        if self.landmarks not in LANDMARK_SOURCES:
+            raise ValueError(f"landmarks must be one of {', '.join(LANDMARK_SOURCES)}; got {self.landmarks!r}")
+        if not isinstance(self.raw, (bool, np.bool_)):
+            raise ValueError(f"raw must be true or false, got {self.raw!r}")
+        if self.artifacts is not None:
+            if self.artifacts not in ARTIFACT_PRESETS:
+                raise ValueError(f"artifacts must be one of {', '.join(ARTIFACT_PRESETS)} (or none); "
+                                 f"got {self.artifacts!r}")
+            if self.source not in ("synthetic", "sfm"):
+                raise ValueError(f"artifacts are added to generated faces (synthetic, sfm), not to {self.source!r}")
         if isinstance(self.subjects, bool) or not isinstance(self.subjects, (int, np.integer)) or self.subjects < 1:
             raise ValueError(f"subjects must be a positive integer, got {self.subjects!r}")
         expressions = tuple(e.strip().upper() for e in (self.expressions.split(",") if isinstance(self.expressions, str)
@@ -252,9 +285,10 @@ class StudyConfig:
             object.__setattr__(self, "weights", str(self.weights))
 
     def preprocess_config(self) -> PreprocessConfig:
-        """How every scan is pre-processed (remeshed to ``target_vertices``, if given)."""
-        return PreprocessConfig(remesh=self.target_vertices is not None, target_vertices=self.target_vertices,
-                                remesh_iterations=self.remesh_iterations)
+        """How every scan is pre-processed (remeshed to ``target_vertices``, if given; as a raw scan with ``raw``)."""
+        base = PreprocessConfig.for_raw_scans() if self.raw else PreprocessConfig()
+        return dataclasses.replace(base, remesh=self.target_vertices is not None,
+                                   target_vertices=self.target_vertices, remesh_iterations=self.remesh_iterations)
 
     def descriptor_config(self, **overrides) -> DescriptorConfig:
         return DescriptorConfig(levels=self.levels, lines=self.lines, geodesic=self.geodesic, extract=self.extract,
@@ -334,11 +368,13 @@ def load_source(config: StudyConfig) -> FaceDataset:
     if config.source == "synthetic":
         from .data.synthetic import synthetic_population
 
-        data = synthetic_population(config.subjects + config.distractors, seed=config.seed)
+        data = synthetic_population(config.subjects + config.distractors, seed=config.seed,
+                                    artifacts=_artifacts(config))
     elif config.source == "sfm":
         from .data.sfm import sfm_population
 
-        data = sfm_population(config.subjects + config.distractors, sfm_dir=config.data_dir, seed=config.seed)
+        data = sfm_population(config.subjects + config.distractors, sfm_dir=config.data_dir, seed=config.seed,
+                              artifacts=_artifacts(config))
     elif config.source == "bu3dfe":
         from .data.bu3dfe import bu3dfe_dataset
 
@@ -347,6 +383,10 @@ def load_source(config: StudyConfig) -> FaceDataset:
         from .data.bosphorus import bosphorus_dataset
 
         data = bosphorus_dataset(config.data_dir, skip_bad=config.skip_bad)
+    elif config.source == "frgc":
+        from .data.frgc import frgc_dataset
+
+        data = frgc_dataset(config.data_dir, skip_bad=config.skip_bad)
     else:
         from .data.manifest import manifest_dataset
 
@@ -559,6 +599,13 @@ def _source_key(data: FaceDataset, index: int):
     return mesh_key(scan.mesh), scan
 
 
+def _artifacts(config: StudyConfig):
+    """The scanner artifacts of a generated population (None: a clean one)."""
+    from .data.artifacts import Artifacts
+
+    return Artifacts.raw() if config.artifacts == "raw" else None
+
+
 def _describe_scan(data: FaceDataset, index: int, config: StudyConfig):
     """Pre-process scan ``index`` and describe it every way the study needs, through the cache.
 
@@ -572,10 +619,15 @@ def _describe_scan(data: FaceDataset, index: int, config: StudyConfig):
     pconfig = config.preprocess_config()
     # without a cache nothing is looked up: any key will do, and the scan is loaded below
     source, scan = _source_key(data, index) if config.cache else (key("uncached"), None)
+    if config.landmarks == "auto":
+        source = key("detected landmarks", source, DETECTOR_REVISION)
     pre = preprocess_key(source, pconfig)
 
     def preprocessed():
-        return preprocess((scan if scan is not None else data[index]).mesh, pconfig).mesh
+        mesh = (scan if scan is not None else data[index]).mesh
+        if config.landmarks == "auto":
+            mesh = with_detected_landmarks(mesh)[0]
+        return preprocess(mesh, pconfig).mesh
 
     mesh = cache.get_or_compute("preprocess", pre, preprocessed)
     solvers, potentials = {}, {}  # shared by this scan's representations: one factorization per method

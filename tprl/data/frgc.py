@@ -20,14 +20,17 @@ towards ``+z``: the scanner looks along ``-z``, so ``Z`` grows towards it.
 
 Landmarks
 ---------
-FRGC ships none.  :func:`read_frgc_scan` estimates ``nose_tip`` as the
-vertex with the largest ``Z`` (the most prominent towards the sensor) in the
-mesh's largest connected component: right for the frontal FRGC scans, but
-hair, a beard, the chin of a raised head or clothing can stand out further,
-so check it on your data.  The eye corners cannot be found from the geometry
-alone with the same reliability, so FRGC scans have no ``right_eye_outer`` /
-``left_eye_outer``; supply them from your own landmark files
-(:func:`tprl.io.read_landmarks`, :meth:`FaceMesh.with_landmarks`).
+FRGC ships none.  :func:`read_frgc_scan` finds the three reference points
+(``right_eye_outer``, ``left_eye_outer``, ``nose_tip``) from the geometry with
+:func:`tprl.landmarks.with_detected_landmarks` (a fit of the built-in average
+face, on a copy cleaned as raw scans are), and marks them as detected in the
+scan's ``meta["landmarks"]`` with the detector's confidence; a scan where no
+face is found reliably is a :class:`~tprl.landmarks.LandmarkDetectionError`
+naming the file (``skip_bad`` skips it with that reason).  ``detect=False``
+keeps the old estimate, ``nose_tip`` alone: the vertex with the largest ``Z``
+in the largest connected component (:func:`frgc_nose_tip`).  Detected
+points are good to a few millimetres (see the README's figures); supply your
+own landmark files through a manifest where that is not enough.
 
 Names and expressions
 ---------------------
@@ -40,7 +43,9 @@ so an expression study on FRGC needs the metadata's labels.
 
 from __future__ import annotations
 
+import dataclasses
 import gzip
+import json
 import re
 from pathlib import Path
 
@@ -48,6 +53,7 @@ import numpy as np
 
 from ..errors import MeshFormatError
 from ..io._reading import read_bytes, to_floats
+from ..landmarks import DETECTOR_REVISION
 from ..mesh import FaceMesh, connected_components
 from ._folders import FolderDataset, database_files, list_folder
 from .rangegrid import grid_mesh
@@ -171,8 +177,8 @@ def _info(path: Path) -> ScanInfo:
     return ScanInfo(labels["subject"], "NE", 0, str(path), meta)
 
 
-def read_frgc_scan(path, *, max_edge_ratio: float | None = 5.0) -> FaceScan:
-    """Read one FRGC scan, with its estimated ``nose_tip`` (see the module docstring).
+def read_frgc_scan(path, *, max_edge_ratio: float | None = 5.0, detect: bool = True) -> FaceScan:
+    """Read one FRGC scan, with its reference points found from the geometry (see the module docstring).
 
     Parameters
     ----------
@@ -180,24 +186,35 @@ def read_frgc_scan(path, *, max_edge_ratio: float | None = 5.0) -> FaceScan:
         An ``.abs`` or ``.abs.gz`` file named like ``02463d452.abs``.
     max_edge_ratio : float or None
         See :func:`read_abs`.
+    detect : bool
+        Find the three reference points (the default); else only ``nose_tip``
+        is estimated, as the largest ``Z``.
 
     Returns
     -------
     scan : FaceScan
         Labelled ``NE``, intensity 0, ``meta["expression"] = "unknown"``;
-        the only landmark is ``nose_tip``.
+        with ``detect``, ``meta["landmarks"]`` is the detection's record
+        (:meth:`~tprl.landmarks.DetectedLandmarks.record`) as JSON.
 
     Raises
     ------
     MeshFormatError
         On a bad name or file.
+    LandmarkDetectionError
+        With ``detect``, if no face is found reliably.
     FileNotFoundError
         If ``path`` does not exist.
     """
     path = Path(path)
     info = _info(path)
     mesh = read_abs(path, max_edge_ratio=max_edge_ratio)
-    return FaceScan(info, mesh.with_landmarks({"nose_tip": frgc_nose_tip(mesh)}))
+    if not detect:
+        return FaceScan(info, mesh.with_landmarks({"nose_tip": frgc_nose_tip(mesh)}))
+    from ..landmarks import with_detected_landmarks
+
+    mesh, found = with_detected_landmarks(mesh)
+    return FaceScan(dataclasses.replace(info, meta={**info.meta, "landmarks": json.dumps(found.record())}), mesh)
 
 
 def _files(info: ScanInfo) -> tuple:
@@ -206,6 +223,9 @@ def _files(info: ScanInfo) -> tuple:
 
 def _load(info: ScanInfo) -> FaceScan:
     return read_frgc_scan(info.source)
+
+
+_load.revision = f"detector{DETECTOR_REVISION}"
 
 
 def frgc_dataset(root, *, skip_bad: bool = False, check: bool = False) -> FolderDataset:

@@ -7,23 +7,33 @@ Columns (a header row is required; extra columns are kept in ``meta``)::
 ``mesh`` and ``landmarks`` are file paths, relative to the CSV's folder
 unless absolute; the landmark file holds three rows ``x y z`` (optionally
 named) in the order right eye outer corner, left eye outer corner, nose tip,
-or vertex indices.  ``expression`` is a BU-3DFE code (``NE AN DI FE HA SA
+or vertex indices.  An empty ``landmarks`` cell means "find them": the three
+points are detected from the geometry when the scan is loaded
+(:func:`tprl.landmarks.with_detected_landmarks`) and marked as detected in
+the scan's ``meta["landmarks"]`` (the detection's record, as JSON); a scan
+where no face is found reliably is an error naming the file (skipped with
+its reason under ``skip_bad``).  ``expression`` is a BU-3DFE code (``NE AN DI FE HA SA
 SU``); ``intensity`` defaults to 0 for ``NE`` and 4 otherwise.
 """
 
 from __future__ import annotations
 
 import csv
+import dataclasses
+import json
 from pathlib import Path
 
 from ..errors import MeshFormatError
 from ..io import read_landmarks, read_mesh
+from ..landmarks import DETECTOR_REVISION
 from ._folders import FolderDataset, list_folder
 from .scan import EXPRESSIONS, FaceScan, ScanInfo
 
 __all__ = ["MANIFEST_COLUMNS", "manifest_dataset"]
 
 MANIFEST_COLUMNS = ("mesh", "landmarks", "subject", "expression")
+#: ``meta["landmarks"]`` of a row whose landmarks are to be detected (an empty cell).
+_DETECT = "detect"
 
 
 def _rows(path: Path):
@@ -77,10 +87,10 @@ def manifest_dataset(path, *, skip_bad: bool = False, check: bool = False) -> Fo
     def describe(item) -> ScanInfo:
         number, row = item
         where = f"{path}, line {number}"
+        if not row["mesh"]:
+            raise MeshFormatError(path, "the mesh column is empty", line=number)
         for column in ("mesh", "landmarks"):
-            if not row[column]:
-                raise MeshFormatError(path, f"the {column} column is empty", line=number)
-            if not resolve(row[column]).is_file():
+            if row[column] and not resolve(row[column]).is_file():
                 raise MeshFormatError(path, f"{column} file {resolve(row[column])} does not exist", line=number)
         if not row["subject"]:
             raise MeshFormatError(path, "the subject column is empty", line=number)
@@ -92,7 +102,7 @@ def manifest_dataset(path, *, skip_bad: bool = False, check: bool = False) -> Fo
         try:
             intensity = int(intensity)
             meta = {k: v for k, v in row.items() if k not in (*MANIFEST_COLUMNS, "intensity")}
-            meta["landmarks"] = str(resolve(row["landmarks"]))
+            meta["landmarks"] = str(resolve(row["landmarks"])) if row["landmarks"] else _DETECT
             meta["manifest_line"] = where
             return ScanInfo(row["subject"], expression, intensity, str(resolve(row["mesh"])), meta)
         except ValueError as exc:
@@ -100,10 +110,18 @@ def manifest_dataset(path, *, skip_bad: bool = False, check: bool = False) -> Fo
 
     def load(info: ScanInfo) -> FaceScan:
         mesh = read_mesh(info.source)
-        mesh = mesh.with_landmarks(read_landmarks(info.meta["landmarks"], mesh=mesh))
-        return FaceScan(info, mesh)
+        if info.meta["landmarks"] != _DETECT:
+            return FaceScan(info, mesh.with_landmarks(read_landmarks(info.meta["landmarks"], mesh=mesh)))
+        from ..landmarks import with_detected_landmarks
+
+        mesh, found = with_detected_landmarks(mesh)
+        return FaceScan(dataclasses.replace(info, meta={**info.meta, "landmarks": json.dumps(found.record())}), mesh)
+
+    load.revision = f"detector{DETECTOR_REVISION}"
 
     def files(info: ScanInfo) -> tuple:
+        if info.meta["landmarks"] == _DETECT:
+            return (Path(info.source),)
         return Path(info.source), Path(info.meta["landmarks"])
 
     return list_folder(path, _rows(path), describe, load, name=f"manifest {path.name}",

@@ -142,8 +142,14 @@ class FaceDataset(Sequence[FaceScan]):
 
     @property
     def reader(self) -> str:
-        """The qualified name of the function that loads the scans (e.g. ``tprl.data.bu3dfe._load``)."""
-        return f"{getattr(self._loader, '__module__', '?')}.{getattr(self._loader, '__qualname__', repr(self._loader))}"
+        """The qualified name of the function that loads the scans (e.g. ``tprl.data.bu3dfe._load``).
+
+        A loader with a ``revision`` attribute (one that detects landmarks, say) has it appended, so
+        that a cache keyed on the reader forgets what an older revision computed.
+        """
+        name = f"{getattr(self._loader, '__module__', '?')}.{getattr(self._loader, '__qualname__', repr(self._loader))}"
+        revision = getattr(self._loader, "revision", None)
+        return name if revision is None else f"{name}@{revision}"
 
     def content_files(self, index: int) -> tuple[Path, ...] | None:
         """The files scan ``index`` is read from, or None when it is generated (not read from files)."""

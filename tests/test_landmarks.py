@@ -1,0 +1,183 @@
+"""Tests of tprl.landmarks: reference points from the geometry alone, and the refusals."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pymeshlab
+import pytest
+from scipy.spatial import Delaunay
+
+from tprl.cli import main
+from tprl.data.artifacts import Artifacts, random_pose
+from tprl.data.synthetic import synthetic_face
+from tprl.io import read_landmarks, write_mesh
+from tprl.landmarks import DetectConfig, LandmarkDetectionError, detect, with_detected_landmarks
+from tprl.mesh import REFERENCE_LANDMARKS, FaceMesh
+
+#: What the detector reaches on built-in faces (README: median about 1.5 mm, 95th percentile under 6 mm).
+EYE_LIMIT, NOSE_LIMIT = 6.0, 3.0
+
+
+def _errors(found, mesh):
+    return np.linalg.norm(found.as_array() - mesh.landmark_points(), axis=1)
+
+
+@pytest.mark.parametrize("expression, intensity, seed", [("NE", 0, 1), ("HA", 4, 2), ("SU", 2, 3), ("AN", 3, 4)])
+def test_finds_the_points_of_a_face_in_any_pose(expression, intensity, seed):
+    scan = synthetic_face(expression=expression, intensity=intensity,
+                          artifacts=Artifacts(rotation=180.0, translation=80.0), seed=seed)
+    found = detect(scan.mesh)
+    e = _errors(found, scan.mesh)
+    assert e[:2].max() < EYE_LIMIT and e[2] < NOSE_LIMIT, e
+    assert found.confidence > 0.5 and found.residual < 2.0
+    # the right eye is the subject's right: on the subject's right of the nose, seen in the fitted frame
+    right = found.points["right_eye_outer"] - found.points["nose_tip"]
+    assert right @ np.cross(found.pose.frontal, found.pose.up) > 0
+    np.testing.assert_array_equal(found.vertices, scan.mesh.with_landmarks(found.points).landmark_vertices())
+
+
+def test_points_move_with_the_scan(rng):
+    mesh = synthetic_face(expression="FE", intensity=2).mesh
+    R, t = random_pose(rng, max_rotation=180.0, max_translation=100.0)
+    moved = FaceMesh(mesh.V @ R.T + t, mesh.F, name="moved")
+    a, b = detect(mesh), detect(moved)
+    assert np.linalg.norm(a.as_array() @ R.T + t - b.as_array(), axis=1).max() < 1.5
+
+
+def test_same_mesh_same_points():
+    mesh = synthetic_face(expression="DI", intensity=1, artifacts=Artifacts(rotation=90.0), seed=5).mesh
+    np.testing.assert_array_equal(detect(mesh).as_array(), detect(mesh).as_array())
+
+
+def test_raw_scans_after_cleaning():
+    for seed in (0, 1):
+        scan = synthetic_face(expression="HA", intensity=2, artifacts=Artifacts.raw(), seed=seed)
+        mesh, found = with_detected_landmarks(scan.mesh)
+        e = np.linalg.norm(mesh.landmark_points() - scan.mesh.landmark_points(), axis=1)
+        assert e[:2].max() < EYE_LIMIT and e[2] < NOSE_LIMIT, (seed, e)
+        # the scan itself is untouched: its own landmarks other than the three are kept
+        assert mesh.n_vertices == scan.mesh.n_vertices and "right_eye_inner" in mesh.landmarks
+
+
+def test_surrey_faces(sfm_dir):
+    from tprl.data.sfm import sfm_population
+
+    faces = sfm_population(1, sfm_dir=sfm_dir, seed=2, artifacts=Artifacts(rotation=180.0))
+    for index in (0, 7, 20):
+        e = _errors(detect(faces[index].mesh), faces[index].mesh)
+        # another population than the one the detector was designed on: a few mm worse (README)
+        assert e[:2].max() < 10.0 and e[2] < 5.0, (faces[index].key, e)
+
+
+# -- refusals ------------------------------------------------------------------------------
+
+
+def _sphere(radius):
+    ms = pymeshlab.MeshSet()
+    ms.create_sphere(radius=radius, subdiv=4)
+    m = ms.current_mesh()
+    return m.vertex_matrix(), m.face_matrix().astype(np.int64)
+
+
+def _plane():
+    g = np.linspace(-90.0, 90.0, 50)
+    X, Y = np.meshgrid(g, g)
+    P = np.stack([X.ravel(), Y.ravel(), np.zeros(X.size)], axis=1)
+    return P, Delaunay(P[:, :2]).simplices.astype(np.int64)
+
+
+def _not_faces():
+    V, F = _sphere(80.0)
+    face = synthetic_face().mesh
+    tip = face.landmarks["nose_tip"]
+    cut = np.linalg.norm(face.V - tip, axis=1) < 18.0
+    back = V[:, 2] < 0
+    return {
+        "sphere": (V, F),
+        "plane": _plane(),
+        "blob": (V * [0.6, 1.2, 0.35] + 8 * np.sin(V[:, [1]] / 15.0), F),
+        "back_of_head": (V * [0.95, 1.15, 1.0], F[back[F].all(axis=1)]),
+        "nose_cut_off": (face.V, face.F[~cut[face.F].any(axis=1)]),
+        "in_metres": (face.V / 1000.0, face.F),
+    }
+
+
+@pytest.mark.parametrize("what", ["sphere", "plane", "blob", "back_of_head", "nose_cut_off", "in_metres"])
+def test_no_face_is_refused_with_the_reason(what):
+    V, F = _not_faces()[what]
+    mesh = FaceMesh(V, F, name=f"{what}.ply").remove_unreferenced()
+    with pytest.raises(LandmarkDetectionError, match=rf"^{what}\.ply: no face found: .*(scale|covers|residual)"):
+        detect(mesh)
+
+
+def test_two_faces_are_refused():
+    face = synthetic_face().mesh
+    V = np.vstack([face.V, face.V + [220.0, 0.0, 0.0]])
+    F = np.vstack([face.F, face.F + face.n_vertices])
+    with pytest.raises(LandmarkDetectionError, match=r"two\.ply: it holds 2 faces.*crop the scan to one face"):
+        detect(FaceMesh(V, F, name="two.ply"))
+
+
+def test_a_face_beside_a_small_fragment_is_found():
+    scan = synthetic_face(expression="SA", intensity=2, artifacts=Artifacts(fragment=True), seed=3)
+    e = _errors(detect(scan.mesh), scan.mesh)
+    assert e[:2].max() < EYE_LIMIT and e[2] < NOSE_LIMIT
+
+
+def test_config_is_checked():
+    with pytest.raises(ValueError, match="DetectConfig.trim is a fraction"):
+        DetectConfig(trim=1.5)
+    with pytest.raises(ValueError, match="min_scale 1.3 is above max_scale"):
+        DetectConfig(min_scale=1.3)
+    with pytest.raises(ValueError, match="DetectConfig.samples must be at least 100"):
+        DetectConfig(samples=10)
+    with pytest.raises(TypeError, match="mesh must be a FaceMesh"):
+        detect(np.zeros((3, 3)))
+    with pytest.raises(TypeError):
+        detect(synthetic_face().mesh, not_an_option=1)
+
+
+def test_record_is_json_and_marks_the_points_as_detected():
+    found = detect(synthetic_face().mesh)
+    record = json.loads(json.dumps(found.record()))
+    assert record["source"] == "detected" and set(record["points"]) == set(REFERENCE_LANDMARKS)
+    np.testing.assert_allclose(record["points"]["nose_tip"], found.points["nose_tip"], atol=1e-6)
+
+
+# -- the command line ------------------------------------------------------------------------
+
+
+def test_cli_writes_a_landmark_file_that_describe_reads(tmp_path, capsys):
+    scan = synthetic_face(expression="HA", intensity=1, artifacts=Artifacts(rotation=120.0), seed=7)
+    write_mesh(tmp_path / "face.ply", scan.mesh)
+    assert main(["landmarks", str(tmp_path / "face.ply"), "-o", str(tmp_path / "face.txt"),
+                 "--figure", str(tmp_path / "face.png")]) == 0
+    marks = read_landmarks(tmp_path / "face.txt")
+    assert list(marks) == list(REFERENCE_LANDMARKS) and (tmp_path / "face.png").stat().st_size > 1000
+    e = np.linalg.norm(np.stack(list(marks.values())) - scan.mesh.landmark_points(), axis=1)
+    assert e[:2].max() < EYE_LIMIT and e[2] < NOSE_LIMIT
+    assert "confidence" in capsys.readouterr().out
+
+
+def test_cli_refuses_a_sphere_and_writes_nothing(tmp_path, capsys):
+    write_mesh(tmp_path / "ball.ply", FaceMesh(*_sphere(80.0)))
+    assert main(["landmarks", str(tmp_path / "ball.ply"), "-o", str(tmp_path / "ball.txt")]) == 2
+    assert "ball.ply: no face found" in capsys.readouterr().err
+    assert not (tmp_path / "ball.txt").exists()
+
+
+def test_describe_with_auto_landmarks_records_them(tmp_path):
+    from tprl.descriptor import load_descriptor
+
+    scan = synthetic_face(expression="NE", artifacts=Artifacts(rotation=60.0), seed=2)
+    write_mesh(tmp_path / "face.ply", scan.mesh)
+    out = tmp_path / "face.npz"
+    assert main(["describe", str(tmp_path / "face.ply"), "--landmarks", "auto", "--target-vertices", "3000",
+                 "--levels", "8", "--lines", "12", "-o", str(out)]) == 0
+    descriptor = load_descriptor(out)
+    record = descriptor.meta["landmarks"]
+    assert record["source"] == "detected" and record["confidence"] > 0.5
+    e = np.linalg.norm(descriptor.reference_points - scan.mesh.landmark_points(), axis=1)
+    assert e[:2].max() < EYE_LIMIT + 2.0 and e[2] < NOSE_LIMIT + 2.0  # moved onto the remeshed vertices
