@@ -4,7 +4,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.tprl-installed
 OUT    ?= out
 
-.PHONY: study benchmark weights benchmark-curves bench-matching geodesics-check figures test test-all bench bench-scale bench-recognition setup clean
+.PHONY: study benchmark weights benchmark-curves benchmark-raw bench-matching bench-landmarks geodesics-check figures test test-all bench bench-scale bench-recognition setup clean
 
 $(STAMP): pyproject.toml tools/setup.sh
 	bash tools/setup.sh
@@ -36,6 +36,13 @@ benchmark-curves: weights
 ## The speed of the curve matchers on the 30 faces of the paper's protocol (prints a table).
 bench-matching: $(STAMP)
 	$(PY) benchmarks/bench_matching.py
+
+## Issue 13: landmark detection accuracy and speed; raw scans on the recognition benchmark.
+bench-landmarks: $(STAMP)
+	$(PY) benchmarks/bench_landmarks.py
+
+benchmark-raw: $(STAMP)
+	$(VENV)/bin/tprl benchmark --config experiments/configs/benchmark_raw_scans.toml --jobs 2 --out $(OUT)/benchmark_raw_scans
 
 ## The geodesics cross-check on the built-in surfaces with known geodesics.
 geodesics-check: $(STAMP)

@@ -634,3 +634,19 @@ def test_the_raw_scan_preset():
                                       min_area=2000.0, target_vertices=8000)
     with pytest.raises(TypeError, match="unknown pre-processing option 'spikes'"):
         PreprocessConfig.for_raw_scans(spikes=4.0)
+
+
+def test_remeshing_rounds_close_in_on_the_vertex_count():
+    from tprl.preprocess import _next_edge_length
+
+    def count(length):  # a count that goes exactly as 1 / length^2
+        return 8000.0 * (1.5 / length) ** 2
+
+    first = [(2.0, count(2.0))]
+    assert _next_edge_length(first, 8000) == pytest.approx(1.5)  # the 1 / length^2 correction
+    # once bracketed (one above, one below), the next length is interpolated between the two in log-log,
+    # exact for a power law, and never outside the bracket
+    tried = [(1.4, count(1.4)), (1.7, count(1.7)), (1.3, count(1.3))]
+    assert _next_edge_length(tried, 8000) == pytest.approx(1.5)
+    swinging = [(1.45, 8400.0), (1.55, 7500.0)]
+    assert 1.45 < _next_edge_length(swinging, 8000) < 1.55

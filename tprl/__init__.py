@@ -3,7 +3,8 @@
 The pipeline, one module per stage::
 
     tprl.io          mesh and landmark files
-    tprl.preprocess  clean, keep the face, fill holes, remesh
+    tprl.landmarks   the reference points from the geometry alone (any pose)
+    tprl.preprocess  clean (raw scans too), keep the face, fill holes, remesh
     tprl.geodesics   geodesic potentials (dijkstra, heat, exact)
     tprl.levels      three-polar potential and level curves
     tprl.radial      C_e, the radial frame and the radial curves
@@ -32,6 +33,8 @@ _PUBLIC = {
     "write_mesh": "io",
     "read_landmarks": "io",
     "write_landmarks": "io",
+    "DetectConfig": "landmarks",
+    "with_detected_landmarks": "landmarks",
     "PreprocessConfig": "preprocess",
     "geodesic_distances": "geodesics",
     "GeodesicSolver": "geodesics",

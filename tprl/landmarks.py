@@ -7,37 +7,45 @@ whatever its rotation and position, by fitting the built-in average face
 (:func:`tprl.data.synthetic.synthetic_face` with the average identity: the
 only template the package may ship) and refining each point locally:
 
-1. **Global fit.**  The scan is sampled uniformly by area.  Candidate frontal
-   directions are its least-variance principal axis and its area-weighted
-   mean normal (both signs), and candidate "up" directions are eight turns
-   about each; every start is refined by a trimmed similarity ICP of the
+1. **Global fit.**  The scan is sampled uniformly by area.  Its
+   least-variance principal axis is the face's depth direction, with the
+   sign of the area-weighted mean normal when the surface is consistently
+   oriented (both signs otherwise); eight "up" directions are tried about
+   it.  Each start is refined by a short trimmed similarity ICP of a few
    scan samples onto a coarse template (only the closest
-   :attr:`DetectConfig.trim` of the pairs count, so hair, neck, a fragment
-   or a hole do not pull the fit).  The best starts are refined again, and
-   the winner is the one whose template *core* (eyes, nose, cheeks and
-   forehead: the parts expressions move least) lies closest to the scan.
-2. **Upper-face fit.**  The fine template's core is fitted to the scan
-   (template to scan this time, again trimmed), with a bounded scale.
-3. **Local refinement.**  A patch of the template around each outer eye
-   corner, and around the nose, is fitted rigidly to the scan on its own,
-   starting from the upper-face fit, so that each point follows its own
-   anatomy (eye spacing, nose length).  The nose tip is then the most
-   prominent point of the scan along the fitted frontal direction near the
-   refined template tip (heights smoothed over :attr:`DetectConfig.tip_smoothing`
+   :attr:`DetectConfig.trim` of the pairs count, so hair, neck, ears or a
+   fragment do not pull), and the three best again on more samples.
+2. **Face fit.**  The fine template's *core* (eyes, nose, cheeks and
+   forehead: the parts expressions move least) is fitted to the scan from
+   each of the three, template to scan this time (the scan's extra parts
+   never pull), with three scales (width, height and depth vary from face
+   to face independently); the fit that ends closest to the scan is refined.
+3. **Local refinement.**  A patch of the template around each eye (its
+   socket and eyeball, the eye's most distinctive shape) is fitted to the
+   scan on its own, with its own scales, and the nose patch rigidly,
+   starting from the face fit, so that each point follows its own anatomy
+   (eye spacing, nose length).  The nose tip is then the most prominent
+   point of the scan along the fitted frontal direction near the refined
+   template tip (heights smoothed over :attr:`DetectConfig.tip_smoothing`
    mm, so that noise does not decide), as the built-in and FRGC readers
-   define it; the eye corners are the refined template corners, moved onto
-   the scan surface.
-4. **Checks.**  A face is refused (:class:`LandmarkDetectionError`, naming
-   the mesh and why) when the template core does not fit (residual above
-   :attr:`DetectConfig.max_residual`), when the scan does not cover the
-   template's nose or eye regions (no nose, a back of the head), when the
-   scale is not a human face's in millimetres, when a refinement had to move
-   a point implausibly far, or when a second face is found beside the first.
-   The :attr:`DetectedLandmarks.confidence` summarises the same numbers in
-   ``[0, 1]``.
+   define it; each eye corner is its refined template corner, moved onto the
+   scan surface.
+4. **Checks.**  A mesh is refused (:class:`LandmarkDetectionError`, naming
+   it and why) when the fitted width or height rests on the bounds of a
+   human face's in millimetres (a sphere, a plane, a blob, the back of a
+   head, a mesh in metres), when the template core lies too far from the
+   scan (:attr:`DetectConfig.max_residual`), when the scan does not cover
+   the template's nose or eye regions (a nose cut off), when a refinement
+   moved a point implausibly far, when the eye corners are not near mirror
+   images of each other, or when a second face is found (a second piece of
+   surface, or beside the first on the same piece).  The
+   :attr:`DetectedLandmarks.confidence` summarises the residual and the
+   coverage in ``[0, 1]``.
 
-Every random choice (the area samples) is seeded by
-:attr:`DetectConfig.seed`: the same mesh gives the same points.
+The options were chosen on built-in faces only; the README gives the errors
+on built-in raw scans and on Surrey faces (another population).  Every
+random choice (the area samples) is seeded by :attr:`DetectConfig.seed`: the
+same mesh gives the same points.
 """
 
 from __future__ import annotations
@@ -90,15 +98,21 @@ class DetectConfig:
     trim : float
         Fraction of the closest point pairs that count in each step of the
         global fit (scan onto template: the scan may hold hair, neck, ears), in (0, 1].
-    robust_scale : float
-        Scale (mm) of the Geman-McClure weights of the template-to-scan fits:
-        a pair ``d`` mm apart counts ``1 / (1 + (d / robust_scale)^2)``, so
-        holes and expressions pull little without a hard cut.
+    robust_scale : float or None
+        Scale (mm) of Geman-McClure weights in the template-to-scan fits (a
+        pair ``d`` mm apart counts ``1 / (1 + (d / robust_scale)^2)``, the scale
+        shrinking from 4x to 1x over the iterations); None (the default) weighs
+        every pair alike.  Plain least squares found the points best on the
+        built-in faces (median eye-corner error 1.9 mm, against 2.1-2.6 mm
+        with scales of 3-8 mm): the fits are template to scan, so the scan's
+        extra parts never pull, and a hole only moves a few pairs.
     iterations : int
         ICP iterations of each refinement.
     min_scale, max_scale : float
-        Range of the template's scale: a face in millimetres is 0.8-1.25 times
-        the average face.  A scan in metres or inches is refused, not rescaled.
+        Range of the template's width scale: a face in millimetres is 0.8-1.25
+        times as wide as the average face.  The height may reach 0.95-1.12
+        times this range (raised brows, an open mouth), the depth 0.85-1.2
+        times.  A scan in metres or inches is refused, not rescaled.
     max_residual : float
         Largest trimmed RMS distance (mm) between the template core and the scan
         for a face to be accepted.
@@ -106,12 +120,14 @@ class DetectConfig:
         Smallest fraction of the template's nose region, and of each eye
         region, that must have scan surface within :attr:`near` mm.
     near : float
-        Distance (mm) within which a template point counts as covered by the scan.
+        Distance (mm) within which a template point counts as covered by the
+        scan: larger than faces differ from the template (a nose 3 mm longer),
+        smaller than what a missing part leaves (a nose cut off, 15-20 mm).
     patch_radius : float
         Radius (mm) of the template patches fitted locally around each point.
     max_refinement : float
         Largest distance (mm) a local refinement may move a point from the
-        upper-face fit before the detection is refused.
+        face fit before the detection is refused.
     max_asymmetry : float
         Largest distance (mm) between one eye corner and the mirror image of
         the other about the fitted face's midplane: faces are nearly symmetric,
@@ -134,7 +150,7 @@ class DetectConfig:
     iterations: int = 25
     min_scale: float = 0.8
     max_scale: float = 1.25
-    robust_scale: float = 1000.0
+    robust_scale: float | None = None
     max_residual: float = 3.0
     min_coverage: float = 0.35
     near: float = 6.0
@@ -154,7 +170,7 @@ class DetectConfig:
             object.__setattr__(self, name, int(value))
         if self.samples < 100:
             raise ValueError(f"DetectConfig.samples must be at least 100, got {self.samples}")
-        for name in ("trim", "min_scale", "max_scale", "robust_scale", "max_residual", "min_coverage", "near", "patch_radius",
+        for name in ("trim", "min_scale", "max_scale", "max_residual", "min_coverage", "near", "patch_radius",
                      "max_refinement", "max_asymmetry", "tip_radius", "tip_smoothing", "min_confidence"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
@@ -162,6 +178,13 @@ class DetectConfig:
             if not math.isfinite(value) or value < 0:
                 raise ValueError(f"DetectConfig.{name} must be a finite number >= 0, got {value!r}")
             object.__setattr__(self, name, float(value))
+        if self.robust_scale is not None:
+            if isinstance(self.robust_scale, bool) or not isinstance(self.robust_scale, (int, float, np.integer,
+                                                                                          np.floating)):
+                raise ValueError(f"DetectConfig.robust_scale must be a number or None, got {self.robust_scale!r}")
+            if not math.isfinite(self.robust_scale) or self.robust_scale <= 0:
+                raise ValueError(f"DetectConfig.robust_scale must be a finite number > 0, got {self.robust_scale!r}")
+            object.__setattr__(self, "robust_scale", float(self.robust_scale))
         for name in ("trim", "min_coverage", "min_confidence"):
             if getattr(self, name) > 1:
                 raise ValueError(f"DetectConfig.{name} is a fraction and must be at most 1, got {getattr(self, name)}")
@@ -543,10 +566,14 @@ class _Detection:
         w = np.ones(len(points)) if weights is None else weights
         n = iterations or c.iterations
         for k in range(n):
-            # the robust scale shrinks from 4x to 1x: first converge, then stop listening to outliers
-            sigma2 = (c.robust_scale * (1.0 + 3.0 * (1.0 - k / max(n - 1, 1)))) ** 2
             d, index = self.dense_tree.query(pose.apply(points))
-            robust = w * sigma2 / (sigma2 + d**2)  # Geman-McClure: far pairs (holes, expressions) count little
+            if c.robust_scale is None:
+                robust = w
+            else:
+                # Geman-McClure weights, their scale shrinking from 4x to 1x: first converge, then
+                # stop listening to the pairs far apart (holes, expressions)
+                sigma2 = (c.robust_scale * (1.0 + 3.0 * (1.0 - k / max(n - 1, 1)))) ** 2
+                robust = w * sigma2 / (sigma2 + d**2)
             Q = self.dense[index]
             if scale:
                 pose = _anisotropic(points, Q, robust, pose, lo, hi)
