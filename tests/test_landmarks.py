@@ -133,6 +133,9 @@ def test_config_is_checked():
         DetectConfig(min_scale=1.3)
     with pytest.raises(ValueError, match="DetectConfig.samples must be at least 100"):
         DetectConfig(samples=10)
+    with pytest.raises(ValueError, match="robust_scale must be a finite number > 0"):
+        DetectConfig(robust_scale=0.0)
+    assert DetectConfig(robust_scale=4).robust_scale == 4.0
     with pytest.raises(TypeError, match="mesh must be a FaceMesh"):
         detect(np.zeros((3, 3)))
     with pytest.raises(TypeError):

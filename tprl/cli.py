@@ -587,7 +587,7 @@ def _add_landmarks(sub):
     p.add_argument("mesh", type=Path, help="face mesh file (.obj .ply .off .stl .wrl), in millimetres")
     p.add_argument("-o", "--output", type=Path, required=True, help="output landmark file (.txt)")
     p.add_argument("--figure", type=Path, help="also draw the face and the points found (.png, .svg or .pdf)")
-    p.add_argument("--min-confidence", type=float, help="refuse detections below this confidence (default 0.3)")
+    p.add_argument("--min-confidence", type=float, help="refuse detections below this confidence (default 0.5)")
     p.set_defaults(run=_run_landmarks)
 
 

@@ -140,6 +140,10 @@ class DetectConfig:
         when looking for the most prominent point.
     min_confidence : float
         Detections with a lower :attr:`DetectedLandmarks.confidence` are refused.
+        On 150 built-in scans (seed 0, raw and clean) the confidences were 0.94
+        or more, except the four scans of one subject's strongest disgust
+        (0.27-0.33: the nose wrinkled out of the template's shape), one of
+        which had its nose tip 23 mm off: 0.5 refuses those.
     seed : int
         Seeds the area samples.
     """
@@ -159,7 +163,7 @@ class DetectConfig:
     max_asymmetry: float = 8.0
     tip_radius: float = 12.0
     tip_smoothing: float = 1.5
-    min_confidence: float = 0.3
+    min_confidence: float = 0.5
     seed: int = 0
 
     def __post_init__(self):
