@@ -16,7 +16,10 @@ Three kinds of faces, each with its own truth:
 Every scan goes through :func:`tprl.landmarks.with_detected_landmarks` (the
 raw-scan cleaning, then :func:`tprl.landmarks.detect`).  Printed per set:
 the scans, refusals (with their reasons), the median, 95th percentile and
-maximum error of each point, the scans with a point wrong by more than 15 mm
+maximum error of each point, its mean offset in the face's frame (across:
+from the right to the left eye corner; up: from the nose tip towards the
+corners' midpoint; out: towards the nose; a large mean offset is a
+systematic difference, such as another definition of the landmark), the scans with a point wrong by more than 15 mm
 that were *not* refused (the target: none), and the median detection time.
 The detector was designed and its options chosen on built-in faces only:
 the Surrey faces are another population.
@@ -50,9 +53,22 @@ from tprl.mesh import REFERENCE_LANDMARKS
 SILENT_LIMIT = 15.0
 
 
+def _face_frame(truth):
+    """Rows: across (right to left eye corner), up (nose tip to the corners' midpoint), out (towards the nose)."""
+    across = truth[1] - truth[0]
+    across /= np.linalg.norm(across)
+    up = (truth[0] + truth[1]) / 2 - truth[2]
+    up -= (up @ across) * across
+    up /= np.linalg.norm(up)
+    out = np.cross(across, up)
+    if out @ (truth[2] - (truth[0] + truth[1]) / 2) < 0:
+        out = -out
+    return np.stack([across, up, out])
+
+
 def _evaluate(name, scans, truth_of):
-    """Detect on every scan; the errors (n, 3), the refusals and the times."""
-    errors, refused, times, silent = [], [], [], []
+    """Detect on every scan; the errors (n, 3), their mean in the face's frame, the refusals and the times."""
+    errors, offsets, refused, times, silent = [], [], [], [], []
     for scan in scans:
         truth = truth_of(scan)
         start = time.perf_counter()
@@ -64,6 +80,7 @@ def _evaluate(name, scans, truth_of):
         times.append(time.perf_counter() - start)
         e = np.linalg.norm(found.as_array() - truth, axis=1)
         errors.append(e)
+        offsets.append((found.as_array() - truth) @ _face_frame(truth).T)
         if e.max() > SILENT_LIMIT:
             silent.append(f"{scan.key}: {np.round(e, 1).tolist()} (confidence {found.confidence:.2f})")
     errors = np.array(errors).reshape(-1, 3)
@@ -71,6 +88,7 @@ def _evaluate(name, scans, truth_of):
             "median": np.median(errors, axis=0).tolist() if len(errors) else None,
             "p95": np.percentile(errors, 95, axis=0).tolist() if len(errors) else None,
             "max": errors.max(axis=0).tolist() if len(errors) else None,
+            "mean_offset": np.mean(offsets, axis=0).tolist() if offsets else None,
             "seconds_median": float(np.median(times)) if times else None}
 
 
@@ -78,9 +96,11 @@ def _print(result):
     print(f"\n{result['set']}: {result['scans']} scans, {len(result['refused'])} refused, "
           f"{len(result['silent_over_15mm'])} wrong by more than {SILENT_LIMIT:g} mm without a refusal")
     if result["median"] is not None:
-        print(f"  {'point':<16} {'median':>7} {'p95':>7} {'max':>7}   (mm)")
+        print(f"  {'point':<16} {'median':>7} {'p95':>7} {'max':>7}   mean offset: across, up, out (mm)")
         for i, name in enumerate(REFERENCE_LANDMARKS):
-            print(f"  {name:<16} {result['median'][i]:7.2f} {result['p95'][i]:7.2f} {result['max'][i]:7.2f}")
+            offset = " ".join(f"{v:+6.2f}" for v in result["mean_offset"][i])
+            print(f"  {name:<16} {result['median'][i]:7.2f} {result['p95'][i]:7.2f} {result['max'][i]:7.2f}"
+                  f"   {offset}")
         print(f"  detection with cleaning: {result['seconds_median']:.2f} s per scan (median)")
     for line in result["refused"][:8]:
         print(f"  refused {line}")

@@ -16,14 +16,21 @@ The raw descriptions are moved back into the clean face's frame by the
 rigid motion of the artifacts' pose (recovered from the carried
 landmarks), and compared point by point with the clean one: the mean and
 95th percentile distance (mm) between corresponding 3PRL points found in
-both, and the fraction of the clean face's points found.  As a yardstick,
-the same figures for the clean face turned by a random rigid motion and
-described again (``clean, posed``: remeshing then meets the surface
-differently, so this is the floor of re-describing the same surface).
+both, and the fraction of the clean face's points found.  With the default
+last level (``alpha="boundary"``, the lowest ``U3`` on the mesh border), a
+ragged border or a fragment torn from it moves every level of the raw scan;
+``--alpha 100`` (a fixed span of 100 mm above the minimum of ``U3``, the
+same for every scan) separates that from what the
+pre-processing does.  As a yardstick of
+what the raw-scan cleaning does, the raw scan with given landmarks is also
+pre-processed with the default configuration (``raw, default
+pre-processing``: no outlier or spike removal, no hole filling by size, no
+upsampling).  A scan whose pre-processing or description fails is counted
+and listed, not dropped silently.
 
 Run from the repository root::
 
-    python experiments/raw_scans.py [--faces 20] [--seed 0] [--out results/raw_scans]
+    python experiments/raw_scans.py [--faces 20] [--seed 0] [--alpha boundary|MM] [--out results/raw_scans]
 
 It writes ``raw_scans.json`` and ``config.json`` to the output folder.
 """
@@ -38,20 +45,26 @@ from pathlib import Path
 import numpy as np
 
 from tprl import __version__
-from tprl.data.artifacts import Artifacts, random_pose
+from tprl.data.artifacts import Artifacts
 from tprl.data.synthetic import synthetic_population
 from tprl.descriptor import DescriptorConfig, describe
 from tprl.distances import kabsch
 from tprl.errors import TprlError
 from tprl.landmarks import with_detected_landmarks
-from tprl.mesh import FaceMesh
 from tprl.preprocess import PreprocessConfig, preprocess
 
 NAMES = ("right_eye_outer", "left_eye_outer", "nose_tip", "right_eye_inner", "left_eye_inner")
 
 
-def _describe(mesh, config: PreprocessConfig):
-    return describe(preprocess(mesh, config).mesh, DescriptorConfig())
+def _describe(mesh, config: PreprocessConfig, alpha):
+    return describe(preprocess(mesh, config).mesh, DescriptorConfig(alpha=alpha))
+
+
+def _alpha(text: str):
+    try:
+        return float(text)
+    except ValueError:
+        return text
 
 
 def _compare(clean, other, R, t):
@@ -70,6 +83,9 @@ def main(argv=None):
     parser.add_argument("--without", default="",
                         help="comma-separated artifacts of the raw preset to leave out, e.g. ragged,resample "
                              "(to see which one moves the points)")
+    parser.add_argument("--alpha", type=_alpha, default="boundary",
+                        help="the last level: 'boundary' (the default, the lowest U3 on the border, so it moves "
+                             "with a ragged border) or a span in mm above the minimum of U3, the same for every scan")
     parser.add_argument("--out", type=Path, default=Path("results/raw_scans"))
     args = parser.parse_args(argv)
     off = {"fragment": False, "eye_holes": False, "brow_holes": False}
@@ -80,30 +96,23 @@ def main(argv=None):
     index = np.linspace(0, len(clean_faces) - 1, min(args.faces, len(clean_faces))).round().astype(int)
     plain = PreprocessConfig(target_vertices=args.target_vertices, remesh_iterations=5)
     raw = PreprocessConfig.for_raw_scans(target_vertices=args.target_vertices, remesh_iterations=5)
-    kinds = ("clean, posed", "raw, given", "raw, detected")
+    kinds = ("raw, default pre-processing", "raw, given", "raw, detected")
     rows, found, start = {k: [] for k in kinds}, {k: [] for k in kinds}, time.perf_counter()
-    rng = np.random.default_rng(args.seed)
     refused = []
     for i in index:
         clean, scan = clean_faces[int(i)], raw_faces[int(i)]
-        reference = _describe(clean.mesh, plain)
+        reference = _describe(clean.mesh, plain, args.alpha)
         # the pose of the artifacts, from the carried landmarks: clean = R raw + t
         R, t = kabsch(np.stack([scan.landmarks[n] for n in NAMES]), np.stack([clean.landmarks[n] for n in NAMES]))
-        Rp, tp = random_pose(rng, max_rotation=180.0, max_translation=50.0)
-        posed = FaceMesh(clean.mesh.V @ Rp.T + tp, clean.mesh.F,
-                         {n: p @ Rp.T + tp for n, p in clean.landmarks.items()}, clean.mesh.name)
-        d, fraction = _compare(reference, _describe(posed, plain), Rp.T, -(Rp.T @ tp))
-        rows["clean, posed"].append(d)
-        found["clean, posed"].append(fraction)
-        now = {"clean, posed": d.mean()}
-        runs = {"raw, given": scan.mesh}
+        now = {}
+        runs = {"raw, default pre-processing": (scan.mesh, plain), "raw, given": (scan.mesh, raw)}
         try:
-            runs["raw, detected"] = with_detected_landmarks(scan.mesh)[0]
+            runs["raw, detected"] = (with_detected_landmarks(scan.mesh)[0], raw)
         except TprlError as error:
-            refused.append(f"{scan.key}: {error}")
-        for name, mesh in runs.items():
+            refused.append(f"{scan.key} (raw, detected): {error}")
+        for name, (mesh, config) in runs.items():
             try:
-                d, fraction = _compare(reference, _describe(mesh, raw), R, t)
+                d, fraction = _compare(reference, _describe(mesh, config, args.alpha), R, t)
             except TprlError as error:
                 refused.append(f"{scan.key} ({name}): {error}")
                 continue
@@ -111,6 +120,7 @@ def main(argv=None):
             found[name].append(fraction)
             now[name] = d.mean()
         print(f"{scan.key}: " + ", ".join(f"{n} {v:.2f} mm" for n, v in now.items()), flush=True)
+    failed = {name: len(index) - len(values) for name, values in rows.items()}
     summary = {}
     for name, values in rows.items():
         if not values:
@@ -120,14 +130,16 @@ def main(argv=None):
                          "per_face_mean_mm": [float(v.mean()) for v in values],
                          "found_fraction": float(np.mean(found[name]))}
     print(f"\n3PRL points of the raw scans against the clean scans ({len(index)} faces, seed {args.seed}, "
+          f"alpha {args.alpha}, "
           f"{time.perf_counter() - start:.0f} s):")
     for name, s in summary.items():
-        print(f"  {name:<14} mean {s['mean_mm']:.2f} mm, 95th percentile {s['p95_mm']:.2f} mm, "
-              f"{s['found_fraction']:.1%} of the clean face's points found ({s['faces']} faces)")
+        print(f"  {name:<28} mean {s['mean_mm']:.2f} mm, 95th percentile {s['p95_mm']:.2f} mm, "
+              f"{s['found_fraction']:.1%} of the clean face's points found ({s['faces']} faces, "
+              f"{failed[name]} failed)")
     for line in refused:
         print(f"  refused: {line}")
     args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "raw_scans.json").write_text(json.dumps({"summary": summary, "refused": refused}, indent=2))
+    (args.out / "raw_scans.json").write_text(json.dumps({"summary": summary, "failed": failed, "refused": refused}, indent=2))
     (args.out / "config.json").write_text(json.dumps({**vars(args), "out": str(args.out), "version": __version__},
                                                      indent=2))
 

@@ -185,3 +185,26 @@ def test_reference_must_be_computed(tmp_path):
                     "metrics = ['indexed']\n")
     with pytest.raises(ValueError, match="computed by no run"):
         load_benchmark_config(path)
+
+
+def test_runs_that_skipped_scans_are_paired_on_the_probes_both_kept():
+    from tprl.benchmark import _common_probes
+    from tprl.evaluation import paired_differences
+
+    gallery = ["0:s1", "0:s2"]
+    labels = (["s1_NE0", "s2_NE0"], ["s1_HA4", "s2_HA4", "s1_SU4"])
+    # the reference gets s1_SU4 wrong; the other run skipped s2_HA4 and gets both of its probes right
+    reference = [dict(D=np.array([[0.1, 0.9, 0.8], [0.8, 0.2, 0.3]]), gallery_subjects=gallery,
+                      probe_subjects=["0:s1", "0:s2", "0:s1"], probe_expressions=["HA", "HA", "SU"])]
+    other = [dict(D=np.array([[0.1, 0.2], [0.5, 0.6]]), gallery_subjects=gallery,
+                  probe_subjects=["0:s1", "0:s1"], probe_expressions=["HA", "SU"])]
+    other_labels = (labels[0], ["s1_HA4", "s1_SU4"])
+    a, b = _common_probes(other, [other_labels], reference, [labels])
+    np.testing.assert_array_equal(b[0]["D"], reference[0]["D"][:, [0, 2]])
+    assert b[0]["probe_expressions"] == ["HA", "SU"] and b[0]["probe_subjects"] == ["0:s1", "0:s1"]
+    assert a[0] is not other[0] and np.array_equal(a[0]["D"], other[0]["D"])
+    # on the shared probes: 2/2 right against 1/2
+    assert paired_differences(a, b, n_resamples=50)["rank1"]["difference"] == pytest.approx(0.5)
+    # another gallery, or labels that name two scans, cannot be paired
+    assert _common_probes(other, [(["s1_NE0", "s3_NE0"], other_labels[1])], reference, [labels]) is None
+    assert _common_probes(other, [(labels[0], ["s1_HA4", "s1_HA4"])], reference, [labels]) is None

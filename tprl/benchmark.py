@@ -43,6 +43,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
+import numpy as np
+
 from . import __version__
 from .errors import TprlError
 from .evaluation import paired_differences, pooled_recognition_measures
@@ -293,6 +295,7 @@ def run_benchmark(config: BenchmarkConfig, *, progress: Callable | None = None,
     per_seed = {run.name: {} for run in config.runs}
     blocks = {run.name: {} for run in config.runs}
     studies = {run.name: {} for run in config.runs}
+    scans = {run.name: [] for run in config.runs}  # per seed: the gallery's and the probes' scan labels
     for run, seed, study in config.studies():
         if announce is not None:
             announce(f"{run.name}, seed {seed}")
@@ -310,6 +313,8 @@ def run_benchmark(config: BenchmarkConfig, *, progress: Callable | None = None,
                 probe_subjects=[f"{seed}:{subjects[j]}" for j in split.probes],
                 probe_expressions=[result.infos[j].expression for j in split.probes],
                 probe_intensities=[result.infos[j].intensity for j in split.probes]))
+        scans[run.name].append(([_scan_label(result.infos[i]) for i in split.gallery],
+                                [_scan_label(result.infos[j]) for j in split.probes]))
         report = result.report()
         studies[run.name][seed] = {k: report[k] for k in ("n_scans", "notes", "skipped", "seconds", "cache")
                                    if k in report}
@@ -322,8 +327,13 @@ def run_benchmark(config: BenchmarkConfig, *, progress: Callable | None = None,
         pooled[run.name] = {metric: pooled_recognition_measures(
             parts, n_resamples=run.study.bootstrap_resamples, seed=min(config.seeds))
             for metric, parts in blocks[run.name].items()}
-    differences = _differences(config, blocks)
+    differences = _differences(config, blocks, scans)
     return BenchmarkResult(config, per_seed, pooled, studies, time.perf_counter() - start, differences)
+
+
+def _scan_label(info) -> str:
+    """Subject, expression and intensity: what pairs a scan across runs (its source differs with artifacts)."""
+    return f"{info.subject}_{info.expression}{info.intensity}"
 
 
 def _same_probes(parts_a, parts_b) -> bool:
@@ -331,8 +341,40 @@ def _same_probes(parts_a, parts_b) -> bool:
         list(a[k]) == list(b[k]) for a, b in zip(parts_a, parts_b) for k in ("gallery_subjects", "probe_subjects"))
 
 
-def _differences(config: BenchmarkConfig, blocks) -> dict:
-    """Every (run, metric) against the reference metric, paired on the same probes."""
+def _restrict(part: dict, columns: list) -> dict:
+    """``part`` with only the probes at ``columns`` (the columns of ``D`` and every per-probe list)."""
+    n = np.shape(part["D"])[1]
+    out = {k: [v[j] for j in columns] if k.startswith("probe_") and len(v) == n else v for k, v in part.items()}
+    out["D"] = np.asarray(part["D"])[:, columns]
+    return out
+
+
+def _common_probes(parts_a, scans_a, parts_b, scans_b):
+    """Both sets of parts restricted to the probes they share, or ``None`` if they cannot be paired.
+
+    Runs of one suite differ in probes when scans were skipped (``skip_bad``)
+    in one and not the other.  They are paired on the scans both kept, when
+    every population has the same gallery in both and its scan labels
+    (``scans_*``: per population, the gallery's and the probes' labels) name
+    one scan each.
+    """
+    if not len(parts_a) == len(scans_a) == len(parts_b) == len(scans_b):
+        return None
+    out_a, out_b = [], []
+    for a, (gallery_a, probes_a), b, (gallery_b, probes_b) in zip(parts_a, scans_a, parts_b, scans_b):
+        if gallery_a != gallery_b or len(set(probes_a)) != len(probes_a) or len(set(probes_b)) != len(probes_b):
+            return None
+        where = {label: j for j, label in enumerate(probes_b)}
+        shared = [j for j, label in enumerate(probes_a) if label in where]
+        if not shared:
+            return None
+        out_a.append(_restrict(a, shared))
+        out_b.append(_restrict(b, [where[probes_a[j]] for j in shared]))
+    return out_a, out_b
+
+
+def _differences(config: BenchmarkConfig, blocks, scans) -> dict:
+    """Every (run, metric) against the reference metric, paired on the probes both have."""
     if config.reference is None:
         return {}
     home = next(r for r in config.runs if config.reference in blocks[r.name])
@@ -342,11 +384,17 @@ def _differences(config: BenchmarkConfig, blocks) -> dict:
         for metric, parts in blocks[run.name].items():
             if (run.name, metric) == (home.name, config.reference):
                 continue
-            if not _same_probes(parts, reference):
+            common = _common_probes(parts, scans[run.name], reference, scans[home.name])
+            if common is not None:
+                parts, against = common
+            elif _same_probes(parts, reference):
+                against = reference
+            else:
                 log.info("%s / %s: other probes than the reference's, not compared", run.name, metric)
                 continue
-            out[f"{run.name} / {metric}"] = paired_differences(
-                parts, reference, n_resamples=run.study.bootstrap_resamples, seed=min(config.seeds))
+            d = paired_differences(parts, against, n_resamples=run.study.bootstrap_resamples, seed=min(config.seeds))
+            d["probes"] = sum(np.shape(part["D"])[1] for part in parts)
+            out[f"{run.name} / {metric}"] = d
     return out
 
 
@@ -398,16 +446,17 @@ def report_markdown(report: dict) -> str:
     if against:
         reference = report["differences"]["reference"]
         lines += [f"## Paired differences to {reference}", "",
-                  f"Each metric minus `{reference}` on the same probes, with the 95% interval of the difference "
-                  f"(paired bootstrap over subjects); **bold** where the interval excludes 0.", "",
-                  "| run / metric | rank-1 | VR@0.1%FAR | EER |", "| --- | --- | --- | --- |"]
+                  f"Each metric minus `{reference}` on the same probes (those both runs kept, when one skipped "
+                  f"scans), with the 95% interval of the difference (paired bootstrap over subjects); **bold** "
+                  f"where the interval excludes 0.", "",
+                  "| run / metric | probes | rank-1 | VR@0.1%FAR | EER |", "| --- | ---: | --- | --- | --- |"]
         for label, d in against.items():
             cells = []
             for key in ("rank1", "vr_far_0.001", "eer"):
                 x, (lo, hi) = d[key]["difference"], d[key]["ci"]
                 cell = f"{x:+.3f} [{lo:+.3f}, {hi:+.3f}]"
                 cells.append(f"**{cell}**" if lo > 0 or hi < 0 else cell)
-            lines.append(f"| {label} | " + " | ".join(cells) + " |")
+            lines.append(f"| {label} | {d.get('probes', '')} | " + " | ".join(cells) + " |")
         lines.append("")
     return "\n".join(lines)
 
