@@ -51,9 +51,9 @@ def test_radial_curves_run_from_the_centre_to_the_last_level(described):
 
 def test_level_curves_are_closed_samples_of_the_exact_levels(faces):
     stages = describe_stages(faces[0][0], levels=10, lines=16)
-    from tprl.descriptor import _descriptor_from_stages
+    from tprl.descriptor import descriptor_from_stages
 
-    d = _descriptor_from_stages(dataclasses_replace(stages, curve_samples=40))
+    d = descriptor_from_stages(dataclasses_replace(stages, curve_samples=40))
     assert d.level_closed.sum() >= 5
     for k in np.flatnonzero(d.level_closed):
         piece = max(stages.level_curves()[k], key=lambda c: np.linalg.norm(np.diff(c, axis=0), axis=1).sum())
@@ -180,10 +180,12 @@ def test_match_matrix_square_is_symmetric_and_matches_the_cross_blocks(described
         assert np.all(np.diag(S) == 0) and np.array_equal(S, S.T)
         C = match_matrix(metric, described[:2], described[2:], config=config)
         np.testing.assert_allclose(C, S[:2, 2:], atol=1e-12)
-    # the radial metric is the trimmed mean of per-curve elastic distances of the usable curves
+    # the radial metric is the trimmed mean of per-curve elastic distances of the usable curves,
+    # each face's curves in its own radial frame
     a, b = described[0], described[3]
     ok = curve_quality(a)[0] & curve_quality(b)[0]
-    d = np.sort(elastic_distances(a.radial_curves[ok], b.radial_curves[ok]))
+    d = np.sort(elastic_distances(matching.in_face_frame(a, a.radial_curves)[ok],
+                                  matching.in_face_frame(b, b.radial_curves)[ok]))
     expected = d[:len(d) - int(np.floor(0.2 * len(d)))].mean()
     assert np.isclose(match_matrix("elastic_radial", [a], [b])[0, 0], expected, rtol=1e-12)
     assert np.isclose(descriptor_distance(a, b, "elastic_radial"), expected, rtol=1e-12)
@@ -396,3 +398,26 @@ def test_quality_of_a_curve_between_two_incomplete_ones(described):
         warnings.simplefilter("error")                   # no "mean of empty slice"
         radial, _ = curve_quality(cut)
     assert not radial[3] and not radial[5] and radial[4]
+
+
+# --------------------------------------------------------------------------- pose
+
+def test_the_curve_matchers_do_not_depend_on_the_pose(faces, described):
+    """A scan turned and moved anywhere is the same face to every matcher (its curves are in its own frame)."""
+    from scipy.spatial.transform import Rotation
+
+    R = Rotation.from_euler("xyz", [150.0, -40.0, 70.0], degrees=True).as_matrix()
+    t = np.array([40.0, -25.0, 60.0])
+    mesh = faces[0][1]
+    moved = FaceMesh(mesh.V @ R.T + t, mesh.F, {k: v @ R.T + t for k, v in mesh.landmarks.items()}, mesh.name)
+    turned = describe(moved, levels=10, lines=16, curve_samples=40)
+    others = [described[0], described[3]]  # the same subject's neutral, another subject's
+    for metric in ("elastic_radial", "elastic_levels", "indexed_weighted"):
+        before = match_matrix(metric, [described[1]], others)
+        after = match_matrix(metric, [turned], others)
+        np.testing.assert_allclose(after, before, rtol=1e-6, atol=1e-9)
+        assert before[0, 1] > 0  # a real distance, not a vacuous zero
+    # and in world coordinates the same curves are far apart: what the face frame undoes
+    assert np.abs(turned.radial_curves[1] - described[1].radial_curves[1]).max() > 10.0
+    np.testing.assert_allclose(matching.in_face_frame(turned, turned.radial_curves),
+                               matching.in_face_frame(described[1], described[1].radial_curves), atol=1e-6)

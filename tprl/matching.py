@@ -7,7 +7,9 @@ out to the last level; ``Descriptor.level_curves``, closed) in the elastic
 square-root velocity metric of :mod:`tprl.elastic`, curve by curve, and
 combine the per-curve distances over the curves both faces have (Drira, Ben
 Amor, Srivastava, Daoudi, Slama, TPAMI 2013, for radial curves; Samir et al.
-2009 for level curves).
+2009 for level curves).  The curves are compared in each face's own radial
+frame (about ``C_e``, on its up, side and axis directions:
+:func:`in_face_frame`), so the matchers do not depend on the scans' poses.
 
 Metrics (names usable in ``tprl study``, ``tprl benchmark``, ``tprl ablate``
 and :func:`tprl.compare`):
@@ -45,7 +47,7 @@ from typing import Sequence
 
 import numpy as np
 
-from .elastic import COMBINE_RULES, DEFAULT_NEIGHBOURHOOD, _check_options, _distances
+from .elastic import COMBINE_RULES, DEFAULT_NEIGHBOURHOOD, batch_distances, check_options
 from .errors import TprlError
 
 __all__ = [
@@ -55,6 +57,7 @@ __all__ = [
     "CurveWeights",
     "curve_quality",
     "curve_distances",
+    "in_face_frame",
     "usable_curves",
     "combine_curve_distances",
     "weighted_indexed",
@@ -85,8 +88,9 @@ _PAIR_CHUNK = 1500
 #: Fewest face pairs per worker task (below twice this, one process does all).
 _MIN_PARALLEL_PAIRS = 100
 #: Version of the per-curve elastic distances of each family (part of their cache keys);
-#: level curves 2: each pair in a canonical order (exactly symmetric distances).
-ELASTIC_REVISION = {"radial": 1, "levels": 2}
+#: level curves 2: each pair in a canonical order (exactly symmetric distances); both 3:
+#: the curves in each face's own radial frame (pose invariant).
+ELASTIC_REVISION = {"radial": 3, "levels": 3}
 _WEIGHTS_FORMAT = 1
 
 
@@ -107,8 +111,8 @@ class MatchConfig:
         In [0, 1): a curve shorter than this fraction of the face's median
         curve or of its neighbours is left out (0 keeps every complete curve).
     rotation : bool
-        Also optimize a rotation of each curve (the faces are already in their
-        radial frames, so by default no).
+        Also optimize a rotation of each curve (the curves are compared in
+        each face's own radial frame, :func:`in_face_frame`, so by default no).
     grid : int, optional
         Samples per curve in the elastic DP (default: the descriptor's).
     neighbourhood : int
@@ -141,7 +145,7 @@ class MatchConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0.0 <= value < 1.0:
                 raise ValueError(f"{name} must be a number in [0, 1); got {value!r}")
-        _check_options(closed=True, rotation=self.rotation, grid=self.grid, neighbourhood=self.neighbourhood,
+        check_options(closed=True, rotation=self.rotation, grid=self.grid, neighbourhood=self.neighbourhood,
                        rotation_iterations=1, seed_step=None, refine=True, seed_window=self.seed_window)
         fusion = tuple(m.strip() for m in self.fusion.split(",")) if isinstance(self.fusion, str) \
             else tuple(self.fusion)
@@ -158,7 +162,7 @@ class MatchConfig:
             object.__setattr__(self, "fusion_weights", w)
 
     def elastic_options(self, closed: bool):
-        return _check_options(closed=closed, rotation=self.rotation, grid=self.grid,
+        return check_options(closed=closed, rotation=self.rotation, grid=self.grid,
                               neighbourhood=self.neighbourhood, rotation_iterations=1, seed_step=None,
                               refine=True, seed_window=self.seed_window if closed else None)
 
@@ -350,12 +354,22 @@ def _present(descriptor, family: str) -> np.ndarray:
     return descriptor.radial_mask.all(axis=1) if family == "radial" else descriptor.level_closed.copy()
 
 
+def in_face_frame(descriptor, curves: np.ndarray) -> np.ndarray:
+    """``curves`` (..., 3) of ``descriptor`` in its own radial frame: about ``C_e``, on (up, side, axis).
+
+    The frame follows the face (its reference points), so two scans of a face
+    in any poses give the same curves: the elastic distances, invariant to
+    translation and scale but not to rotation, then do not depend on the pose.
+    """
+    return (curves - descriptor.center) @ descriptor.frame.T
+
+
 def _stack(descriptors: Sequence, family: str):
-    """Curves (n, c, T, 3), zero where absent, and which exist whole (n, c)."""
+    """Curves (n, c, T, 3) in each face's frame, zero where absent, and which exist whole (n, c)."""
     curves, present = [], []
     for d in descriptors:
         ok = _present(d, family)
-        c = d.radial_curves if family == "radial" else d.level_curves
+        c = in_face_frame(d, d.radial_curves if family == "radial" else d.level_curves)
         curves.append(np.where(ok[:, None, None], c, 0.0))
         present.append(ok)
     shapes = {c.shape for c in curves}
@@ -372,7 +386,7 @@ def _pair_curve_distances(A, PA, B, PB, I, J, opts) -> np.ndarray:
         i, j = I[lo:lo + _PAIR_CHUNK], J[lo:lo + _PAIR_CHUNK]
         p, c = np.nonzero(PA[i] & PB[j])
         if p.size:
-            out[lo + p, c] = _distances(A[i[p], c], B[j[p], c], opts)
+            out[lo + p, c] = batch_distances(A[i[p], c], B[j[p], c], opts)
     return out
 
 
@@ -492,9 +506,9 @@ def combine_curve_distances(D: np.ndarray, weights=None, combine: str = "trimmed
 # --------------------------------------------------------------------------- weighted indexed distance
 
 def _cell_stack(descriptors):
-    from .pairwise import _stack_descriptors
+    from .pairwise import stack_descriptors
 
-    return _stack_descriptors(descriptors)
+    return stack_descriptors(descriptors)
 
 
 def _weighted_indexed_pairs(X, W, Y, V, cells, I, J, *, residuals=False, block=256):

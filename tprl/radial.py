@@ -157,6 +157,8 @@ def radial_frame(center, reference_points, *, axis=None, up_from=None, name: str
 
 #: Smallest barycentric coordinate of C_e in its triangle (see :func:`level_zero_center`).
 _CENTER_MARGIN = 0.05
+#: A barycentric coordinate below this puts a point on the opposite edge (or on a vertex, two of them).
+_ON_EDGE = 1e-6
 
 
 def level_zero_center(V, F, U3, eps: float, *, boundary_vertices=None):
@@ -200,8 +202,15 @@ def level_zero_center(V, F, U3, eps: float, *, boundary_vertices=None):
     near = np.flatnonzero((U3[F] <= U3.min() + 3 * eps).any(axis=1))
     _, faces, closest = igl.point_mesh_squared_distance(centroid[None, :], V, F[near])
     face = int(near[faces[0]])
-    A, B, C = V[F[face]]
-    bary = _barycentric_one(closest[0], A, B, C)
+    bary = _barycentric_one(closest[0], *V[F[face]])
+    on = bary > _ON_EDGE
+    if not on.all():
+        # the closest point is on an edge or a vertex, shared by several triangles: which one libigl
+        # returns depends on rounding (on the pose), so take the lowest-numbered of them instead
+        shared = F[face][on]
+        candidates = near[np.isin(F[near], shared).sum(axis=1) == len(shared)]
+        face = int(candidates.min())
+        bary = _barycentric_one(closest[0], *V[F[face]])
     bary = np.maximum(bary, _CENTER_MARGIN)
     bary /= bary.sum()
     return bary @ V[F[face]], face, bary
