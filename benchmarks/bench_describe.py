@@ -16,7 +16,7 @@ import argparse
 
 from _common import print_table, sfm_raw_face, timed
 
-from tprl.descriptor import _descriptor_from_stages, describe, describe_stages
+from tprl.descriptor import describe, describe_stages, descriptor_from_stages
 from tprl.preprocess import preprocess
 
 
@@ -33,7 +33,7 @@ def main(argv=None):
         t_all, d = timed(lambda: describe(face, extract=extract), args.repeat)
         stages = [describe_stages(face, extract=extract) for _ in range(args.repeat)]
         t_frame = sorted(s.seconds["levels_and_frame"] for s in stages)[len(stages) // 2]
-        t_cross = sorted(timed(lambda: _descriptor_from_stages(s), 1)[0] for s in stages)[len(stages) // 2]
+        t_cross = sorted(timed(lambda: descriptor_from_stages(s), 1)[0] for s in stages)[len(stages) // 2]
         rows += [
             (f"describe ({extract}, heat), whole", t_all, 0.35),
             ("  geodesics (3 point sources, heat)", d.meta["seconds"]["geodesics"], None),

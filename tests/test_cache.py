@@ -22,7 +22,6 @@ from tprl.cache import (
     Cache,
     CacheStats,
     NullCache,
-    add_cache_command,
     default_cache_dir,
     descriptor_key,
     file_key,
@@ -32,7 +31,8 @@ from tprl.cache import (
     potentials_key,
     preprocess_key,
 )
-from tprl.descriptor import DescriptorConfig, describe_stages, _descriptor_from_stages
+from tprl.cli.cache import add_commands as add_cache_command
+from tprl.descriptor import DescriptorConfig, describe_stages, descriptor_from_stages
 from tprl.mesh import FaceMesh
 from tprl.preprocess import PreprocessConfig
 
@@ -50,7 +50,7 @@ def face():
 def described(face):
     """Potentials and a real descriptor of the face (small K and M, for speed)."""
     stages = describe_stages(face, DescriptorConfig(levels=5, lines=8))
-    return stages.potentials, _descriptor_from_stages(stages)
+    return stages.potentials, descriptor_from_stages(stages)
 
 
 @pytest.fixture

@@ -14,7 +14,7 @@ import pytest
 import analytic_face as af
 from tprl.data import EXPRESSIONS, FaceDataset, FaceScan, ScanInfo
 from tprl.data.bu3dfe import bu3dfe_dataset, write_bu3dfe
-from tprl.data.commands import add_data_commands
+from tprl.cli.data import add_commands as add_data_commands
 from tprl.errors import MeshFormatError, TprlError
 from tprl.io import write_mesh
 

@@ -320,7 +320,7 @@ def test_face_distance_combines_the_curves_both_faces_have(monkeypatch):
         seen.append(x[:, 0, 0].copy())
         return x[:, 0, 0]
 
-    monkeypatch.setattr(elastic, "_distances", fake)
+    monkeypatch.setattr(elastic, "batch_distances", fake)
     common = np.array([0, 1, 3, 4, 5, 6, 8, 9]) / 10
     assert face_elastic_distance(a, b, mask_a, mask_b) == pytest.approx(common.mean())
     np.testing.assert_allclose(seen[-1], common)

@@ -12,8 +12,8 @@ import pytest
 from tprl.descriptor import Descriptor, DescriptorConfig
 from tprl.distances import METRICS, distance_matrix, hausdorff_icp
 from tprl.errors import TprlError
-from tprl.pairwise import (_indexed_pairs, _stack_descriptors, _tiles, cross_indexed_matrix, cross_matrix,
-                           indexed_matrix, pairwise_matrix)
+from tprl.pairwise import (_indexed_pairs, _tiles, cross_indexed_matrix, cross_matrix, indexed_matrix,
+                           pairwise_matrix, stack_descriptors)
 
 
 def _rotation(rng):
@@ -70,7 +70,7 @@ def test_indexed_matrix_equals_the_loop(block):
 
 def test_indexed_pairs_by_rotation_agree_with_closed_form():
     ds = _descriptors(8, seed=2)
-    X, W = _stack_descriptors(ds)
+    X, W = stack_descriptors(ds)
     I, J = np.triu_indices(8, 1)
     np.testing.assert_allclose(_indexed_pairs(X, W, I, J, block=5), indexed_matrix(ds)[I, J], atol=1e-9)
 

@@ -17,12 +17,13 @@ from tprl.mesh import FaceMesh
 from tprl.robustness import (
     REPRESENTATIONS,
     RobustnessConfig,
-    add_robustness_command,
     displace_on_surface,
     point_displacement,
     run_robustness,
     write_robustness,
 )
+from tprl.cli.robustness import add_commands as add_robustness_command
+from tprl.cli.robustness import robustness_config
 from tprl.study import StudyConfig
 
 SMALL_STUDY = StudyConfig(subjects=2, expressions=("NE", "HA"), target_vertices=2000, levels=6, lines=10,
@@ -168,12 +169,12 @@ def test_write_robustness_files(result, tmp_path):
 
 
 def test_interrupted_write_leaves_no_report(result, tmp_path, monkeypatch):
-    import tprl.robustness
+    import tprl.viz
 
     def broken(*args, **kwargs):
         raise RuntimeError("disk on fire")
 
-    monkeypatch.setattr(tprl.robustness, "plot_robustness", broken)
+    monkeypatch.setattr(tprl.viz, "plot_robustness", broken)
     with pytest.raises(RuntimeError):
         write_robustness(result, tmp_path / "out")
     assert list((tmp_path / "out").iterdir()) == []
@@ -230,16 +231,14 @@ def test_command_writes_the_report_and_prints_the_table(tmp_path, capsys):
 
 
 def test_quick_flag_and_overrides(tmp_path):
-    from tprl.robustness import _robustness_config
-
     args = _parser().parse_args(["robustness", "--out", str(tmp_path), "--quick", "--trials", "2"])
-    config = _robustness_config(args)
+    config = robustness_config(args)
     assert config.study.subjects == 2 and config.study.target_vertices == 3000 and config.trials == 2
     bad = tmp_path / "bad.toml"
     bad.write_text("[robustness\n")
     args = _parser().parse_args(["robustness", "--out", str(tmp_path), "--config", str(bad)])
     with pytest.raises(ValueError, match="not valid TOML"):
-        _robustness_config(args)
+        robustness_config(args)
 
 
 def test_a_perturbed_face_that_cannot_be_described_is_recorded(monkeypatch, tmp_path):

@@ -9,6 +9,7 @@ The pipeline, one module per stage::
     tprl.levels      three-polar potential and level curves
     tprl.radial      C_e, the radial frame and the radial curves
     tprl.descriptor  3PRL points (and the whole curves), the Descriptor record
+    tprl.pipeline    from a file to a descriptor in one call: ``tprl.describe_file``
     tprl.distances   distances between descriptors; ``tprl.compare(a, b, metric)``
     tprl.matching    elastic curve matchers, curve quality, weights, score fusion
     tprl.data        face populations and database readers
@@ -40,7 +41,9 @@ _PUBLIC = {
     "GeodesicSolver": "geodesics",
     "geodesics_check": "geodesic_check",
     "describe": "descriptor",
+    "describe_file": "pipeline",
     "describe_stages": "descriptor",
+    "descriptor_from_stages": "descriptor",
     "Descriptor": "descriptor",
     "DescriptorConfig": "descriptor",
     "load_descriptor": "descriptor",

@@ -34,7 +34,7 @@ from typing import Callable
 import numpy as np
 
 from . import __version__
-from .descriptor import _descriptor_from_stages, describe_stages
+from .descriptor import describe_stages, descriptor_from_stages
 from .matching import CURVE_METRICS, match_matrix
 from .config import config_from_dict, config_to_dict
 from .distances import METRICS, distance_matrix
@@ -42,7 +42,7 @@ from .geodesics import METHODS, GeodesicSolver
 from .mesh import REFERENCE_LANDMARKS
 from .preprocess import preprocess
 from .retrieval import retrieval_measures
-from .study import StudyConfig, _no_progress, load_source
+from .study import StudyConfig, no_progress, load_source
 
 __all__ = ["REFERENCE_SETS", "AblationConfig", "AblationResult", "run_ablation", "write_ablation"]
 
@@ -203,7 +203,7 @@ class _Faces:
         return all(n in m.landmarks for m in self.meshes for n in names)
 
 
-def run_ablation(config: AblationConfig | None = None, *, progress: Callable = _no_progress) -> AblationResult:
+def run_ablation(config: AblationConfig | None = None, *, progress: Callable = no_progress) -> AblationResult:
     """Run the ablation (see the module documentation).
 
     Parameters
@@ -226,7 +226,7 @@ def run_ablation(config: AblationConfig | None = None, *, progress: Callable = _
         descriptors = []
         for k, mesh in enumerate(faces.meshes):
             U = faces.potentials(k, setting.geodesic, setting.reference)
-            descriptors.append(_descriptor_from_stages(describe_stages(mesh, setting, potentials=U)))
+            descriptors.append(descriptor_from_stages(describe_stages(mesh, setting, potentials=U)))
         n_pairs = len(descriptors) * (len(descriptors) - 1) // 2
         bar = progress(label, n_pairs)
         try:
@@ -289,33 +289,10 @@ def _markdown(result: AblationResult) -> str:
     return "\n".join(lines) + "\n"
 
 
-def plot_ablation_grid(result: AblationResult):
-    """Heatmap of retrieval accuracy over K x M, values written in the cells."""
-    from .viz import _pyplot
-
-    plt = _pyplot()
-    c = result.config
-    fig, ax = plt.subplots(figsize=(6, 4.5), dpi=120)
-    im = ax.imshow(result.grid, cmap="viridis", vmin=0, vmax=1, origin="lower")
-    for a in range(result.grid.shape[0]):
-        for b in range(result.grid.shape[1]):
-            ax.text(b, a, f"{result.grid[a, b]:.2f}", ha="center", va="center", fontsize=8,
-                    color="white" if result.grid[a, b] < 0.6 else "black")
-    ax.set_xticks(range(len(c.lines_grid)), [str(m) for m in c.lines_grid])
-    ax.set_yticks(range(len(c.levels_grid)), [str(k) for k in c.levels_grid])
-    ax.set_xlabel("M, radial curves")
-    ax.set_ylabel("K, levels")
-    ax.set_title(f"Retrieval accuracy ({c.metric})", fontsize=10)
-    fig.colorbar(im, ax=ax, label="1 - wrong / retrieved")
-    fig.tight_layout()
-    return fig
-
-
 def write_ablation(result: AblationResult, out_dir) -> list:
     """Write ``config.json``, ``ablation_grid.png``, ``ablation.md`` and ``ablation.json`` (last) to ``out_dir``."""
-    from .viz import save_figure
-
     from .io import staged_folder
+    from .viz import plot_ablation_grid, save_figure
 
     with staged_folder(out_dir) as stage:
         stage.path("config.json").write_text(json.dumps(result.config.to_dict(), indent=2) + "\n")

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import dataclasses
 
-__all__ = ["with_overrides"]
+import numpy as np
+
+__all__ = ["check_count", "config_from_dict", "config_to_dict", "with_overrides"]
 
 
 def with_overrides(cls, config, overrides: dict, *, what: str):
@@ -27,6 +29,13 @@ def with_overrides(cls, config, overrides: dict, *, what: str):
             raise TypeError(f"unknown {what} option {unknown[0]!r} (known: {', '.join(sorted(known))})")
         config = dataclasses.replace(config, **overrides)
     return config
+
+
+def check_count(name: str, value, lo: int, hi: int) -> int:
+    """``value`` as an int if it is an integer from ``lo`` to ``hi``; else a ValueError naming ``name``."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not lo <= value <= hi:
+        raise ValueError(f"{name} must be an integer from {lo} to {hi}, got {value!r}")
+    return int(value)
 
 
 def config_to_dict(config) -> dict:

@@ -45,10 +45,10 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__
-from .config import with_overrides
+from .config import check_count, with_overrides
 from .errors import TprlError
 from .geodesics import METHODS, GeodesicSolver
-from .levels import LevelValues, _check_count, level_curves, level_values, three_polar_potential
+from .levels import LevelValues, level_curves, level_values, three_polar_potential
 from .mesh import REFERENCE_LANDMARKS, FaceMesh, boundary_edges, mean_edge_length
 from .radial import (RadialCurves, RadialFrame, level_zero_center, radial_curves, radial_frame,
                      surface_normal)
@@ -61,6 +61,7 @@ __all__ = [
     "DescriptionStages",
     "describe",
     "describe_stages",
+    "descriptor_from_stages",
     "load_descriptor",
     "CURVE_ARRAYS",
 ]
@@ -139,9 +140,9 @@ class DescriptorConfig:
     curve_samples: int = 50
 
     def __post_init__(self):
-        _check_count("levels", self.levels, 1, 1000)
-        _check_count("lines", self.lines, 1, 3600)
-        _check_count("curve_samples", self.curve_samples, 4, 10000)
+        check_count("levels", self.levels, 1, 1000)
+        check_count("lines", self.lines, 1, 3600)
+        check_count("curve_samples", self.curve_samples, 4, 10000)
         for name, allowed in (("geodesic", METHODS), ("extract", EXTRACTIONS),
                               ("representation", REPRESENTATIONS), ("axis", AXES), ("up", UPS)):
             if getattr(self, name) not in allowed:
@@ -454,10 +455,25 @@ def describe(mesh: FaceMesh, config: DescriptorConfig | None = None, **overrides
         If the mesh has parts that the reference points cannot reach.
     """
     stages = describe_stages(mesh, config, **overrides)
-    return _descriptor_from_stages(stages)
+    return descriptor_from_stages(stages)
 
 
-def _descriptor_from_stages(stages: DescriptionStages) -> Descriptor:
+def descriptor_from_stages(stages: DescriptionStages) -> Descriptor:
+    """The last step of :func:`describe`: the 3PRL points (or a baseline's) of computed stages, as a Descriptor.
+
+    ``describe(mesh, config)`` is ``descriptor_from_stages(describe_stages(mesh, config))``; splitting the
+    two lets a caller keep the stages (for a figure, or to reuse the potentials) and still get the
+    descriptor, without computing anything twice.
+
+    Parameters
+    ----------
+    stages : DescriptionStages
+        From :func:`describe_stages`.
+
+    Returns
+    -------
+    Descriptor
+    """
     config = stages.config
     start = time.perf_counter()
     if config.representation == "3prl":

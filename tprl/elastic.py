@@ -180,7 +180,7 @@ def _check_curve_values(arr: np.ndarray, name: str, closed: bool) -> None:
                          f"last sample equals the first; pass curve[:-1] (or curves[:, :-1])")
 
 
-def _check_options(*, closed, rotation, grid, neighbourhood, rotation_iterations, seed_step, refine,
+def check_options(*, closed, rotation, grid, neighbourhood, rotation_iterations, seed_step, refine,
                    seed_window=None):
     """The options of a public call, checked, as an :class:`_Options`."""
     for key, value in (("closed", closed), ("rotation", rotation), ("refine", refine)):
@@ -979,7 +979,7 @@ class _Options:
     seed_window: int | None = None
 
 
-def _distances(a: np.ndarray, b: np.ndarray, opts: _Options) -> np.ndarray:
+def batch_distances(a: np.ndarray, b: np.ndarray, opts: _Options) -> np.ndarray:
     """Elastic distances (n,) between trusted, finite curve stacks (n, Ta, 3) and (n, Tb, 3).
 
     Pairs are processed in chunks of about :data:`_CHUNK_NODES` DP nodes, which bounds the
@@ -1081,7 +1081,7 @@ def elastic_distances(curves_a, curves_b, *, closed: bool = False, rotation: boo
     >>> elastic_distances(np.stack([c, c]), np.stack([c, 3 * c + 1])).round(8).tolist()
     [0.0, 0.0]
     """
-    opts = _check_options(closed=closed, rotation=rotation, grid=grid, neighbourhood=neighbourhood,
+    opts = check_options(closed=closed, rotation=rotation, grid=grid, neighbourhood=neighbourhood,
                           rotation_iterations=rotation_iterations, seed_step=seed_step, refine=refine,
                           seed_window=seed_window)
     a = _check_curve_stack(curves_a, "curves_a", stack=True)
@@ -1093,7 +1093,7 @@ def elastic_distances(curves_a, curves_b, *, closed: bool = False, rotation: boo
     _check_curve_values(b, "curves_b", opts.closed)
     if a.shape[0] == 0:
         return np.zeros(0)
-    return _distances(a, b, opts)
+    return batch_distances(a, b, opts)
 
 
 def elastic_distance(c1, c2, *, closed: bool = False, rotation: bool = False, grid=None,
@@ -1142,14 +1142,14 @@ def elastic_distance(c1, c2, *, closed: bool = False, rotation: bool = False, gr
     >>> round(elastic_distance(arc, line, rotation=True), 2)
     0.44
     """
-    opts = _check_options(closed=closed, rotation=rotation, grid=grid, neighbourhood=neighbourhood,
+    opts = check_options(closed=closed, rotation=rotation, grid=grid, neighbourhood=neighbourhood,
                           rotation_iterations=rotation_iterations, seed_step=seed_step, refine=refine,
                           seed_window=seed_window)
     a = _check_curve_stack(c1, "c1", stack=False)
     b = _check_curve_stack(c2, "c2", stack=False)
     _check_curve_values(a, "c1", opts.closed)
     _check_curve_values(b, "c2", opts.closed)
-    return float(_distances(a[None], b[None], opts)[0])
+    return float(batch_distances(a[None], b[None], opts)[0])
 
 
 def _combine(d: np.ndarray, combine: str, trim: float) -> float:
@@ -1220,7 +1220,7 @@ def face_elastic_distance(curves_a, curves_b, mask_a=None, mask_b=None, *, combi
     >>> face_elastic_distance(a, b, mask_b=np.array([True, True, False]))
     0.0
     """
-    opts = _check_options(closed=closed, rotation=rotation, grid=grid, neighbourhood=neighbourhood,
+    opts = check_options(closed=closed, rotation=rotation, grid=grid, neighbourhood=neighbourhood,
                           rotation_iterations=rotation_iterations, seed_step=seed_step, refine=refine,
                           seed_window=seed_window)
     if not isinstance(combine, str) or combine not in COMBINE_RULES:
@@ -1243,4 +1243,4 @@ def face_elastic_distance(curves_a, curves_b, mask_a=None, mask_b=None, *, combi
     a, b = a[both], b[both]
     _check_curve_values(a, "curves_a (usable curves)", opts.closed)
     _check_curve_values(b, "curves_b (usable curves)", opts.closed)
-    return _combine(_distances(a, b, opts), combine, float(trim))
+    return _combine(batch_distances(a, b, opts), combine, float(trim))

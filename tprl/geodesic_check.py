@@ -14,7 +14,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from .geodesics import METHODS, GeodesicSolver, _parse_sources
+from .geodesics import METHODS, GeodesicSolver, parse_sources
 from .mesh import validate_mesh
 
 __all__ = ["MethodCheck", "GeodesicsCheck", "geodesics_check", "relative_errors", "builtin_case", "BUILTIN_SURFACES"]
@@ -133,7 +133,7 @@ def geodesics_check(V, F, sources, *, methods=METHODS, truth=None, truth_name: s
         raise ValueError(f"unknown method {unknown[0]!r}; choose from {', '.join(METHODS)}")
     if not 0 <= min_fraction < 1:
         raise ValueError(f"min_fraction must be in [0, 1), got {min_fraction!r}")
-    kind, src = _parse_sources(sources, len(V))
+    kind, src = parse_sources(sources, len(V))
     if kind != "vertices":
         raise ValueError("geodesics_check takes vertex indices as sources")
     if truth is not None:

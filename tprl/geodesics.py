@@ -275,7 +275,7 @@ class GeodesicSolver:
         """
         if on_unreachable not in ("raise", "inf"):
             raise ValueError(f"on_unreachable must be 'raise' or 'inf', got {on_unreachable!r}")
-        kind, src = _parse_sources(sources, self.n_vertices)
+        kind, src = parse_sources(sources, self.n_vertices)
         if kind == "points":
             located = locate_on_surface(self.V, self.F, src, tolerance=tolerance)
             V2, F2, index = _insert_points(self.V, self.F, located)
@@ -416,7 +416,7 @@ def _degeneracy(V, F) -> str:
     return f"smallest triangle area {area.min():.3g}, smallest angle {angle:.3g} degrees"
 
 
-def _parse_sources(sources, n_vertices):
+def parse_sources(sources, n_vertices):
     """Tell vertex indices (integer dtype) from surface points (float dtype)."""
     arr = np.asarray(sources)
     if arr.size == 0:

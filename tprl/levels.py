@@ -30,6 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .config import check_count
 from .errors import TprlError
 from .mesh import boundary_edges
 
@@ -113,7 +114,7 @@ def level_values(U3, F, *, levels: int = 20, alpha="boundary", boundary_vertices
     -------
     LevelValues
     """
-    levels = _check_count("levels", levels, 1, 1000)
+    levels = check_count("levels", levels, 1, 1000)
     U3 = np.asarray(U3, dtype=np.float64)
     minimum = float(U3.min())
     if isinstance(alpha, str):
@@ -140,12 +141,6 @@ def level_values(U3, F, *, levels: int = 20, alpha="boundary", boundary_vertices
         )
     values = minimum + np.arange(1, levels + 1) / levels * (top - minimum)
     return LevelValues(values, minimum, top, choice)
-
-
-def _check_count(name, value, lo, hi):
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not lo <= value <= hi:
-        raise ValueError(f"{name} must be an integer from {lo} to {hi}, got {value!r}")
-    return int(value)
 
 
 def level_band(U3, value: float, eps: float):

@@ -101,7 +101,7 @@ def indexed_matrix(descriptors: Sequence, *, block: int = 256) -> np.ndarray:
     True
     """
     block = _check_positive_int("block", block)
-    X, W = _stack_descriptors(descriptors)
+    X, W = stack_descriptors(descriptors)
     return _indexed_matrix(X, W, block)
 
 
@@ -128,7 +128,7 @@ def cross_indexed_matrix(rows: Sequence, cols: Sequence, *, block: int = 256) ->
     """
     block = _check_positive_int("block", block)
     rows, cols = list(rows), list(cols)
-    X, W = _stack_descriptors(rows + cols)
+    X, W = stack_descriptors(rows + cols)
     n_rows, n_cols = len(rows), len(cols)
     if n_rows == 0 or n_cols == 0:
         return np.zeros((n_rows, n_cols))
@@ -139,7 +139,7 @@ def cross_indexed_matrix(rows: Sequence, cols: Sequence, *, block: int = 256) ->
     return D
 
 
-def _stack_descriptors(descriptors):
+def stack_descriptors(descriptors):
     """Points (n, P, 3), zero where missing and centred per descriptor, and masks (n, P) float64."""
     descriptors = list(descriptors)
     n = len(descriptors)

@@ -10,7 +10,8 @@ baseline (``reference=("nose_tip",), axis="surface"``, as in the study):
 
 ``landmarks``
     Every reference point (right eye outer corner, left eye outer corner,
-    nose tip) is moved independently by :func:`displace_on_surface` with
+    nose tip) is moved independently by
+    :func:`~tprl.data.artifacts.displace_on_surface` with
     standard deviation ``sigma`` mm.  Both representations see the same
     moved points: the unipolar potential uses only the nose tip, but its
     radial frame is built from all three points.
@@ -41,6 +42,10 @@ Every draw comes from ``numpy.random.default_rng([seed, scan, trial, stream])``
 setting: within a trial every sigma scales the same standard normal draws
 (common random numbers), so a larger sigma moves the points further along the
 same directions, and the same config always gives the same numbers.
+
+The perturbations live with the other artifacts (:mod:`tprl.data.artifacts`),
+the figure in :func:`tprl.viz.plot_robustness` and the command in
+:mod:`tprl.cli.robustness`; this module measures, runs and reports.
 """
 
 from __future__ import annotations
@@ -57,17 +62,16 @@ import igl
 import numpy as np
 
 from . import __version__
-from .data.artifacts import surface_noise
+from .data.artifacts import displace_on_surface, surface_noise
 from .data.scan import FaceDataset
 from .descriptor import Descriptor, describe
 from .config import config_from_dict, config_to_dict
 from .distances import distance_matrix
 from .errors import TprlError
-from .geodesics import locate_on_surface
 from .mesh import REFERENCE_LANDMARKS, FaceMesh
 from .preprocess import MIN_TARGET_VERTICES, preprocess
 from .retrieval import retrieval_measures
-from .study import StudyConfig, _no_progress, each_scan, load_source
+from .study import StudyConfig, no_progress, each_scan, load_source
 
 __all__ = [
     "REPRESENTATIONS",
@@ -81,9 +85,7 @@ __all__ = [
     "point_displacement",
     "representation_configs",
     "run_robustness",
-    "plot_robustness",
     "write_robustness",
-    "add_robustness_command",
 ]
 
 log = logging.getLogger("tprl.robustness")
@@ -92,114 +94,13 @@ log = logging.getLogger("tprl.robustness")
 REPRESENTATIONS = ("three_polar", "unipolar")
 #: The perturbations, and the unit of each one's values.
 SETTINGS = ("landmarks", "noise", "resolution")
-_TITLES = {"landmarks": "landmark sigma", "noise": "mesh noise", "resolution": "resolution"}
+#: The perturbations' names in tables and figures.
+SETTING_TITLES = {"landmarks": "landmark sigma", "noise": "mesh noise", "resolution": "resolution"}
 _LANDMARK_STREAM, _NOISE_STREAM = 0, 1
 
-_QUICK_STUDY = {"subjects": 2, "expressions": ("NE", "HA", "SU"), "target_vertices": 3000, "levels": 8, "lines": 12}
-_QUICK = {"sigmas": (0.0, 2.0, 5.0), "noise_sigmas": (0.0, 0.5), "resolutions": (2000, 3000), "trials": 1}
-
-
-# -- perturbing one landmark -------------------------------------------------
-
-
-def _tangent_basis(normals):
-    """Two unit vectors spanning the plane normal to each of ``normals`` (k, 3), chosen deterministically."""
-    helper = np.where(np.abs(normals[:, [0]]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
-    e1 = helper - np.sum(helper * normals, axis=1, keepdims=True) * normals
-    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
-    return e1, np.cross(normals, e1)
-
-
-def _surface_normals(V, F, located):
-    """The area-weighted vertex normals interpolated at located points (the face normal where they vanish)."""
-    N = np.nan_to_num(igl.per_vertex_normals(V, F, igl.PER_VERTEX_NORMALS_WEIGHTING_TYPE_AREA))
-    n = np.einsum("ij,ijk->ik", located.barycentric, N[F[located.faces]])
-    tri = V[F[located.faces]]
-    face_normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    weak = np.linalg.norm(n, axis=1) < 1e-8
-    n[weak] = face_normal[weak]
-    return n / np.linalg.norm(n, axis=1, keepdims=True)
-
-
-def displace_on_surface(mesh: FaceMesh, point, sigma: float, rng: np.random.Generator):
-    """A random displacement of a point along the surface, of standard deviation ``sigma`` per direction.
-
-    The rule: the point's closest surface point ``p`` is moved by
-    ``sigma * (z1 * e1 + z2 * e2)``, with ``z1, z2`` independent standard
-    normal draws and ``(e1, e2)`` an orthonormal basis of the tangent plane at
-    ``p`` (normal to the area-weighted vertex normals interpolated at ``p``);
-    the moved point is then projected back onto the surface (its closest
-    point, libigl's ``point_mesh_squared_distance``).  On a plane the offset
-    is an isotropic 2-D Gaussian, so its mean length is
-    ``sigma * sqrt(pi / 2)``; on a curved face it is close to that for sigma
-    small against the curvature radii.
-
-    Parameters
-    ----------
-    mesh : FaceMesh
-    point : (3,) or (k, 3) float64
-        A point (or points, each moved independently) on or near the surface.
-    sigma : float
-        Standard deviation (mm) of the offset along each tangent direction.
-    rng : numpy.random.Generator
-        Two standard normal draws per point are taken from it whatever
-        ``sigma`` is (0 included), so the draws do not depend on sigma.
-
-    Returns
-    -------
-    (3,) or (k, 3) float64
-        Points on the surface.  With ``sigma = 0``: the input point itself.
-
-    Raises
-    ------
-    ValueError
-        On a negative or non-finite sigma, or a point of the wrong shape.
-    LandmarkError
-        If sigma > 0 and a point lies farther from the surface than 2 % of
-        the mesh's bounding-box diagonal.
-
-    Examples
-    --------
-    >>> from tprl.surfaces import flat_disk
-    >>> V, F = flat_disk(50.0, n_vertices=2000)
-    >>> p = displace_on_surface(FaceMesh(V, F), [0.0, 0.0, 0.0], 2.0, np.random.default_rng(0))
-    >>> p.shape, bool(abs(p[2]) < 1e-12)
-    ((3,), True)
-    """
-    if not isinstance(mesh, FaceMesh):
-        raise TypeError(f"mesh must be a FaceMesh, got {type(mesh).__name__}")
-    P = np.asarray(point, dtype=np.float64)
-    single = P.shape == (3,)
-    if single:
-        P = P[None, :]
-    if P.ndim != 2 or P.shape[1] != 3 or len(P) == 0:
-        raise ValueError(f"point must have shape (3,) or (k, 3), got {np.shape(point)}")
-    if not np.isfinite(P).all():
-        raise ValueError("point holds NaN or infinite coordinates")
-    sigma = _sigma("sigma", sigma)
-    if not isinstance(rng, np.random.Generator):
-        raise TypeError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
-    moved = _displace(mesh.V, mesh.F, P, sigma, rng)
-    return moved[0] if single else moved
-
-
-def _sigma(name, value) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise TypeError(f"{name} must be a number of mm, got {value!r}")
-    if not math.isfinite(value) or value < 0:
-        raise ValueError(f"{name} must be a finite number of mm >= 0, got {value!r}")
-    return float(value)
-
-
-def _displace(V, F, P, sigma, rng):
-    """:func:`displace_on_surface` on trusted arrays."""
-    Z = rng.standard_normal((len(P), 2))
-    if sigma == 0:
-        return P.copy()
-    located = locate_on_surface(V, F, P, name="points")
-    e1, e2 = _tangent_basis(_surface_normals(V, F, located))
-    offset = sigma * (Z[:, [0]] * e1 + Z[:, [1]] * e2)
-    return igl.point_mesh_squared_distance(located.points + offset, V, F)[2]
+#: ``tprl robustness --quick``: the study options and the perturbations of a small first run.
+QUICK_STUDY = {"subjects": 2, "expressions": ("NE", "HA", "SU"), "target_vertices": 3000, "levels": 8, "lines": 12}
+QUICK_OPTIONS = {"sigmas": (0.0, 2.0, 5.0), "noise_sigmas": (0.0, 0.5), "resolutions": (2000, 3000), "trials": 1}
 
 
 # -- how far the 3PRL points moved --------------------------------------------
@@ -516,7 +417,7 @@ class RobustnessResult:
         lines = [head, "-" * len(head)]
         for setting, value in self._rows():
             moved = self.landmark_shift.get(value) if setting == "landmarks" else None
-            row = f"{_TITLES[setting]:<15} {_value_text(setting, value):>8} " + \
+            row = f"{SETTING_TITLES[setting]:<15} {_value_text(setting, value):>8} " + \
                   (f"{moved:6.2f}" if moved is not None else f"{'':>6}")
             for k, rep in enumerate(REPRESENTATIONS):
                 d = self.displacement(setting, value, rep)
@@ -600,7 +501,7 @@ def _measure_scan(scan, index, config: RobustnessConfig, representations) -> _Sc
     marks = clean.landmark_points(REFERENCE_LANDMARKS)
     for trial in range(config.trials):
         for sigma in config.sigmas:
-            moved = _displace(clean.V, clean.F, marks, sigma, _rng(config.seed, index, trial, _LANDMARK_STREAM))
+            moved = displace_on_surface(clean, marks, sigma, _rng(config.seed, index, trial, _LANDMARK_STREAM))
             out.landmark_shift[sigma].extend(np.linalg.norm(moved - marks, axis=1))
             mesh = clean.with_landmarks(dict(zip(REFERENCE_LANDMARKS, moved)))
             out.measure("landmarks", sigma, trial, mesh, reference, keep=trial == 0)
@@ -679,7 +580,7 @@ def _check_retrieval_possible(infos):
 
 
 def run_robustness(config: RobustnessConfig | None = None, *, dataset: FaceDataset | None = None,
-                   progress: Callable = _no_progress) -> RobustnessResult:
+                   progress: Callable = no_progress) -> RobustnessResult:
     """Perturb the landmarks, the surface and the resolution of every face; measure the 3PRL points and retrieval.
 
     Parameters
@@ -816,45 +717,6 @@ def _markdown(result: RobustnessResult) -> str:
     return "\n".join(lines)
 
 
-def plot_robustness(result: RobustnessResult):
-    """Point displacement against each perturbation, three-polar vs unipolar (mean with std bars, and median).
-
-    Returns
-    -------
-    matplotlib.figure.Figure
-    """
-    from .viz import _pyplot
-
-    plt = _pyplot()
-    c = result.config
-    panels = [(s, v) for s, v in (("landmarks", c.sigmas), ("noise", c.noise_sigmas), ("resolution", c.resolutions))
-              if v]
-    fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 3.8), dpi=120, squeeze=False)
-    styles = {"three_polar": ("tab:blue", "o", "three-polar"), "unipolar": ("tab:orange", "s", "unipolar")}
-    xlabels = {"landmarks": "landmark displacement sigma (mm)", "noise": "vertex noise sigma (mm)",
-               "resolution": f"target vertices (reference {c.resolutions[-1] if c.resolutions else '-'})"}
-    for ax, (setting, values) in zip(axes[0], panels):
-        for rep in REPRESENTATIONS:
-            color, marker, label = styles[rep]
-            stats = [result.displacement(setting, v, rep) for v in values]
-            ax.errorbar(values, [d.mean for d in stats], yerr=[d.std for d in stats], color=color, marker=marker,
-                        capsize=3, label=f"{label}, mean (std)")
-            ax.plot(values, [d.median for d in stats], color=color, ls=":", marker=marker, mfc="none",
-                    label=f"{label}, median")
-        if setting == "landmarks":
-            ax.plot(values, [result.landmark_shift[v] for v in values], color="0.5", ls="--",
-                    label="landmark shift")
-        ax.set_xlabel(xlabels[setting])
-        ax.set_ylabel("mean 3PRL point displacement (mm)")
-        ax.set_title(_TITLES[setting], fontsize=10)
-        ax.grid(alpha=0.3)
-        ax.set_ylim(bottom=0)
-        ax.legend(fontsize=8)
-    fig.suptitle(f"3PRL robustness: {len(result.scans)} scans, {c.trials} trial(s)", fontsize=10)
-    fig.tight_layout()
-    return fig
-
-
 def write_robustness(result: RobustnessResult, out_dir, *, figures: bool = True) -> list:
     """Write ``config.json``, ``robustness.png``, ``robustness.md`` and ``robustness.json`` (last) to ``out_dir``.
 
@@ -870,70 +732,9 @@ def write_robustness(result: RobustnessResult, out_dir, *, figures: bool = True)
     with staged_folder(out_dir) as stage:
         stage.path("config.json").write_text(json.dumps(result.config.to_dict(), indent=2) + "\n")
         if figures:
-            from .viz import save_figure
+            from .viz import plot_robustness, save_figure
 
             save_figure(plot_robustness(result), stage.path("robustness.png"))
         stage.path("robustness.md").write_text(_markdown(result))
         stage.path("robustness.json").write_text(json.dumps(result.to_dict(), indent=2) + "\n")
     return stage.written
-
-
-# -- the command ---------------------------------------------------------------
-
-
-def add_robustness_command(subparsers):
-    """Register ``tprl robustness`` on an argparse sub-parsers object."""
-    from .cli import _add_study_options
-
-    p = subparsers.add_parser(
-        "robustness",
-        help="how far the 3PRL points move when the landmarks, the surface or the resolution change",
-        description="Move the reference points by random surface displacements, add vertex noise, remesh to "
-                    "other resolutions; measure how far the 3PRL points move (three-polar vs unipolar) and "
-                    "what it does to retrieval. Options given here override those of --config (its "
-                    "[robustness] and [study] tables), which override the defaults.",
-    )
-    _add_study_options(p)
-    p.add_argument("--sigmas", help="landmark displacement sigmas in mm, comma-separated (default 0,1,2,3,5)")
-    p.add_argument("--noise-sigmas", help="vertex noise sigmas in mm, comma-separated (default 0,0.2,0.5,1)")
-    p.add_argument("--resolutions", help="target vertex counts, comma-separated (default 4000,8000,12000)")
-    p.add_argument("--trials", type=int, help="random draws per scan and setting (default 3)")
-    p.add_argument("--perturbation-seed", type=int, help="seed of the perturbations (default 0)")
-    p.add_argument("--no-retrieval", dest="retrieval", action="store_false", default=None,
-                   help="only the point displacements")
-    p.add_argument("--quick", action="store_true",
-                   help="a small run: 2 subjects, 3 expressions, 3000 vertices, K=8, M=12, 1 trial")
-    p.set_defaults(run=_run_robustness)
-
-
-def _robustness_config(args) -> RobustnessConfig:
-    from .cli import _study_options, _toml
-
-    options = _toml(args.config, "robustness")
-    study = {**_toml(args.config, "study"), **options.pop("study", {})}
-    if args.quick:
-        study.update(_QUICK_STUDY)
-        options.update(_QUICK)
-    options["study"] = _study_options(args, study)
-    for name in ("sigmas", "noise_sigmas", "resolutions", "trials", "retrieval"):
-        if getattr(args, name) is not None:
-            options[name] = getattr(args, name)
-    if args.perturbation_seed is not None:
-        options["seed"] = args.perturbation_seed
-    return RobustnessConfig.from_dict(options)
-
-
-def _run_robustness(args):
-    from .cli import _progress_bars
-
-    config = _robustness_config(args)
-    result = run_robustness(config, progress=_progress_bars)
-    written = write_robustness(result, args.out)
-    print(f"robustness of {len(result.scans)} scans ({config.study.source}), {config.trials} trial(s), "
-          f"{result.seconds['total']:.1f} s; wrote {len(written)} files to {args.out}")
-    print(result.table())
-    if result.failures:
-        print(f"{len(result.failures)} perturbed face(s) could not be described: see robustness.md")
-    if result.skipped:
-        print(f"skipped {len(result.skipped)}: see robustness.md")
-    return 0

@@ -43,7 +43,7 @@ from typing import Callable
 import numpy as np
 
 from . import __version__
-from .descriptor import DescriptorConfig, _descriptor_from_stages, describe_stages
+from .descriptor import DescriptorConfig, describe_stages, descriptor_from_stages
 from .distances import DistanceMatrix, canonical_points, hausdorff_icp
 from .evaluation import recognition_measures
 from .pairwise import cross_indexed_matrix, cross_matrix, indexed_matrix, pairwise_matrix
@@ -574,7 +574,7 @@ class StudyResult:
         }
 
 
-class _NoProgress:
+class _Silent:
     def update(self, n=1):
         pass
 
@@ -582,8 +582,9 @@ class _NoProgress:
         pass
 
 
-def _no_progress(description, total):
-    return _NoProgress()
+def no_progress(description, total):
+    """A progress-bar factory that shows nothing: the default of every ``progress=`` argument."""
+    return _Silent()
 
 
 def _source_key(data: FaceDataset, index: int):
@@ -646,7 +647,7 @@ def _describe_scan(data: FaceDataset, index: int, config: StudyConfig):
         return potentials[pk]
 
     def describe_with(dconfig):
-        return cache.get_or_compute("descriptor", descriptor_key(pre, dconfig), lambda: _descriptor_from_stages(
+        return cache.get_or_compute("descriptor", descriptor_key(pre, dconfig), lambda: descriptor_from_stages(
             describe_stages(mesh, dconfig, potentials=potentials_for(dconfig))))
 
     base = config.descriptor_config()
@@ -669,7 +670,7 @@ def _attempt(data, indices, work, load):
     return outcomes
 
 
-def each_scan(data: FaceDataset, work: Callable, *, skip_bad: bool, progress: Callable = _no_progress,
+def each_scan(data: FaceDataset, work: Callable, *, skip_bad: bool, progress: Callable = no_progress,
               description: str = "scans", jobs: int = 1, load: bool = True):
     """Run ``work(scan, index)`` on every scan of ``data``, in ``jobs`` processes.
 
@@ -730,7 +731,7 @@ def each_scan(data: FaceDataset, work: Callable, *, skip_bad: bool, progress: Ca
 
 
 def run_study(config: StudyConfig | None = None, *, dataset: FaceDataset | None = None,
-              progress: Callable = _no_progress) -> StudyResult:
+              progress: Callable = no_progress) -> StudyResult:
     """Run the study.
 
     Parameters
@@ -866,7 +867,7 @@ def run_study(config: StudyConfig | None = None, *, dataset: FaceDataset | None 
                        [d["3prl"] for d in described], seconds, cache_stats.to_dict(), split, recognition, notes)
 
 
-def fit_population_weights(config: StudyConfig, *, impostors: int = 20, progress: Callable = _no_progress):
+def fit_population_weights(config: StudyConfig, *, impostors: int = 20, progress: Callable = no_progress):
     """Describe a training population (``config``'s scans) and fit curve weights on it.
 
     Every scan of the selection is used (with the identification protocol:

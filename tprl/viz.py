@@ -58,6 +58,8 @@ __all__ = [
     "plot_roc",
     "plot_rank1_breakdown",
     "plot_curve_weights",
+    "plot_ablation_grid",
+    "plot_robustness",
     "ROC_MARKED_FARS",
     "save_figure",
     "interactive_view",
@@ -1175,6 +1177,81 @@ def plot_curve_weights(weights, *, title: str | None = None):
                f"{info.get('n_subjects', '?')} subjects)" if info.get("kind", "fitted") == "fitted"
                else f"{info.get('kind')} weights")
     fig.suptitle(title if title is not None else default, fontsize=10)
+    return fig
+
+
+# --- the ablation and the robustness experiment ------------------------------------
+
+
+def plot_ablation_grid(result):
+    """Heatmap of retrieval accuracy over K x M, values written in the cells.
+
+    Parameters
+    ----------
+    result : tprl.ablation.AblationResult
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    plt = _pyplot()
+    c = result.config
+    fig, ax = plt.subplots(figsize=(6, 4.5), dpi=120)
+    im = ax.imshow(result.grid, cmap="viridis", vmin=0, vmax=1, origin="lower")
+    for a in range(result.grid.shape[0]):
+        for b in range(result.grid.shape[1]):
+            ax.text(b, a, f"{result.grid[a, b]:.2f}", ha="center", va="center", fontsize=8,
+                    color="white" if result.grid[a, b] < 0.6 else "black")
+    ax.set_xticks(range(len(c.lines_grid)), [str(m) for m in c.lines_grid])
+    ax.set_yticks(range(len(c.levels_grid)), [str(k) for k in c.levels_grid])
+    ax.set_xlabel("M, radial curves")
+    ax.set_ylabel("K, levels")
+    ax.set_title(f"Retrieval accuracy ({c.metric})", fontsize=10)
+    fig.colorbar(im, ax=ax, label="1 - wrong / retrieved")
+    fig.tight_layout()
+    return fig
+
+
+def plot_robustness(result):
+    """Point displacement against each perturbation, three-polar vs unipolar (mean with std bars, and median).
+
+    Parameters
+    ----------
+    result : tprl.robustness.RobustnessResult
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    from .robustness import REPRESENTATIONS, SETTING_TITLES
+
+    plt = _pyplot()
+    c = result.config
+    panels = [(s, v) for s, v in (("landmarks", c.sigmas), ("noise", c.noise_sigmas), ("resolution", c.resolutions))
+              if v]
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 3.8), dpi=120, squeeze=False)
+    styles = {"three_polar": ("tab:blue", "o", "three-polar"), "unipolar": ("tab:orange", "s", "unipolar")}
+    xlabels = {"landmarks": "landmark displacement sigma (mm)", "noise": "vertex noise sigma (mm)",
+               "resolution": f"target vertices (reference {c.resolutions[-1] if c.resolutions else '-'})"}
+    for ax, (setting, values) in zip(axes[0], panels):
+        for rep in REPRESENTATIONS:
+            color, marker, label = styles[rep]
+            stats = [result.displacement(setting, v, rep) for v in values]
+            ax.errorbar(values, [d.mean for d in stats], yerr=[d.std for d in stats], color=color, marker=marker,
+                        capsize=3, label=f"{label}, mean (std)")
+            ax.plot(values, [d.median for d in stats], color=color, ls=":", marker=marker, mfc="none",
+                    label=f"{label}, median")
+        if setting == "landmarks":
+            ax.plot(values, [result.landmark_shift[v] for v in values], color="0.5", ls="--",
+                    label="landmark shift")
+        ax.set_xlabel(xlabels[setting])
+        ax.set_ylabel("mean 3PRL point displacement (mm)")
+        ax.set_title(SETTING_TITLES[setting], fontsize=10)
+        ax.grid(alpha=0.3)
+        ax.set_ylim(bottom=0)
+        ax.legend(fontsize=8)
+    fig.suptitle(f"3PRL robustness: {len(result.scans)} scans, {c.trials} trial(s)", fontsize=10)
+    fig.tight_layout()
     return fig
 
 

@@ -57,6 +57,7 @@ from scipy.sparse import csgraph
 from scipy.spatial import cKDTree
 
 from ..errors import MissingLandmarkError, TprlError
+from ..geodesics import locate_on_surface
 from ..mesh import FaceMesh, boundary_edges, connected_components, mean_edge_length, mesh_edges
 from .rangegrid import grid_mesh
 
@@ -64,6 +65,8 @@ __all__ = [
     "Artifacts",
     "apply_artifacts",
     "surface_noise",
+    "displace_on_surface",
+    "check_sigma",
     "depth_noise",
     "punch_holes",
     "eye_holes",
@@ -367,6 +370,107 @@ def surface_noise(V, F, sigma: float, rng: np.random.Generator):
     N = igl.per_vertex_normals(V, F)
     N = np.nan_to_num(N)  # unreferenced vertices have no normal: they do not move
     return V + N * (sigma * rng.standard_normal(len(V)))[:, None]
+
+
+def _tangent_basis(normals):
+    """Two unit vectors spanning the plane normal to each of ``normals`` (k, 3), chosen deterministically."""
+    helper = np.where(np.abs(normals[:, [0]]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
+    e1 = helper - np.sum(helper * normals, axis=1, keepdims=True) * normals
+    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
+    return e1, np.cross(normals, e1)
+
+
+def _surface_normals(V, F, located):
+    """The area-weighted vertex normals interpolated at located points (the face normal where they vanish)."""
+    N = np.nan_to_num(igl.per_vertex_normals(V, F, igl.PER_VERTEX_NORMALS_WEIGHTING_TYPE_AREA))
+    n = np.einsum("ij,ijk->ik", located.barycentric, N[F[located.faces]])
+    tri = V[F[located.faces]]
+    face_normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    weak = np.linalg.norm(n, axis=1) < 1e-8
+    n[weak] = face_normal[weak]
+    return n / np.linalg.norm(n, axis=1, keepdims=True)
+
+
+def displace_on_surface(mesh: FaceMesh, point, sigma: float, rng: np.random.Generator):
+    """A random displacement of a point along the surface, of standard deviation ``sigma`` per direction.
+
+    The rule: the point's closest surface point ``p`` is moved by
+    ``sigma * (z1 * e1 + z2 * e2)``, with ``z1, z2`` independent standard
+    normal draws and ``(e1, e2)`` an orthonormal basis of the tangent plane at
+    ``p`` (normal to the area-weighted vertex normals interpolated at ``p``);
+    the moved point is then projected back onto the surface (its closest
+    point, libigl's ``point_mesh_squared_distance``).  On a plane the offset
+    is an isotropic 2-D Gaussian, so its mean length is
+    ``sigma * sqrt(pi / 2)``; on a curved face it is close to that for sigma
+    small against the curvature radii.
+
+    Parameters
+    ----------
+    mesh : FaceMesh
+    point : (3,) or (k, 3) float64
+        A point (or points, each moved independently) on or near the surface.
+    sigma : float
+        Standard deviation (mm) of the offset along each tangent direction.
+    rng : numpy.random.Generator
+        Two standard normal draws per point are taken from it whatever
+        ``sigma`` is (0 included), so the draws do not depend on sigma.
+
+    Returns
+    -------
+    (3,) or (k, 3) float64
+        Points on the surface.  With ``sigma = 0``: the input point itself.
+
+    Raises
+    ------
+    ValueError
+        On a negative or non-finite sigma, or a point of the wrong shape.
+    LandmarkError
+        If sigma > 0 and a point lies farther from the surface than 2 % of
+        the mesh's bounding-box diagonal.
+
+    Examples
+    --------
+    >>> from tprl.surfaces import flat_disk
+    >>> V, F = flat_disk(50.0, n_vertices=2000)
+    >>> p = displace_on_surface(FaceMesh(V, F), [0.0, 0.0, 0.0], 2.0, np.random.default_rng(0))
+    >>> p.shape, bool(abs(p[2]) < 1e-12)
+    ((3,), True)
+    """
+    if not isinstance(mesh, FaceMesh):
+        raise TypeError(f"mesh must be a FaceMesh, got {type(mesh).__name__}")
+    P = np.asarray(point, dtype=np.float64)
+    single = P.shape == (3,)
+    if single:
+        P = P[None, :]
+    if P.ndim != 2 or P.shape[1] != 3 or len(P) == 0:
+        raise ValueError(f"point must have shape (3,) or (k, 3), got {np.shape(point)}")
+    if not np.isfinite(P).all():
+        raise ValueError("point holds NaN or infinite coordinates")
+    sigma = check_sigma("sigma", sigma)
+    if not isinstance(rng, np.random.Generator):
+        raise TypeError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
+    moved = _displace(mesh.V, mesh.F, P, sigma, rng)
+    return moved[0] if single else moved
+
+
+def check_sigma(name, value) -> float:
+    """``value`` as a float number of mm >= 0 (``name`` says which option it is in the errors)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise TypeError(f"{name} must be a number of mm, got {value!r}")
+    if not math.isfinite(value) or value < 0:
+        raise ValueError(f"{name} must be a finite number of mm >= 0, got {value!r}")
+    return float(value)
+
+
+def _displace(V, F, P, sigma, rng):
+    """:func:`displace_on_surface` on trusted arrays."""
+    Z = rng.standard_normal((len(P), 2))
+    if sigma == 0:
+        return P.copy()
+    located = locate_on_surface(V, F, P, name="points")
+    e1, e2 = _tangent_basis(_surface_normals(V, F, located))
+    offset = sigma * (Z[:, [0]] * e1 + Z[:, [1]] * e2)
+    return igl.point_mesh_squared_distance(located.points + offset, V, F)[2]
 
 
 def punch_holes(V, F, count: int, radius: float, rng: np.random.Generator, *, protect=None):

@@ -20,14 +20,14 @@ import sys
 from pathlib import Path
 
 from ..errors import MeshFormatError, TprlError
-from .scan import EXPRESSIONS, FaceScan
+from ..data.scan import EXPRESSIONS, FaceScan
 
-__all__ = ["add_data_commands"]
+__all__ = ["add_commands"]
 
 logger = logging.getLogger("tprl.data")
 
 
-def add_data_commands(subparsers) -> None:
+def add_commands(subparsers) -> None:
     """Register ``tprl data synth`` and ``tprl data info`` on the CLI's subparsers.
 
     Parameters
@@ -95,7 +95,7 @@ def _words(values) -> list[str]:
 
 
 def _run_synth(args) -> int:
-    from .bu3dfe import write_bu3dfe
+    from ..data.bu3dfe import write_bu3dfe
 
     expressions = intensities = None
     if args.expressions:
@@ -188,9 +188,9 @@ def _run_info(args) -> int:
 def _sources(path: Path, *, skip_bad: bool, bad: list, excluded: list):
     """(label, loader) for every scan at ``path``; fills ``bad`` and ``excluded`` from folder scans."""
     if path.is_dir():
-        from .bosphorus import bosphorus_dataset
-        from .bu3dfe import bu3dfe_dataset
-        from .frgc import frgc_dataset
+        from ..data.bosphorus import bosphorus_dataset
+        from ..data.bu3dfe import bu3dfe_dataset
+        from ..data.frgc import frgc_dataset
 
         found = False
         for make in (bu3dfe_dataset, bosphorus_dataset, frgc_dataset):
@@ -210,11 +210,11 @@ def _read_file(path: Path):
     """A FaceScan when the file is a database scan, else ``(FaceMesh, labels)``."""
     name = path.name.lower()
     if name.endswith((".abs", ".abs.gz")):
-        from .frgc import read_frgc_scan
+        from ..data.frgc import read_frgc_scan
 
         return read_frgc_scan(path)
     if name.endswith(".bnt"):
-        from .bosphorus import parse_bosphorus_name, read_bnt, read_bosphorus_scan, read_lm3
+        from ..data.bosphorus import parse_bosphorus_name, read_bnt, read_bosphorus_scan, read_lm3
 
         labels = parse_bosphorus_name(path)
         if labels["expression"] is not None:
@@ -225,7 +225,7 @@ def _read_file(path: Path):
             mesh = mesh.with_landmarks(read_lm3(lm3))
         return mesh, {"subject": labels["subject"], "database": "Bosphorus"}
     if name.endswith((".wrl", ".vrml")) and path.with_suffix(".bnd").is_file():
-        from .bu3dfe import read_bu3dfe_scan
+        from ..data.bu3dfe import read_bu3dfe_scan
 
         return read_bu3dfe_scan(path)
     if name.endswith(_MESH_SUFFIXES):

@@ -1,0 +1,71 @@
+"""The ``tprl`` command line: thin wrappers over the library.
+
+One module per command group; this package is the only place that parses
+arguments, and nothing in the library imports it:
+
+- :mod:`tprl.cli.face`: ``geodesics-check``, ``preprocess``, ``landmarks``, ``describe``, ``compare``;
+- :mod:`tprl.cli.population`: ``study``, ``benchmark``, ``fit-weights``, ``ablate``;
+- :mod:`tprl.cli.robustness`: ``robustness``;
+- :mod:`tprl.cli.data`: ``data synth``, ``data info``;
+- :mod:`tprl.cli.cache`: ``cache info``, ``cache clear``;
+- :mod:`tprl.cli.options`: the options several commands share.
+
+Every command turns bad input into one line on stderr, ``tprl: error: ...``,
+and exit status 2; it never leaves a half-written output file.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+
+from .. import __version__
+from ..errors import TprlError
+from . import cache, data, face, population, robustness
+
+__all__ = ["main", "build_parser"]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="tprl",
+        description="Three-polar radial-level (3PRL) description and comparison of 3D faces.",
+    )
+    parser.add_argument("--version", action="version", version=f"tprl {__version__}")
+    parser.add_argument("-v", "--verbose", action="count", default=0,
+                        help="log what each stage does (-vv for debug)")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for group in (face, data, population, cache, robustness):
+        group.add_commands(sub)
+    return parser
+
+
+#: Errors a user can act on: reported as one line. Anything else is a bug and keeps its traceback.
+_USER_ERRORS = (TprlError, ValueError, TypeError, KeyError, OSError)
+
+
+def _message(exc) -> str:
+    if isinstance(exc, KeyError) and exc.args:
+        return str(exc.args[0])
+    if isinstance(exc, OSError) and exc.filename and exc.strerror:
+        return f"{exc.filename}: {exc.strerror}"
+    return str(exc)
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    level = [logging.WARNING, logging.INFO, logging.DEBUG][min(args.verbose, 2)]
+    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
+    try:
+        return args.run(args)
+    except _USER_ERRORS as exc:
+        if args.verbose >= 2:  # -vv: the full traceback, for debugging
+            raise
+        print(f"tprl: error: {_message(exc)}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
