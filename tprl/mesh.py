@@ -9,9 +9,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Mapping
 
+import igl
 import numpy as np
-import scipy.sparse as sp
-from scipy.sparse import csgraph
 
 from .errors import MissingLandmarkError
 
@@ -26,6 +25,7 @@ __all__ = [
     "connected_components",
     "unreferenced_vertices",
     "boundary_edges",
+    "compact",
 ]
 
 #: Names of the paper's three reference points, in the order the CLI and the
@@ -116,7 +116,7 @@ def validate_points(P, *, name: str = "points"):
 
 
 def mesh_edges(F):
-    """Unique undirected edges of a triangle mesh.
+    """Unique undirected edges of a triangle mesh (``igl.edges``).
 
     Parameters
     ----------
@@ -125,18 +125,24 @@ def mesh_edges(F):
     Returns
     -------
     E : (e, 2) int64
-        Each edge once, with ``E[:, 0] < E[:, 1]``, sorted lexicographically.
+        Each edge once, with ``E[:, 0] < E[:, 1]``, sorted lexicographically
+        (libigl sorts by the second column: the rows are reordered so that sums
+        over the edges, e.g. the mean edge length, do not depend on libigl's order).
+        A face with a repeated vertex adds no edge from that vertex to itself.
+
+    Examples
+    --------
+    >>> mesh_edges(np.array([[0, 1, 2], [2, 1, 3]])).tolist()
+    [[0, 1], [0, 2], [1, 2], [1, 3], [2, 3]]
     """
-    return _unique_edges(F)[0]
+    if len(F) == 0:  # libigl cannot take an empty F
+        return np.zeros((0, 2), dtype=np.int64)
+    return _lexicographic(igl.edges(F))
 
 
-def _unique_edges(F):
-    """Unique sorted edges and how many triangles use each (1-D keys: much faster than axis=0)."""
-    E = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
-    E.sort(axis=1)
-    n = np.int64(E.max()) + 1
-    keys, counts = np.unique(E[:, 0] * n + E[:, 1], return_counts=True)
-    return np.stack([keys // n, keys % n], axis=1), counts
+def _lexicographic(E):
+    """The rows of ``E`` (e, 2) sorted by their first, then their second entry."""
+    return E[np.lexsort((E[:, 1], E[:, 0]))]
 
 
 def edge_lengths(V, E):
@@ -150,34 +156,76 @@ def mean_edge_length(V, F):
 
 
 def connected_components(F, n_vertices):
-    """Label each vertex with the connected component (through faces) it belongs to.
+    """Label each vertex with the connected component (through faces) it belongs to (``igl.vertex_components``).
 
-    Vertices used by no face get a component of their own.
+    Components are numbered in the order of their lowest vertex index;
+    vertices used by no face get a component of their own.
 
     Returns
     -------
     n_components : int
     labels : (n_vertices,) int64
+
+    Examples
+    --------
+    >>> n, labels = connected_components(np.array([[0, 1, 3], [4, 5, 6]]), 8)
+    >>> n, labels.tolist()
+    (4, [0, 0, 1, 0, 2, 2, 2, 3])
     """
-    E = mesh_edges(F)
-    A = sp.coo_matrix(
-        (np.ones(len(E), dtype=np.int8), (E[:, 0], E[:, 1])), shape=(n_vertices, n_vertices)
-    )
-    n, labels = csgraph.connected_components(A, directed=False)
-    return int(n), labels.astype(np.int64)
+    # libigl labels the vertices up to max(F) (unused ones included), in index order
+    labels = igl.vertex_components(F) if len(F) else np.zeros(0, dtype=np.int64)
+    n = int(labels.max()) + 1 if len(labels) else 0
+    tail = n_vertices - len(labels)
+    return n + tail, np.concatenate([labels, np.arange(n, n + tail, dtype=np.int64)])
 
 
 def unreferenced_vertices(F, n_vertices):
-    """Indices of the vertices that no face uses."""
+    """Indices of the vertices that no face uses.
+
+    (libigl's ``remove_unreferenced`` says the same with the vertices in hand;
+    this needs only their number.)
+    """
     used = np.zeros(n_vertices, dtype=bool)
     used[F.ravel()] = True
     return np.flatnonzero(~used)
 
 
 def boundary_edges(F):
-    """Edges used by exactly one triangle, as an (b, 2) array (sorted vertex pairs)."""
-    E, counts = _unique_edges(F)
-    return E[counts == 1]
+    """Edges used by exactly one triangle (``igl.boundary_facets``), as an (b, 2) array.
+
+    Each row is sorted, and the rows are in lexicographic order, like
+    :func:`mesh_edges`; an edge of three or more triangles is not a boundary edge.
+
+    Examples
+    --------
+    >>> boundary_edges(np.array([[0, 1, 2], [2, 1, 3]])).tolist()
+    [[0, 1], [0, 2], [1, 3], [2, 3]]
+    """
+    return _lexicographic(np.sort(igl.boundary_facets(F)[0], axis=1))
+
+
+def compact(V, F):
+    """``(V, F)`` without the vertices no face uses (``igl.remove_unreferenced``), as new arrays.
+
+    The vertices that stay keep their order.
+
+    Returns
+    -------
+    V : (r, d) float64
+    F : (m, 3) int64
+        ``F`` renumbered.
+    new_index : (n,) int64
+        The new index of each old vertex, -1 for a vertex dropped.
+
+    Examples
+    --------
+    >>> V = np.arange(15.0).reshape(5, 3)
+    >>> W, G, new_index = compact(V, np.array([[0, 2, 4]]))
+    >>> W[:, 0].tolist(), G.tolist(), new_index.tolist()
+    ([0.0, 6.0, 12.0], [[0, 1, 2]], [0, -1, 1, -1, 2])
+    """
+    V, F, new_index, _ = igl.remove_unreferenced(V, F)
+    return V, F, new_index
 
 
 @dataclass(frozen=True, eq=False)
@@ -253,7 +301,5 @@ class FaceMesh:
 
     def remove_unreferenced(self) -> "FaceMesh":
         """A copy without the vertices no face uses (landmarks are kept as points)."""
-        used = np.zeros(self.n_vertices, dtype=bool)
-        used[self.F.ravel()] = True
-        new_index = np.cumsum(used) - 1
-        return FaceMesh(self.V[used], new_index[self.F], self.landmarks, self.name)
+        V, F, _ = compact(self.V, self.F)
+        return FaceMesh(V, F, self.landmarks, self.name)

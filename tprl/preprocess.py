@@ -55,6 +55,7 @@ from tprl.mesh import (
     REFERENCE_LANDMARKS,
     FaceMesh,
     boundary_edges,
+    compact,
     connected_components,
     edge_lengths,
     mean_edge_length,
@@ -644,10 +645,10 @@ class _Run:
         n_components, labels = _face_components(F, len(V))
         mode = self.config.keep_component
         if n_components == 1:
-            V, F = _compact(V, F)
+            V, F, _ = compact(V, F)
             return V, F, "a single component"
         if mode == "all":
-            V, F = _compact(V, F)
+            V, F, _ = compact(V, F)
             return V, F, f"kept all {n_components} components"
         if mode == "landmarks" and self.names:
             names, points = self._anchor_landmarks()
@@ -665,7 +666,7 @@ class _Run:
             area = np.bincount(labels, weights=igl.doublearea(V, F) / 2.0, minlength=n_components)
             chosen = int(area.argmax())
             how = "the largest component (by area)"
-        V, F = _compact(V, F[labels == chosen])
+        V, F, _ = compact(V, F[labels == chosen])
         return V, F, f"kept {how} of {n_components}"
 
     def _crop(self, V, F):
@@ -682,7 +683,7 @@ class _Run:
         n_components, labels = _face_components(F, len(V))
         if n_components > 1:
             face = igl.point_mesh_squared_distance(nose, V, F)[1][0]
-            V, F = _compact(V, F[labels == labels[face]])
+            V, F, _ = compact(V, F[labels == labels[face]])
         if metric == "euclidean":
             distance = np.linalg.norm(V - nose, axis=1)
         else:
@@ -693,13 +694,13 @@ class _Run:
             source = _nearest_vertices(nose, V, F)
             distance = geodesic_distances(V, F, source, method="dijkstra")[0]
         inside = (distance[F] <= radius).all(axis=1)
-        V, F = _compact(V, F[inside])
+        V, F, _ = compact(V, F[inside])
         if len(F) == 0:
             return V, F, ""
         n_components, labels = _face_components(F, len(V))
         if n_components > 1:
             face = igl.point_mesh_squared_distance(nose, V, F)[1][0]
-            V, F = _compact(V, F[labels == labels[face]])
+            V, F, _ = compact(V, F[labels == labels[face]])
         return V, F, f"kept the surface within {metric} distance {radius:.4g} of the nose tip"
 
     def _upsample(self, V, F):
@@ -805,7 +806,7 @@ def _degenerate_faces(V, F) -> np.ndarray:
 def _remove_degenerate_faces(V, F):
     """Remove the faces of numerically zero area, then the vertices no face uses."""
     bad = _degenerate_faces(V, F)
-    V, F = _compact(V, F[~bad])
+    V, F, _ = compact(V, F[~bad])
     return V, F, f"removed {int(bad.sum())} faces of numerically zero area (area < {DEGENERATE_AREA:g} h^2)"
 
 
@@ -858,7 +859,7 @@ def _remove_spikes(V, F, ratio, *, split_non_manifold):
     criterion = f"an edge longer than {ratio:g} times the median edge length {median:.4g} (= {limit:.4g})"
     if not long.any():
         return V, F, f"no triangle has {criterion}"
-    V_new, F_new = _compact(V, F[~long])
+    V_new, F_new, _ = compact(V, F[~long])
     detail = (f"removed {int(long.sum())} triangles with {criterion} and the {len(V) - len(V_new)} "
               "vertices no face used any more")
     return _after_removal(V_new, F_new, detail, split_non_manifold)
@@ -890,7 +891,7 @@ def _remove_outliers(V, F, deviations, *, split_non_manifold):
         np.maximum.at(neighbour_max, E[:, 0], h[E[:, 1]])
         np.maximum.at(neighbour_max, E[:, 1], h[E[:, 0]])
         remove = outlier & (height >= neighbour_max)
-        V, F = _compact(V, F[~remove[F].any(axis=1)])
+        V, F, _ = compact(V, F[~remove[F].any(axis=1)])
         rounds += 1
         if len(F) == 0:
             break
@@ -1083,7 +1084,14 @@ class _Loop:
 
 
 def _boundary_loops(V, F):
-    """The boundary loops of ``(V, F)``; the longest of each component is marked outer."""
+    """The boundary loops of ``(V, F)``; the longest of each component is marked outer.
+
+    Not ``igl.boundary_loop_all``: it assumes a manifold boundary, and where two
+    loops touch at a vertex (a bow tie, which the removal steps can leave) it
+    walks one loop through that vertex and leaves it out of the other.  Here the
+    loops are the connected pieces of the boundary-edge graph, so touching loops
+    count as one.
+    """
     E = boundary_edges(F)
     if len(E) == 0:
         return []
@@ -1154,19 +1162,15 @@ def _ring_heights(V, F):
 
 
 def _face_components(F, n_vertices):
-    """Connected components of the faces: (count, label of each face)."""
+    """Connected components of the faces: (count, label of each face).
+
+    Faces are connected through their vertices, like :func:`~tprl.mesh.connected_components`
+    (``igl.facet_components`` connects them through edges only, and splits a bow tie).
+    """
     _, vertex_labels = connected_components(F, n_vertices)
     face_labels = vertex_labels[F[:, 0]]
     _, face_labels = np.unique(face_labels, return_inverse=True)
     return int(face_labels.max()) + 1 if len(F) else 0, face_labels.reshape(-1)
-
-
-def _compact(V, F):
-    """``(V, F)`` without the vertices no face uses, as new arrays."""
-    used = np.zeros(len(V), dtype=bool)
-    used[F.ravel()] = True
-    new_index = np.cumsum(used) - 1
-    return np.ascontiguousarray(V[used]), np.ascontiguousarray(new_index[F])
 
 
 def _nearest_vertices(P, V, F):

@@ -57,7 +57,7 @@ from scipy.sparse import csgraph
 from scipy.spatial import cKDTree
 
 from ..errors import MissingLandmarkError, TprlError
-from ..mesh import FaceMesh, boundary_edges, connected_components, mean_edge_length, mesh_edges
+from ..mesh import FaceMesh, boundary_edges, compact, connected_components, mean_edge_length, mesh_edges
 from .rangegrid import grid_mesh
 
 __all__ = [
@@ -885,26 +885,18 @@ def _remove_bow_ties(V, F, rounds: int = 10):
 
 
 def _compact_tracked(V, F, index, names, mesh_name: str, *, annotation_may_go: bool = False):
-    """:func:`_compact`, and the tracked vertices ``index`` renumbered (-1: lost, for annotation points only).
+    """:func:`~tprl.mesh.compact`, and the tracked vertices ``index`` renumbered (-1: lost, for annotation points only).
 
     The first ``len(names)`` entries of ``index`` are the landmarks ``names``;
     losing one, or an annotation point unless ``annotation_may_go``, is an error.
     """
-    V, F, new_index = _compact(V, F)
+    V, F, new_index = compact(V, F)
     index = new_index[index]
     lost = np.flatnonzero(index < 0)
     if len(lost) and (lost[0] < len(names) or not annotation_may_go):  # pragma: no cover - the steps keep clear
         what = f"landmark {names[lost[0]]!r}" if lost[0] < len(names) else f"annotation point {lost[0] - len(names)}"
         raise TprlError(f"{mesh_name}: an artifact removed the surface under {what}")
     return V, F, index
-
-
-def _compact(V, F):
-    """Drop unused vertices: new ``V``, ``F`` and the map old index -> new index (-1 if dropped)."""
-    used = np.zeros(len(V), dtype=bool)
-    used[F.ravel()] = True
-    new_index = np.where(used, np.cumsum(used) - 1, -1)
-    return np.ascontiguousarray(V[used]), np.ascontiguousarray(new_index[F]), new_index
 
 
 def _grid_spacing(V, F, count: int) -> float:

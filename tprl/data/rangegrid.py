@@ -28,7 +28,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import MeshFormatError
-from ..mesh import FaceMesh
+from ..mesh import FaceMesh, compact
 
 __all__ = ["grid_mesh"]
 
@@ -95,10 +95,8 @@ def grid_mesh(P, valid, *, max_edge_ratio: float | None = 5.0, name: str = "rang
     a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
     if np.cross(b - a, c - a).sum(axis=0)[2] < 0:
         F = F[:, [0, 2, 1]]
-    used = np.zeros(len(V), dtype=bool)
-    used[F.ravel()] = True
-    new_index = np.cumsum(used) - 1
-    return FaceMesh(V[used], new_index[F], name=str(name))
+    V, F, _ = compact(V, F)
+    return FaceMesh(V, F, name=str(name))
 
 
 def _cell_triangles(P: np.ndarray, valid: np.ndarray) -> np.ndarray:

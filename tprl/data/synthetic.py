@@ -74,7 +74,7 @@ import numpy as np
 from scipy.interpolate import PchipInterpolator
 from scipy.spatial import Delaunay, cKDTree
 
-from ..mesh import FaceMesh
+from ..mesh import FaceMesh, compact
 from .artifacts import Artifacts
 from .population import (
     INTENSITY_WEIGHTS,
@@ -306,13 +306,10 @@ def _build_template(resolution: float) -> _Template:
     area = 0.5 * np.abs(cross)
     sliver = (F < n_outline).all(axis=1) & (area < 0.05 * h * h)
     F = F[~sliver]
-    used = np.zeros(len(st), dtype=bool)
-    used[F.ravel()] = True
-    if not used[n_outline:n_outline + n_marks].all():
-        raise RuntimeError("a landmark point of the reference grid lost all its triangles")  # pragma: no cover
-    new_index = np.cumsum(used) - 1
-    st, F = st[used], new_index[F]
+    st, F, new_index = compact(st, F)
     mark_index = new_index[n_outline:n_outline + n_marks]
+    if (mark_index < 0).any():
+        raise RuntimeError("a landmark point of the reference grid lost all its triangles")  # pragma: no cover
     annotation = mark_index[:83].copy()
     nose_region = np.flatnonzero(np.hypot(st[:, 0], st[:, 1] / 1.4) < 14.0)
     st, F = np.ascontiguousarray(st), np.ascontiguousarray(F)
