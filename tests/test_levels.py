@@ -80,5 +80,16 @@ def test_level_band_counts(disk):
     V, F = disk
     r = np.linalg.norm(V, axis=1)
     band = level_band(r, 20.0, 1.0)
+    assert band.shape == r.shape and band.any()
     assert np.all(np.abs(r[band] - 20.0) <= 1.0)
-    assert np.sum(np.abs(r - 20.0) <= 1.0) == band.size
+    assert np.sum(np.abs(r - 20.0) <= 1.0) == band.sum()
+
+
+def test_level_band_of_many_values_is_one_band_per_value(disk):
+    V, F = disk
+    r = np.linalg.norm(V, axis=1)
+    values = np.array([10.0, 20.0, 30.0])
+    bands = level_band(r, values, 1.0)
+    assert bands.shape == (3, len(V))
+    for value, band in zip(values, bands):
+        np.testing.assert_array_equal(band, level_band(r, value, 1.0))

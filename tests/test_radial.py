@@ -78,5 +78,16 @@ def test_radial_band_is_one_sided(disk):
     V, F = disk
     frame = radial_frame(np.zeros(3), np.array([[-20.0, 15, 0], [20, 15, 0], [0, -10, 0]]))
     band = radial_band(V, frame, 0.0, 1.0)
+    assert band.shape == (len(V),) and band.any()
     X = V[band]
     assert np.all(np.abs(X @ frame.normals([0.0])[0]) <= 1.0) and np.all(X @ frame.up > 0)
+
+
+def test_radial_band_of_many_angles_is_one_band_per_angle(disk):
+    V, F = disk
+    frame = radial_frame(np.zeros(3), np.array([[-20.0, 15, 0], [20, 15, 0], [0, -10, 0]]))
+    angles = 2 * np.pi * np.arange(8) / 8
+    bands = radial_band(V, frame, angles, 1.0)
+    assert bands.shape == (8, len(V))
+    for angle, band in zip(angles, bands):
+        np.testing.assert_array_equal(band, radial_band(V, frame, angle, 1.0))

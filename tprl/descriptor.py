@@ -48,9 +48,9 @@ from . import __version__
 from .config import with_overrides
 from .errors import TprlError
 from .geodesics import METHODS, GeodesicSolver
-from .levels import LevelValues, _check_count, level_curves, level_values, three_polar_potential
+from .levels import LevelValues, _check_count, level_band, level_curves, level_values, three_polar_potential
 from .mesh import REFERENCE_LANDMARKS, FaceMesh, boundary_edges, mean_edge_length
-from .radial import (RadialCurves, RadialFrame, level_zero_center, radial_curves, radial_frame,
+from .radial import (RadialCurves, RadialFrame, level_zero_center, radial_band, radial_curves, radial_frame,
                      surface_normal)
 
 __all__ = [
@@ -589,10 +589,8 @@ def _band_intersections(stages: DescriptionStages):
     """Centroid of the vertices in both the level band k and the radial band j (the paper's way)."""
     V = stages.mesh.V
     values, angles, frame = stages.levels.values, stages.angles, stages.frame
-    level_in = (np.abs(stages.potential[None, :] - values[:, None]) <= stages.eps).astype(np.float64)  # (K, n)
-    X = V - frame.center
-    plane_in = ((np.abs(X @ frame.normals(angles).T) <= stages.eps_p)
-                & (X @ frame.directions(angles).T > 0)).astype(np.float64)  # (n, M)
+    level_in = level_band(stages.potential, values, stages.eps).astype(np.float64)  # (K, n)
+    plane_in = np.ascontiguousarray(radial_band(V, frame, angles, stages.eps_p).T, dtype=np.float64)  # (n, M)
     name, h = stages.mesh.name, stages.edge_length
     empty_level = np.flatnonzero(level_in.sum(axis=1) == 0)
     if empty_level.size:

@@ -83,7 +83,7 @@ def kabsch(P, Q):
     return R, cq - R @ cp
 
 
-def hausdorff_distance(A, B) -> float:
+def hausdorff_distance(A, B, *, motion=None, trees=None) -> float:
     """Symmetric Hausdorff distance ``max(max_a min_b |a - b|, max_b min_a |a - b|)``.
 
     Parameters
@@ -91,19 +91,30 @@ def hausdorff_distance(A, B) -> float:
     A : (n, 3) float64
     B : (m, 3) float64
         Non-empty point sets.
+    motion : tuple (R, t), optional
+        A rigid motion to apply to ``A`` first: the distance is then the one
+        between ``A @ R.T + t`` and ``B``.
+    trees : tuple of two scipy.spatial.cKDTree, optional
+        The KD-trees of ``A`` (as given, not moved) and ``B``, if already built.
 
     Examples
     --------
     >>> hausdorff_distance(np.array([[0., 0, 0]]), np.array([[0., 0, 0], [3, 4, 0]]))
     5.0
+    >>> hausdorff_distance(np.array([[0., 0, 0]]), np.array([[1., 0, 0]]), motion=(np.eye(3), [1.0, 0, 0]))
+    0.0
     """
     A = np.asarray(A, dtype=np.float64)
     B = np.asarray(B, dtype=np.float64)
     if len(A) == 0 or len(B) == 0:
         raise ValueError(f"Hausdorff distance of an empty set (sizes {len(A)} and {len(B)})")
-    ab = cKDTree(B).query(A)[0].max()
-    ba = cKDTree(A).query(B)[0].max()
-    return float(max(ab, ba))
+    tree_a, tree_b = trees if trees is not None else (cKDTree(A), cKDTree(B))
+    if motion is None:
+        return float(max(tree_b.query(A)[0].max(), tree_a.query(B)[0].max()))
+    R, t = motion
+    # |(R a + t) - b| = |a - R^T (b - t)|: the distances from B to the moved A are those
+    # from (B - t) R to A, so A's tree serves whatever the motion
+    return float(max(tree_b.query(A @ R.T + t)[0].max(), tree_a.query((B - t) @ R)[0].max()))
 
 
 def icp_align(source, target, *, max_distance: float = ICP_MAX_DISTANCE,
@@ -200,22 +211,16 @@ class _Cloud:
 
 
 def _cloud_distance(a: _Cloud, b: _Cloud, *, normalized=False, max_distance=ICP_MAX_DISTANCE, icp_points=None):
-    """ICP-align ``a`` onto ``b``, then the symmetric Hausdorff distance, with the clouds' own trees.
-
-    With ``A' = A R^T + t`` the aligned ``A``: ``|a' - b| = |a - R^T (b - t)|``, so
-    the distances from ``B`` to ``A'`` are those from ``(B - t) R`` to ``A``,
-    and ``A``'s tree serves every pair.
-    """
+    """ICP-align ``a`` onto ``b``, then the symmetric Hausdorff distance, with the clouds' own trees."""
     A, B = a.points, b.points
     if icp_points is not None and max(len(A), len(B)) > icp_points:
         R, t = icp_align(_strided(A, icp_points), _strided(B, icp_points), max_distance=max_distance)
     else:
         R, t = icp_align(A, B, max_distance=max_distance)
-    moved = A @ R.T + t
-    h = float(max(b.tree.query(moved)[0].max(), a.tree.query((B - t) @ R)[0].max()))
+    h = hausdorff_distance(A, B, motion=(R, t), trees=(a.tree, b.tree))
     if not normalized:
         return h
-    both = np.concatenate([moved, B])
+    both = np.concatenate([A @ R.T + t, B])
     diagonal = float(np.linalg.norm(both.max(axis=0) - both.min(axis=0)))
     return h / diagonal if diagonal > 0 else 0.0
 

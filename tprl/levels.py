@@ -148,9 +148,29 @@ def _check_count(name, value, lo, hi):
     return int(value)
 
 
-def level_band(U3, value: float, eps: float):
-    """The paper's level set on a mesh: indices of the vertices with ``|U3 - value| <= eps``."""
-    return np.flatnonzero(np.abs(np.asarray(U3) - value) <= eps)
+def level_band(U3, values, eps: float):
+    """The paper's level sets on a mesh: which vertices have ``|U3 - lambda| <= eps``, for each value ``lambda``.
+
+    Parameters
+    ----------
+    U3 : (n,) float64
+        The potential at the vertices.
+    values : float or (K,) float64
+        The level values.
+    eps : float
+        Half-width of the band.
+
+    Returns
+    -------
+    inside : (n,) bool for one value, (K, n) bool for K values
+
+    Examples
+    --------
+    >>> level_band(np.array([0.0, 1.0, 2.0, 3.0]), [1.0, 2.5], 0.5).astype(int).tolist()
+    [[0, 1, 0, 0], [0, 0, 1, 1]]
+    """
+    values = np.asarray(values, dtype=np.float64)
+    return np.abs(np.asarray(U3) - values[..., None]) <= eps
 
 
 def level_segments(V, F, U3, values):

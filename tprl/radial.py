@@ -213,17 +213,36 @@ def _barycentric_one(p, A, B, C):
     return np.clip(np.array([1 - st.sum(), st[0], st[1]]), 0.0, 1.0)
 
 
-def radial_band(V, frame: RadialFrame, angle: float, eps_p: float):
-    """The paper's radial curve on a mesh: vertices within ``eps_p`` of the half-plane at ``angle``.
+def radial_band(V, frame: RadialFrame, angles, eps_p: float):
+    """The paper's radial curves on a mesh: which vertices lie within ``eps_p`` of the half-plane at each angle.
 
-    The half-plane holds the axis and the direction ``d(angle)``; a vertex is
-    in the band if its distance to the plane is at most ``eps_p`` and it lies
-    on the ray's side (``d . (p - C_e) > 0``).
+    The half-plane at angle ``theta`` holds the axis and the direction
+    ``d(theta)``; a vertex is in its band if its distance to the plane is at
+    most ``eps_p`` and it lies on the ray's side (``d . (p - C_e) > 0``).
+
+    Parameters
+    ----------
+    V : (n, 3) float64
+    frame : RadialFrame
+    angles : float or (M,) float64
+    eps_p : float
+
+    Returns
+    -------
+    inside : (n,) bool for one angle, (M, n) bool for M angles
+
+    Examples
+    --------
+    >>> frame = RadialFrame(np.zeros(3), np.array([0.0, 0, 1]), np.array([0.0, 1, 0]), np.array([-1.0, 0, 0]))
+    >>> V = np.array([[0.0, 5, 0], [0.0, -5, 0], [-5.0, 0, 0], [0.5, 5, 0]])
+    >>> radial_band(V, frame, [0.0, np.pi / 2], 0.1).astype(int).tolist()
+    [[1, 0, 0, 0], [0, 0, 1, 0]]
     """
-    d = frame.directions([angle])[0]
-    n = frame.normals([angle])[0]
+    angles = np.asarray(angles, dtype=np.float64)
+    flat = angles.reshape(-1)
     X = V - frame.center
-    return np.flatnonzero((np.abs(X @ n) <= eps_p) & (X @ d > 0))
+    inside = (np.abs(X @ frame.normals(flat).T) <= eps_p) & (X @ frame.directions(flat).T > 0)  # (n, M)
+    return inside.T.reshape(angles.shape + (len(V),))
 
 
 @dataclass(frozen=True)
