@@ -34,6 +34,36 @@ def test_kabsch_recovers_a_rigid_motion(rng):
     np.testing.assert_allclose(t2, t, atol=1e-10)
 
 
+def test_weighted_kabsch_ignores_the_pairs_of_weight_zero(rng):
+    P = rng.normal(size=(30, 3))
+    R, t = _rotation(rng), rng.normal(size=3)
+    Q = P @ R.T + t
+    Q[:5] += rng.normal(size=(5, 3)) * 10  # outliers
+    weights = np.r_[np.zeros(5), rng.uniform(0.5, 2.0, 25)]
+    R2, t2 = kabsch(P, Q, weights=weights)
+    np.testing.assert_allclose(R2, R, atol=1e-10)
+    np.testing.assert_allclose(t2, t, atol=1e-10)
+
+
+def test_kabsch_of_a_batch_is_kabsch_of_each_pair(rng):
+    P, Q = rng.normal(size=(4, 20, 3)), rng.normal(size=(4, 20, 3))
+    weights = rng.uniform(0.1, 1.0, size=(4, 20))
+    for w in (None, weights):
+        R, t = kabsch(P, Q, weights=w)
+        assert R.shape == (4, 3, 3) and t.shape == (4, 3)
+        for b in range(4):
+            Rb, tb = kabsch(P[b], Q[b], weights=None if w is None else w[b])
+            np.testing.assert_allclose(R[b], Rb, atol=1e-12)
+            np.testing.assert_allclose(t[b], tb, atol=1e-12)
+            assert np.linalg.det(R[b]) == pytest.approx(1.0)
+
+
+def test_hausdorff_distance_after_a_motion_is_that_of_the_moved_set(rng):
+    A, B = rng.normal(size=(40, 3)), rng.normal(size=(30, 3))
+    R, t = _rotation(rng), rng.normal(size=3)
+    assert hausdorff_distance(A, B, motion=(R, t)) == pytest.approx(hausdorff_distance(A @ R.T + t, B), abs=1e-12)
+
+
 def test_icp_undoes_a_small_motion(rng):
     A = rng.uniform(-50, 50, size=(500, 3)) * [1, 1, 0.3]
     angle = np.radians(3)

@@ -14,7 +14,6 @@ from tprl.data.population import (
     FaceStatistics,
     aligned_distance,
     face_statistics,
-    rigid_alignment,
 )
 from tprl.data.scan import EXPRESSIONS
 from tprl.data.synthetic import (
@@ -24,6 +23,7 @@ from tprl.data.synthetic import (
     synthetic_face,
     synthetic_population,
 )
+from tprl.distances import kabsch
 from tprl.errors import MissingLandmarkError, TprlError
 from tprl.mesh import FaceMesh, boundary_edges, connected_components, mesh_edges
 
@@ -280,7 +280,7 @@ def test_ragged_border_keeps_one_loop_and_the_landmarks(clean):
 
 def test_pose_moves_landmarks_with_the_mesh(clean):
     posed = _with(Artifacts(rotation=30.0, translation=20.0), seed=9)
-    R, t = rigid_alignment(posed.mesh.V, clean.mesh.V)
+    R, t = kabsch(clean.mesh.V, posed.mesh.V)
     np.testing.assert_allclose(clean.mesh.V @ R.T + t, posed.mesh.V, atol=1e-9)
     for name in LANDMARK_NAMES:
         np.testing.assert_allclose(clean.landmarks[name] @ R.T + t, posed.landmarks[name], atol=1e-9)
@@ -488,7 +488,7 @@ def test_bad_raw_scan_artifact_values(options, error, message):
 
 # --- statistics helpers ----------------------------------------------------------------------------
 
-def test_rigid_alignment_undoes_a_rigid_motion(clean, rng):
+def test_aligned_distance_undoes_a_rigid_motion(clean, rng):
     R, t = random_pose(rng, max_rotation=90.0, max_translation=50.0)
     moved = clean.mesh.V @ R.T + t
     assert aligned_distance(clean.mesh.V, moved) < 1e-9

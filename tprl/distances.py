@@ -36,6 +36,7 @@ from .errors import TprlError
 __all__ = [
     "METRICS",
     "kabsch",
+    "kabsch_rotation",
     "hausdorff_distance",
     "icp_align",
     "canonical_points",
@@ -52,19 +53,26 @@ ICP_MAX_DISTANCE = 20.0
 ICP_MAX_ITERATIONS = 50
 
 
-def kabsch(P, Q):
-    """The rigid motion ``x -> R x + t`` that best maps points ``P`` onto ``Q`` (least squares).
+def kabsch(P, Q, weights=None):
+    """The rigid motion ``x -> R x + t`` that best maps points ``P`` onto ``Q`` (weighted least squares).
+
+    Vectorized: leading axes are independent problems (a batch of pairs).
 
     Parameters
     ----------
-    P, Q : (n, 3) float64
-        Corresponding points, n >= 3 and not all collinear for a unique answer.
+    P, Q : (..., n, 3) float64
+        Corresponding points, ``P[..., i]`` to be moved onto ``Q[..., i]``;
+        n >= 3 and not all collinear for a unique answer.
+    weights : (..., n) float64, optional
+        How much each pair counts (>= 0, not all 0; need not sum to 1).
+        Default: all pairs equally.
 
     Returns
     -------
-    R : (3, 3) float64
+    R : (..., 3, 3) float64
         A proper rotation (det +1).
-    t : (3,) float64
+    t : (..., 3) float64
+        ``P @ R.T + t`` is the fit of ``P`` to ``Q``.
 
     Examples
     --------
@@ -72,15 +80,44 @@ def kabsch(P, Q):
     >>> R, t = kabsch(P, P + [1.0, 2.0, 3.0])
     >>> bool(np.allclose(R, np.eye(3))), t.round(12).tolist()
     (True, [1.0, 2.0, 3.0])
+    >>> R, t = kabsch(P, P + [[9.0, 0, 0], [1, 2, 3], [1, 2, 3], [1, 2, 3]], weights=[0.0, 1, 1, 1])
+    >>> bool(np.allclose(R, np.eye(3))), t.round(12).tolist()
+    (True, [1.0, 2.0, 3.0])
     """
     P = np.asarray(P, dtype=np.float64)
     Q = np.asarray(Q, dtype=np.float64)
-    cp, cq = P.mean(axis=0), Q.mean(axis=0)
-    H = (P - cp).T @ (Q - cq)
-    U, _, Vt = np.linalg.svd(H)
-    d = np.sign(np.linalg.det(Vt.T @ U.T)) or 1.0
-    R = Vt.T @ np.diag([1.0, 1.0, d]) @ U.T
-    return R, cq - R @ cp
+    if weights is None:
+        cp, cq = P.mean(axis=-2), Q.mean(axis=-2)
+        M = np.swapaxes(Q - cq[..., None, :], -1, -2) @ (P - cp[..., None, :])
+    else:
+        w = np.asarray(weights, dtype=np.float64)
+        total = w.sum(axis=-1)[..., None]
+        cp = np.einsum("...p,...pk->...k", w, P) / total
+        cq = np.einsum("...p,...pk->...k", w, Q) / total
+        M = np.einsum("...p,...pk,...pl->...kl", w, Q - cq[..., None, :], P - cp[..., None, :])
+    R = kabsch_rotation(M)
+    return R, cq - (R @ cp[..., None])[..., 0]
+
+
+def kabsch_rotation(M):
+    """The proper rotation ``R`` maximizing ``tr(R^T M)``: Kabsch's step from the cross-covariance to the rotation.
+
+    Parameters
+    ----------
+    M : (..., 3, 3) float64
+        ``sum_i w_i (q_i - c_q) (p_i - c_p)^T`` for points ``p_i`` to be moved
+        onto ``q_i`` (see :func:`kabsch`), or its integral along two curves.
+
+    Returns
+    -------
+    R : (..., 3, 3) float64
+        det +1; ``R p_i`` is as close to ``q_i`` as a rotation makes it.
+    """
+    U, _, Vt = np.linalg.svd(M)
+    d = np.sign(np.linalg.det(U @ Vt))
+    D = np.ones(d.shape + (3,))
+    D[..., 2] = np.where(d == 0, 1.0, d)  # det 0 (M singular): the third axis does not matter
+    return (U * D[..., None, :]) @ Vt
 
 
 def hausdorff_distance(A, B, *, motion=None, trees=None) -> float:

@@ -121,6 +121,7 @@ from fractions import Fraction
 
 import numpy as np
 
+from .distances import kabsch_rotation
 from .errors import TprlError
 
 __all__ = [
@@ -819,20 +820,6 @@ def _refine(q1, q2, gamma, periodic: bool):
 # ---------------------------------------------------------------------------
 # rotations and the alignment loops
 
-def _best_rotation(cross: np.ndarray) -> np.ndarray:
-    """Rotations (B, 3, 3) maximizing ``tr(R^T cross)`` (Kabsch on a cross covariance, det +1).
-
-    Batched numpy SVD: :func:`tprl.distances.kabsch` and scipy's ``align_vectors`` take
-    point sets, one pair at a time, while here the input is already the 3 x 3 matrix.
-    """
-    U, _, Vt = np.linalg.svd(cross)
-    d = np.sign(np.linalg.det(U @ Vt))
-    d[d == 0] = 1.0
-    D = np.ones((cross.shape[0], 3))
-    D[:, 2] = d
-    return (U * D[:, None, :]) @ Vt
-
-
 def _identity_cross(q1: np.ndarray, q2: np.ndarray) -> np.ndarray:
     """``int q1 q2^T`` (B, 3, 3) for gamma = id, exact for the piecewise-linear interpolants."""
     h = 1.0 / (q1.shape[1] - 1)
@@ -871,7 +858,7 @@ def _refine_both_ways(q1, q2, R, gamma, periodic, rotation):
         values, cross, g = _refine(qa, _rotated(qb, rot), g, periodic)
         out = np.maximum(out, values)
         for _ in range(_REFINED_ROTATIONS if rotation else 0):
-            rot = _best_rotation(cross @ rot)  # cross is taken with rot qb: cross @ rot is with qb
+            rot = kabsch_rotation(cross @ rot)  # cross is taken with rot qb: cross @ rot is with qb
             values, cross, g = _refine(qa, _rotated(qb, rot), g, periodic)
             out = np.maximum(out, values)
     return out
@@ -892,13 +879,13 @@ def _align(q1, q2, opts: "_Options", *, periodic=False):
             return values
         identity = np.broadcast_to(np.eye(3), (B, 3, 3))
         return np.maximum(values, _refine_both_ways(q1, q2, identity, gamma, periodic, False))
-    R = _best_rotation(_identity_cross(q1, q2))
+    R = kabsch_rotation(_identity_cross(q1, q2))
     best = np.full(B, -np.inf)
     best_R = R
     best_gamma = np.zeros((B, q1.shape[1]))
     for _ in range(opts.rotation_iterations):
         values, cross, gamma = _solve_dp(_gram(q1, _rotated(q2, R)), q1, q2, opts.neighbourhood)
-        R_next = _best_rotation(cross)
+        R_next = kabsch_rotation(cross)
         for v, rot in ((values, R), (np.einsum("bij,bij->b", R_next, cross), R_next)):
             better = v > best
             best = np.where(better, v, best)
@@ -944,9 +931,9 @@ def _align_closed(q1, q2, opts: "_Options"):
         b = _closed_grid(np.repeat(q2, S, axis=0), shifts.reshape(-1))
         if not opts.rotation:
             return _solve_dp(_gram(a, b), a, b, opts.neighbourhood)[0].reshape(B, S)
-        R = _best_rotation(_identity_cross(a, b))
+        R = kabsch_rotation(_identity_cross(a, b))
         values, cross, _ = _solve_dp(_gram(a, _rotated(b, R)), a, b, opts.neighbourhood)
-        return np.maximum(values, np.einsum("bij,bij->b", _best_rotation(cross), cross)).reshape(B, S)
+        return np.maximum(values, np.einsum("bij,bij->b", kabsch_rotation(cross), cross)).reshape(B, S)
 
     rows = np.arange(B)
     if opts.seed_window is not None:  # the curves share a start: only the seeds near it

@@ -58,7 +58,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.spatial import cKDTree
-from scipy.spatial.transform import Rotation
 
 from tprl.config import with_overrides
 from tprl.distances import kabsch
@@ -582,7 +581,7 @@ class _Detection:
             if scale:
                 pose = _anisotropic(points, Q, robust, pose, lo, hi)
             else:
-                R, t = _weighted_kabsch(points * pose.scale, Q, robust)
+                R, t = kabsch(points * pose.scale, Q, weights=robust)
                 pose = Similarity(pose.scale, R, t)
         return pose
 
@@ -790,14 +789,6 @@ def _invert(pose: Similarity) -> Similarity:
     return Similarity(1.0 / s, pose.R.T, -(pose.R.T @ pose.t) / s)
 
 
-def _weighted_kabsch(P, Q, w):
-    """The rotation and translation that best map ``P`` onto ``Q`` with weights ``w`` (least squares)."""
-    w = w / w.sum()
-    cp, cq = w @ P, w @ Q
-    R = Rotation.align_vectors(Q - cq, P - cp, weights=w)[0].as_matrix()
-    return R, cq - R @ cp
-
-
 def _anisotropic(P, Q, w, pose: Similarity, min_scale, max_scale) -> Similarity:
     """One alternation of the weighted fit of ``x -> R (S x) + t`` from ``P`` onto ``Q``: rotation, then scales.
 
@@ -805,7 +796,7 @@ def _anisotropic(P, Q, w, pose: Similarity, min_scale, max_scale) -> Similarity:
     along its template axis: ``S_k = cov_w(P_k, (R^T Q)_k) / var_w(P_k)``.
     """
     S = np.broadcast_to(pose.scale, 3).astype(np.float64)
-    R, _ = _weighted_kabsch(P * S, Q, w)
+    R, _ = kabsch(P * S, Q, weights=w)
     w = w / w.sum()
     Pc = P - w @ P
     Z = Q @ R

@@ -45,6 +45,7 @@ from typing import Sequence
 
 import numpy as np
 
+from .distances import kabsch
 from .elastic import COMBINE_RULES, DEFAULT_NEIGHBOURHOOD, _check_options, _distances
 from .errors import TprlError
 
@@ -515,17 +516,8 @@ def _weighted_indexed_pairs(X, W, Y, V, cells, I, J, *, residuals=False, block=2
             w = np.where((total <= 0)[:, None], common, w)  # no weighted point in common: unweighted
             total = w.sum(axis=1)
         P, Q = X[i], Y[j]
-        cp = np.einsum("bp,bpk->bk", w, P) / total[:, None]
-        cq = np.einsum("bp,bpk->bk", w, Q) / total[:, None]
-        Pc, Qc = P - cp[:, None, :], Q - cq[:, None, :]
-        H = np.einsum("bp,bpk,bpl->bkl", w, Pc, Qc)
-        U, _, Vt = np.linalg.svd(H)
-        Vm, Ut = np.swapaxes(Vt, 1, 2).copy(), np.swapaxes(U, 1, 2)
-        d = np.sign(np.linalg.det(Vm @ Ut))
-        d[d == 0] = 1.0
-        Vm[:, :, 2] *= d[:, None]
-        R = Vm @ Ut
-        diff = np.einsum("bkl,bpl->bpk", R, Pc) - Qc
+        R, t = kabsch(P, Q, weights=w)
+        diff = np.einsum("bkl,bpl->bpk", R, P) + t[:, None, :] - Q
         sq = np.einsum("bpk,bpk->bp", diff, diff)
         out[s0:s0 + block] = np.sqrt((w * sq).sum(axis=1) / total)
         if residuals:

@@ -34,7 +34,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from .distances import METRICS, PREPARED_METRICS, open3d_threads
+from .distances import METRICS, PREPARED_METRICS, kabsch, open3d_threads
 from .errors import TprlError
 
 __all__ = [
@@ -227,18 +227,8 @@ def _indexed_pairs(X, W, I, J, *, block=256):
             raise TprlError(f"indexed distance needs at least 3 points present in both descriptors, "
                             f"got {int(round(cnt[b]))} for the pair ({i[b]}, {j[b]})")
         P, Q = X[i], X[j]                                        # (b, P, 3)
-        cp = np.einsum("bp,bpk->bk", w, P) / cnt[:, None]
-        cq = np.einsum("bp,bpk->bk", w, Q) / cnt[:, None]
-        Pc, Qc = P - cp[:, None, :], Q - cq[:, None, :]
-        H = np.einsum("bp,bpk,bpl->bkl", w, Pc, Qc)
-        U, _, Vt = np.linalg.svd(H)
-        V, Ut = np.swapaxes(Vt, 1, 2), np.swapaxes(U, 1, 2)
-        d = np.sign(np.linalg.det(V @ Ut))
-        d[d == 0] = 1.0
-        V = V.copy()
-        V[:, :, 2] *= d[:, None]
-        R = V @ Ut                                               # (b, 3, 3)
-        diff = np.einsum("bkl,bpl->bpk", R, Pc) - Qc
+        R, t = kabsch(P, Q, weights=w)                           # (b, 3, 3), (b, 3)
+        diff = np.einsum("bkl,bpl->bpk", R, P) + t[:, None, :] - Q
         out[s0:s0 + block] = np.sqrt(np.einsum("bp,bpk,bpk->b", w, diff, diff) / cnt)
     return out
 

@@ -38,7 +38,6 @@ __all__ = [
     "subject_index",
     "population_infos",
     "generated_scan",
-    "rigid_alignment",
     "aligned_distance",
     "FaceStatistics",
     "face_statistics",
@@ -154,42 +153,6 @@ def subject_index(subject: str) -> int:
     return int(subject[1:]) - 1
 
 
-def rigid_alignment(P, Q):
-    """The rotation and translation that best move points ``Q`` onto ``P`` (Kabsch).
-
-    Parameters
-    ----------
-    P : (n, 3) array_like of float
-        Target points.
-    Q : (n, 3) array_like of float
-        Points to move; ``Q[i]`` corresponds to ``P[i]``.
-
-    Returns
-    -------
-    R : (3, 3) float64
-        A proper rotation (``det R = 1``).
-    t : (3,) float64
-        ``Q @ R.T + t`` is the least-squares fit of ``Q`` to ``P``.
-
-    Examples
-    --------
-    >>> rng = np.random.default_rng(0)
-    >>> P = rng.normal(size=(10, 3))
-    >>> c, s = np.cos(0.3), np.sin(0.3)
-    >>> Rz = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
-    >>> R, t = rigid_alignment(P, (P - 1.0) @ Rz.T)
-    >>> bool(np.allclose((P - 1.0) @ Rz.T @ R.T + t, P))
-    True
-    """
-    P = np.asarray(P, dtype=np.float64)
-    Q = np.asarray(Q, dtype=np.float64)
-    if P.shape != Q.shape or P.ndim != 2 or P.shape[1] != 3:
-        raise ValueError(f"P and Q must be (n, 3) arrays of the same shape, got {P.shape} and {Q.shape}")
-    from ..distances import kabsch
-
-    return kabsch(Q, P)
-
-
 def aligned_distance(P, Q) -> float:
     """Mean distance between corresponding points after the rigid alignment of ``Q`` onto ``P``.
 
@@ -201,9 +164,13 @@ def aligned_distance(P, Q) -> float:
     -------
     float
     """
+    from ..distances import kabsch
+
     P = np.asarray(P, dtype=np.float64)
     Q = np.asarray(Q, dtype=np.float64)
-    R, t = rigid_alignment(P, Q)
+    if P.shape != Q.shape or P.ndim != 2 or P.shape[1] != 3:
+        raise ValueError(f"P and Q must be (n, 3) arrays of the same shape, got {P.shape} and {Q.shape}")
+    R, t = kabsch(Q, P)
     return float(np.linalg.norm(Q @ R.T + t - P, axis=1).mean())
 
 
