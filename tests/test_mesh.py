@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from tprl import surfaces
-from tprl.mesh import (FaceMesh, boundary_edges, connected_components, mesh_edges,
-                       unreferenced_vertices, validate_mesh)
+from tprl.mesh import (FaceMesh, barycentric_coordinates, boundary_edges, compact, connected_components,
+                       mesh_edges, unreferenced_vertices, validate_mesh)
 
 
 def test_icosphere_topology_obeys_euler():
@@ -66,6 +66,46 @@ def test_remove_unreferenced_keeps_the_surface(small_sphere):
     mesh = FaceMesh(V2, F + 1).remove_unreferenced()
     np.testing.assert_array_equal(mesh.V, V)
     np.testing.assert_array_equal(mesh.F, F)
+
+
+def test_edges_are_sorted_and_an_edge_of_three_faces_is_not_on_the_boundary():
+    F = np.array([[3, 1, 0], [0, 1, 2], [1, 0, 4]])  # edge 0-1 shared by three faces
+    E = mesh_edges(F)
+    assert (E[:, 0] < E[:, 1]).all()
+    assert E.tolist() == sorted(E.tolist())
+    B = boundary_edges(F)
+    assert B.tolist() == [[0, 2], [0, 3], [0, 4], [1, 2], [1, 3], [1, 4]]
+    assert mesh_edges(np.zeros((0, 3), dtype=np.int64)).shape == (0, 2)
+
+
+def test_components_are_numbered_by_their_first_vertex():
+    F = np.array([[5, 6, 7], [0, 2, 3]])
+    n, labels = connected_components(F, 10)
+    assert n == 6
+    np.testing.assert_array_equal(labels, [0, 1, 0, 0, 2, 3, 3, 3, 4, 5])
+
+
+def test_compact_keeps_the_order_and_maps_dropped_vertices_to_minus_one(rng):
+    V = rng.normal(size=(8, 3))
+    W, G, new_index = compact(V, np.array([[6, 1, 3], [3, 1, 4]]))
+    np.testing.assert_array_equal(W, V[[1, 3, 4, 6]])
+    np.testing.assert_array_equal(G, [[3, 0, 1], [1, 0, 2]])
+    np.testing.assert_array_equal(new_index, [-1, 0, -1, 1, 2, -1, 3, -1])
+
+
+def test_barycentric_coordinates_rebuild_the_point(rng):
+    A, B, C = (rng.normal(size=(50, 3)) for _ in range(3))
+    L_true = rng.dirichlet([1.0, 1.0, 1.0], size=50)
+    P = L_true[:, :1] * A + L_true[:, 1:2] * B + L_true[:, 2:] * C
+    np.testing.assert_allclose(barycentric_coordinates(P, A, B, C), L_true, atol=1e-9)
+    outside = barycentric_coordinates(2 * A - B, A, B, C, clip=True)
+    assert (outside >= 0).all() and np.allclose(outside.sum(axis=1), 1.0)
+
+
+def test_barycentric_coordinates_in_a_degenerate_triangle_pick_the_nearest_corner():
+    A, B, C = np.zeros((1, 3)), np.array([[1.0, 0, 0]]), np.array([[2.0, 0, 0]])
+    L = barycentric_coordinates(np.array([[1.9, 0.0, 0.0]]), A, B, C)
+    np.testing.assert_array_equal(L, [[0.0, 0.0, 1.0]])
 
 
 @pytest.mark.parametrize(

@@ -41,7 +41,7 @@ import scipy.sparse as sp
 from scipy.sparse import csgraph
 
 from .errors import GeodesicError, LandmarkError, UnreachableVerticesError
-from .mesh import connected_components, edge_lengths, mesh_edges, validate_mesh
+from .mesh import barycentric_coordinates, connected_components, edge_lengths, mesh_edges, validate_mesh
 
 __all__ = ["METHODS", "GeodesicSolver", "geodesic_distances", "SurfacePoints", "locate_on_surface"]
 
@@ -114,32 +114,8 @@ def locate_on_surface(V, F, P, *, tolerance: float | None = None, name: str = "s
             f"(tolerance {tolerance:.4g}); is it in the same units and pose as the mesh?"
         )
     faces = faces.astype(np.int64)
-    bary = _barycentric(closest, V[F[faces, 0]], V[F[faces, 1]], V[F[faces, 2]])
+    bary = barycentric_coordinates(closest, V[F[faces, 0]], V[F[faces, 1]], V[F[faces, 2]], clip=True)
     return SurfacePoints(closest, faces, bary, offsets)
-
-
-def _barycentric(P, A, B, C, *, clip: bool = True):
-    """Barycentric coordinates of points P in triangles (A, B, C), rows matched.
-
-    With ``clip`` the coordinates are clipped to [0, 1] and renormalized (for
-    points known to lie in their triangle); without, a point outside its
-    triangle gets a negative coordinate.
-    """
-    v0, v1, v2 = B - A, C - A, P - A
-    d00 = np.einsum("ij,ij->i", v0, v0)
-    d01 = np.einsum("ij,ij->i", v0, v1)
-    d11 = np.einsum("ij,ij->i", v1, v1)
-    d20 = np.einsum("ij,ij->i", v2, v0)
-    d21 = np.einsum("ij,ij->i", v2, v1)
-    denom = d00 * d11 - d01 * d01
-    denom = np.where(denom == 0, 1.0, denom)
-    b = (d11 * d20 - d01 * d21) / denom
-    c = (d00 * d21 - d01 * d20) / denom
-    bary = np.stack([1 - b - c, b, c], axis=1)
-    if not clip:
-        return bary
-    bary = np.clip(bary, 0.0, 1.0)
-    return bary / bary.sum(axis=1, keepdims=True)
 
 
 def _insert_points(V, F, located: SurfacePoints, snap: float = 1e-6):
@@ -170,7 +146,7 @@ def _insert_points(V, F, located: SurfacePoints, snap: float = 1e-6):
         if len(pieces) > 1:  # the triangle was split by an earlier point: find the piece holding p
             P = np.concatenate(V2)
             tri = P[F2[pieces]]
-            b = _barycentric(np.repeat(p[None], len(pieces), 0), tri[:, 0], tri[:, 1], tri[:, 2], clip=False)
+            b = barycentric_coordinates(np.repeat(p[None], len(pieces), 0), tri[:, 0], tri[:, 1], tri[:, 2])
             best = int(np.argmax(b.min(axis=1)))
             face, bary = int(pieces[best]), np.clip(b[best], 0.0, 1.0) / np.clip(b[best], 0.0, 1.0).sum()
         tri = F2[face]

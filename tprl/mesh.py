@@ -26,6 +26,7 @@ __all__ = [
     "unreferenced_vertices",
     "boundary_edges",
     "compact",
+    "barycentric_coordinates",
 ]
 
 #: Names of the paper's three reference points, in the order the CLI and the
@@ -226,6 +227,46 @@ def compact(V, F):
     """
     V, F, new_index, _ = igl.remove_unreferenced(V, F)
     return V, F, new_index
+
+
+def barycentric_coordinates(P, A, B, C, *, clip: bool = False):
+    """Barycentric coordinates of points in triangles, rows matched (``igl.barycentric_coordinates``).
+
+    Parameters
+    ----------
+    P : (k, 3) float64
+        The points.
+    A, B, C : (k, 3) float64
+        The corners of each point's triangle.
+    clip : bool
+        Clip the coordinates to [0, 1] and renormalize them, for points known
+        to lie in their triangle (up to rounding).  Without, a point outside its
+        triangle gets a negative coordinate.
+
+    Returns
+    -------
+    L : (k, 3) float64
+        ``L[:, 0] A + L[:, 1] B + L[:, 2] C`` is the point (projected onto the
+        triangle's plane).  A degenerate triangle (zero area, where libigl
+        divides by zero) gives all the weight to its corner nearest the point.
+
+    Examples
+    --------
+    >>> A, B, C = np.eye(3)[None, 0], np.eye(3)[None, 1], np.eye(3)[None, 2]
+    >>> barycentric_coordinates(np.array([[0.5, 0.25, 0.25]]), A, B, C).tolist()
+    [[0.5, 0.25, 0.25]]
+    >>> barycentric_coordinates(np.array([[2.0, -1.0, 0.0]]), A, B, C, clip=True).tolist()
+    [[1.0, 0.0, 0.0]]
+    """
+    L = igl.barycentric_coordinates(P, A, B, C)
+    degenerate = ~np.isfinite(L).all(axis=1)
+    if degenerate.any():
+        d2 = np.stack([((P[degenerate] - X[degenerate]) ** 2).sum(axis=1) for X in (A, B, C)], axis=1)
+        L[degenerate] = np.eye(3)[d2.argmin(axis=1)]
+    if clip:
+        L = np.clip(L, 0.0, 1.0)
+        L /= L.sum(axis=1, keepdims=True)
+    return L
 
 
 @dataclass(frozen=True, eq=False)

@@ -34,7 +34,7 @@ from scipy.sparse import csgraph
 
 from .errors import TprlError
 from .levels import zero_crossing_segments
-from .mesh import boundary_edges
+from .mesh import barycentric_coordinates, boundary_edges
 
 __all__ = [
     "RadialFrame",
@@ -200,17 +200,15 @@ def level_zero_center(V, F, U3, eps: float, *, boundary_vertices=None):
     near = np.flatnonzero((U3[F] <= U3.min() + 3 * eps).any(axis=1))
     _, faces, closest = igl.point_mesh_squared_distance(centroid[None, :], V, F[near])
     face = int(near[faces[0]])
-    A, B, C = V[F[face]]
-    bary = _barycentric_one(closest[0], A, B, C)
+    bary = _barycentric_in(closest[0], V[F[face]])
     bary = np.maximum(bary, _CENTER_MARGIN)
     bary /= bary.sum()
     return bary @ V[F[face]], face, bary
 
 
-def _barycentric_one(p, A, B, C):
-    T = np.stack([B - A, C - A], axis=1)
-    st, *_ = np.linalg.lstsq(T, p - A, rcond=None)
-    return np.clip(np.array([1 - st.sum(), st[0], st[1]]), 0.0, 1.0)
+def _barycentric_in(p, triangle):
+    """Barycentric coordinates (3,) of a point ``p`` (3,) in its ``triangle`` (3, 3), clipped to it."""
+    return barycentric_coordinates(p[None, :], *triangle[:, None, :], clip=True)[0]
 
 
 def radial_band(V, frame: RadialFrame, angles, eps_p: float):
@@ -354,5 +352,4 @@ def radial_curves(V, F, U, frame: RadialFrame, angles, start_face: int):
 
 
 def _value_at(p, V, F, U, face):
-    bary = _barycentric_one(p, *V[F[face]])
-    return bary @ U[F[face]]
+    return _barycentric_in(p, V[F[face]]) @ U[F[face]]

@@ -57,7 +57,8 @@ from scipy.sparse import csgraph
 from scipy.spatial import cKDTree
 
 from ..errors import MissingLandmarkError, TprlError
-from ..mesh import FaceMesh, boundary_edges, compact, connected_components, mean_edge_length, mesh_edges
+from ..mesh import (FaceMesh, barycentric_coordinates, boundary_edges, compact, connected_components, mean_edge_length,
+                    mesh_edges)
 from .rangegrid import grid_mesh
 
 __all__ = [
@@ -326,8 +327,7 @@ def apply_artifacts(mesh: FaceMesh, artifacts: Artifacts, rng: np.random.Generat
         if len(current):  # each point onto the nearest point of the new surface
             _, carrier, closest = igl.point_mesh_squared_distance(current, V, F)
             carrier = carrier.astype(np.int64)
-            corners = [np.ascontiguousarray(V[F[carrier, k]]) for k in range(3)]
-            bary = igl.barycentric_coordinates(np.ascontiguousarray(closest), *corners)
+            bary = barycentric_coordinates(closest, *(V[F[carrier, k]] for k in range(3)))
     if artifacts.spikes:
         if bary is None:
             keep = V[index]
