@@ -34,7 +34,7 @@ from scipy.sparse import csgraph
 
 from .errors import TprlError
 from .levels import zero_crossing_segments
-from .mesh import boundary_edges
+from .mesh import barycentric_coordinates, boundary_edges
 
 __all__ = [
     "RadialFrame",
@@ -202,7 +202,7 @@ def level_zero_center(V, F, U3, eps: float, *, boundary_vertices=None):
     near = np.flatnonzero((U3[F] <= U3.min() + 3 * eps).any(axis=1))
     _, faces, closest = igl.point_mesh_squared_distance(centroid[None, :], V, F[near])
     face = int(near[faces[0]])
-    bary = _barycentric_one(closest[0], *V[F[face]])
+    bary = _barycentric_in(closest[0], V[F[face]])
     on = bary > _ON_EDGE
     if not on.all():
         # the closest point is on an edge or a vertex, shared by several triangles: which one libigl
@@ -210,29 +210,47 @@ def level_zero_center(V, F, U3, eps: float, *, boundary_vertices=None):
         shared = F[face][on]
         candidates = near[np.isin(F[near], shared).sum(axis=1) == len(shared)]
         face = int(candidates.min())
-        bary = _barycentric_one(closest[0], *V[F[face]])
+        bary = _barycentric_in(closest[0], V[F[face]])
     bary = np.maximum(bary, _CENTER_MARGIN)
     bary /= bary.sum()
     return bary @ V[F[face]], face, bary
 
 
-def _barycentric_one(p, A, B, C):
-    T = np.stack([B - A, C - A], axis=1)
-    st, *_ = np.linalg.lstsq(T, p - A, rcond=None)
-    return np.clip(np.array([1 - st.sum(), st[0], st[1]]), 0.0, 1.0)
+def _barycentric_in(p, triangle):
+    """Barycentric coordinates (3,) of a point ``p`` (3,) in its ``triangle`` (3, 3), clipped to it."""
+    return barycentric_coordinates(p[None, :], *triangle[:, None, :], clip=True)[0]
 
 
-def radial_band(V, frame: RadialFrame, angle: float, eps_p: float):
-    """The paper's radial curve on a mesh: vertices within ``eps_p`` of the half-plane at ``angle``.
+def radial_band(V, frame: RadialFrame, angles, eps_p: float):
+    """The paper's radial curves on a mesh: which vertices lie within ``eps_p`` of the half-plane at each angle.
 
-    The half-plane holds the axis and the direction ``d(angle)``; a vertex is
-    in the band if its distance to the plane is at most ``eps_p`` and it lies
-    on the ray's side (``d . (p - C_e) > 0``).
+    The half-plane at angle ``theta`` holds the axis and the direction
+    ``d(theta)``; a vertex is in its band if its distance to the plane is at
+    most ``eps_p`` and it lies on the ray's side (``d . (p - C_e) > 0``).
+
+    Parameters
+    ----------
+    V : (n, 3) float64
+    frame : RadialFrame
+    angles : float or (M,) float64
+    eps_p : float
+
+    Returns
+    -------
+    inside : (n,) bool for one angle, (M, n) bool for M angles
+
+    Examples
+    --------
+    >>> frame = RadialFrame(np.zeros(3), np.array([0.0, 0, 1]), np.array([0.0, 1, 0]), np.array([-1.0, 0, 0]))
+    >>> V = np.array([[0.0, 5, 0], [0.0, -5, 0], [-5.0, 0, 0], [0.5, 5, 0]])
+    >>> radial_band(V, frame, [0.0, np.pi / 2], 0.1).astype(int).tolist()
+    [[1, 0, 0, 0], [0, 0, 1, 0]]
     """
-    d = frame.directions([angle])[0]
-    n = frame.normals([angle])[0]
+    angles = np.asarray(angles, dtype=np.float64)
+    flat = angles.reshape(-1)
     X = V - frame.center
-    return np.flatnonzero((np.abs(X @ n) <= eps_p) & (X @ d > 0))
+    inside = (np.abs(X @ frame.normals(flat).T) <= eps_p) & (X @ frame.directions(flat).T > 0)  # (n, M)
+    return inside.T.reshape(angles.shape + (len(V),))
 
 
 @dataclass(frozen=True)
@@ -344,5 +362,4 @@ def radial_curves(V, F, U, frame: RadialFrame, angles, start_face: int):
 
 
 def _value_at(p, V, F, U, face):
-    bary = _barycentric_one(p, *V[F[face]])
-    return bary @ U[F[face]]
+    return _barycentric_in(p, V[F[face]]) @ U[F[face]]

@@ -58,7 +58,8 @@ from scipy.spatial import cKDTree
 
 from ..errors import MissingLandmarkError, TprlError
 from ..geodesics import locate_on_surface
-from ..mesh import FaceMesh, boundary_edges, connected_components, mean_edge_length, mesh_edges
+from ..mesh import (FaceMesh, barycentric_coordinates, boundary_edges, compact, connected_components, mean_edge_length,
+                    mesh_edges)
 from .rangegrid import grid_mesh
 
 __all__ = [
@@ -329,8 +330,7 @@ def apply_artifacts(mesh: FaceMesh, artifacts: Artifacts, rng: np.random.Generat
         if len(current):  # each point onto the nearest point of the new surface
             _, carrier, closest = igl.point_mesh_squared_distance(current, V, F)
             carrier = carrier.astype(np.int64)
-            corners = [np.ascontiguousarray(V[F[carrier, k]]) for k in range(3)]
-            bary = igl.barycentric_coordinates(np.ascontiguousarray(closest), *corners)
+            bary = barycentric_coordinates(closest, *(V[F[carrier, k]] for k in range(3)))
     if artifacts.spikes:
         if bary is None:
             keep = V[index]
@@ -989,26 +989,18 @@ def _remove_bow_ties(V, F, rounds: int = 10):
 
 
 def _compact_tracked(V, F, index, names, mesh_name: str, *, annotation_may_go: bool = False):
-    """:func:`_compact`, and the tracked vertices ``index`` renumbered (-1: lost, for annotation points only).
+    """:func:`~tprl.mesh.compact`, and the tracked vertices ``index`` renumbered (-1: lost, for annotation points only).
 
     The first ``len(names)`` entries of ``index`` are the landmarks ``names``;
     losing one, or an annotation point unless ``annotation_may_go``, is an error.
     """
-    V, F, new_index = _compact(V, F)
+    V, F, new_index = compact(V, F)
     index = new_index[index]
     lost = np.flatnonzero(index < 0)
     if len(lost) and (lost[0] < len(names) or not annotation_may_go):  # pragma: no cover - the steps keep clear
         what = f"landmark {names[lost[0]]!r}" if lost[0] < len(names) else f"annotation point {lost[0] - len(names)}"
         raise TprlError(f"{mesh_name}: an artifact removed the surface under {what}")
     return V, F, index
-
-
-def _compact(V, F):
-    """Drop unused vertices: new ``V``, ``F`` and the map old index -> new index (-1 if dropped)."""
-    used = np.zeros(len(V), dtype=bool)
-    used[F.ravel()] = True
-    new_index = np.where(used, np.cumsum(used) - 1, -1)
-    return np.ascontiguousarray(V[used]), np.ascontiguousarray(new_index[F]), new_index
 
 
 def _grid_spacing(V, F, count: int) -> float:
