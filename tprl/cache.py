@@ -68,7 +68,7 @@ import numpy as np
 
 from . import __version__
 from .errors import TprlError
-from .io._atomic import atomic_write
+from .files import atomic_write
 from .mesh import FaceMesh
 
 __all__ = [

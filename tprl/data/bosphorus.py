@@ -64,7 +64,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import MeshFormatError
-from ..io._reading import read_bytes
+from ..files import read_bytes
 from ..mesh import FaceMesh
 from ._folders import Excluded, FolderDataset, database_files, list_folder
 from .faceframe import face_frame, is_subject_right

@@ -72,7 +72,7 @@ from scipy.spatial import cKDTree
 
 from ..errors import LandmarkError, MeshFormatError
 from ..io import read_mesh, write_mesh, write_text_atomic
-from ..io._reading import read_bytes
+from ..files import read_bytes
 from ._folders import Excluded, FolderDataset, database_files, list_folder
 from .faceframe import FaceFrame, face_frame, is_subject_right, most_prominent_vertex
 from .scan import EXPRESSIONS, FaceScan, ScanInfo

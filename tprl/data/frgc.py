@@ -52,7 +52,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import MeshFormatError
-from ..io._reading import read_bytes, to_floats
+from ..files import read_bytes, to_floats
 from ..landmarks import DETECTOR_REVISION
 from ..mesh import FaceMesh, connected_components
 from ._folders import FolderDataset, database_files, list_folder

@@ -14,8 +14,10 @@ extension (case-insensitive):
 Every reader returns a :class:`~tprl.mesh.FaceMesh` named after the file and
 raises :class:`~tprl.errors.MeshFormatError` (naming the file and, for text
 formats, the line) for anything it cannot read; a missing file is a
-``FileNotFoundError``.  Every writer validates the mesh and writes atomically:
-a failed write leaves no partial file behind.
+``FileNotFoundError``.  Every writer validates the mesh and writes atomically
+(:mod:`tprl.files`, re-exported here): a failed write leaves no partial file.
+No mesh library is used for reading: pymeshlab, trimesh and meshio drop or
+misread vertices of valid files, and plyfile lets bad files through.
 """
 
 from __future__ import annotations
@@ -23,9 +25,9 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..errors import MeshFormatError
+from ..files import atomic_write, staged_folder, write_bytes_atomic, write_text_atomic
 from ..mesh import FaceMesh
-from ._atomic import atomic_write, staged_folder, write_bytes_atomic, write_text_atomic
-from ._writing import writable_mesh
+from .checks import writable_mesh
 from .landmarks import read_landmarks, write_landmarks
 from .obj import read_obj, write_obj
 from .off import read_off, write_off
@@ -33,48 +35,30 @@ from .ply import read_ply, write_ply
 from .stl import read_stl, write_stl
 from .vrml import read_vrml, write_vrml
 
-__all__ = [
-    "MESH_EXTENSIONS",
-    "read_mesh",
-    "write_mesh",
-    "read_landmarks",
-    "write_landmarks",
-    "atomic_write",
-    "write_bytes_atomic",
-    "write_text_atomic",
-    "staged_folder",
-]
+__all__ = ["MESH_EXTENSIONS", "read_mesh", "write_mesh", "read_landmarks", "write_landmarks",
+           "atomic_write", "write_bytes_atomic", "write_text_atomic", "staged_folder"]
 
-_READERS = {
-    ".obj": read_obj,
-    ".ply": read_ply,
-    ".off": read_off,
-    ".stl": read_stl,
-    ".wrl": read_vrml,
-    ".vrml": read_vrml,
-}
-_WRITERS = {
-    ".obj": write_obj,
-    ".ply": write_ply,
-    ".off": write_off,
-    ".stl": write_stl,
-    ".wrl": write_vrml,
-    ".vrml": write_vrml,
+_FORMATS = {  # extension: (reader, writer)
+    ".obj": (read_obj, write_obj),
+    ".ply": (read_ply, write_ply),
+    ".off": (read_off, write_off),
+    ".stl": (read_stl, write_stl),
+    ".wrl": (read_vrml, write_vrml),
+    ".vrml": (read_vrml, write_vrml),
 }
 
 #: File extensions :func:`read_mesh` and :func:`write_mesh` understand (lower case).
-MESH_EXTENSIONS = tuple(_READERS)
+MESH_EXTENSIONS = tuple(_FORMATS)
 
 
-def _extension(path) -> str:
+def _format(path):
     if not isinstance(path, (str, Path)) and not hasattr(path, "__fspath__"):
         raise TypeError(f"path must be a str or path-like, got {type(path).__name__}")
     suffix = Path(path).suffix.lower()
-    if suffix not in _READERS:
-        known = ", ".join(MESH_EXTENSIONS)
+    if suffix not in _FORMATS:
         what = f"extension {suffix!r}" if suffix else "no extension"
-        raise MeshFormatError(path, f"unknown mesh format ({what}); supported extensions: {known}")
-    return suffix
+        raise MeshFormatError(path, f"unknown mesh format ({what}); supported extensions: {', '.join(MESH_EXTENSIONS)}")
+    return _FORMATS[suffix]
 
 
 def read_mesh(path) -> FaceMesh:
@@ -89,7 +73,8 @@ def read_mesh(path) -> FaceMesh:
     Returns
     -------
     mesh : FaceMesh
-        ``V`` (n, 3) float64, ``F`` (m, 3) int64, no landmarks, ``name=str(path)``.
+        ``V`` (n, 3) float64 in the file's vertex order (STL: distinct corners, sorted),
+        ``F`` (m, 3) int64, no landmarks, ``name=str(path)``.
 
     Raises
     ------
@@ -108,7 +93,7 @@ def read_mesh(path) -> FaceMesh:
     >>> mesh.V.shape, mesh.F.tolist()
     ((3, 3), [[0, 1, 2]])
     """
-    return _READERS[_extension(path)](path)
+    return _format(path)[0](path)
 
 
 def write_mesh(path, mesh, F=None) -> None:
@@ -130,9 +115,6 @@ def write_mesh(path, mesh, F=None) -> None:
     Raises
     ------
     MeshFormatError
-        On an unknown extension.
-    ValueError, TypeError
-        If the mesh is not valid.
+        On an unknown extension (``ValueError`` / ``TypeError`` on an invalid mesh).
     """
-    writer = _WRITERS[_extension(path)]
-    writer(path, writable_mesh(path, mesh, F))
+    _format(path)[1](path, writable_mesh(path, mesh, F))

@@ -22,9 +22,8 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 from ..errors import LandmarkError, MeshFormatError
+from ..files import atomic_write, parses, read_bytes
 from ..mesh import REFERENCE_LANDMARKS, FaceMesh
-from ._atomic import atomic_write
-from ._reading import read_bytes
 
 __all__ = ["read_landmarks", "write_landmarks"]
 
@@ -55,12 +54,11 @@ def read_landmarks(path, *, mesh=None, names: Sequence[str] | None = None) -> di
     Raises
     ------
     MeshFormatError
-        On an empty file, a bad number, a row of the wrong length, a NaN or
-        infinite value, a duplicate name, rows of which only some are named,
-        or unnamed rows that do not match ``names`` in number.
+        On an empty file, a bad number, a row of the wrong length, a NaN or infinite
+        value, a duplicate name, only some rows named, or unnamed rows that do not
+        match ``names`` in number.
     LandmarkError
-        On a vertex index without ``mesh``, an index outside the mesh, or a
-        requested name missing from the file.
+        On a vertex index without ``mesh`` or outside it, or a requested name missing.
     FileNotFoundError
         If ``path`` does not exist.
 
@@ -80,32 +78,20 @@ def read_landmarks(path, *, mesh=None, names: Sequence[str] | None = None) -> di
     named = [r for r in rows if r[1] is not None]
     if named and len(named) != len(rows):
         plain = next(r for r in rows if r[1] is None)
-        raise MeshFormatError(
-            path,
-            f"line {named[0][0]} names its landmark but line {plain[0]} does not; name every row or none",
-            line=plain[0],
-        )
-    if named:
-        seen = {}
-        for lineno, name, _ in rows:
-            if name in seen:
-                raise MeshFormatError(
-                    path, f"landmark {name!r} appears twice (first on line {seen[name]})", line=lineno
-                )
-            seen[name] = lineno
-        keys = [name for _, name, _ in rows]
-        if names is not None:
-            absent = [n for n in requested if n not in seen]
-            if absent:
-                raise LandmarkError(f"{path}: no landmark {absent[0]!r} (the file has: {', '.join(keys)})")
-    else:
-        if len(rows) != len(requested):
-            raise MeshFormatError(
-                path,
-                f"found {len(rows)} landmark rows without names, expected {len(requested)} "
-                f"(one per name: {', '.join(requested)})",
-            )
-        keys = list(requested)
+        raise MeshFormatError(path, f"line {named[0][0]} names its landmark but line {plain[0]} does not; name "
+                                    "every row or none", line=plain[0])
+    keys = [name for _, name, _ in rows] if named else list(requested)
+    seen = {}
+    for lineno, name, _ in named:
+        if name in seen:
+            raise MeshFormatError(path, f"landmark {name!r} appears twice (first on line {seen[name]})", line=lineno)
+        seen[name] = lineno
+    absent = [n for n in requested if n not in seen] if named and names is not None else []
+    if absent:
+        raise LandmarkError(f"{path}: no landmark {absent[0]!r} (the file has: {', '.join(keys)})")
+    if not named and len(rows) != len(requested):
+        raise MeshFormatError(path, f"found {len(rows)} landmark rows without names, expected {len(requested)} "
+                                    f"(one per name: {', '.join(requested)})")
     V = _mesh_vertices(mesh)
     return {key: _resolve(path, lineno, value, V) for key, (lineno, _, value) in zip(keys, rows)}
 
@@ -128,8 +114,7 @@ def _text(path) -> str:
     try:
         return data.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
-        line = data.count(b"\n", 0, exc.start) + 1
-        raise MeshFormatError(path, "the file is not UTF-8 text", line=line) from exc
+        raise MeshFormatError(path, "the file is not UTF-8 text", line=data.count(b"\n", 0, exc.start) + 1) from exc
 
 
 def _parse_rows(path, text: str):
@@ -140,7 +125,7 @@ def _parse_rows(path, text: str):
         if not tokens:
             continue
         name = None
-        if not _is_number(tokens[0]):
+        if not parses(float, tokens[0]):
             name, tokens = tokens[0], tokens[1:]
         rows.append((lineno, name, _row_value(path, lineno, name, tokens)))
     return rows
@@ -152,40 +137,24 @@ def _row_value(path, lineno, name, tokens):
         try:
             return int(tokens[0])
         except ValueError:
-            raise MeshFormatError(
-                path, f"{who} holds one value, {tokens[0]!r}; a single value must be an integer vertex index",
-                line=lineno,
-            ) from None
+            raise MeshFormatError(path, f"{who} holds one value, {tokens[0]!r}; a single value must be an integer "
+                                        "vertex index", line=lineno) from None
     if len(tokens) != 3:
-        raise MeshFormatError(
-            path, f"{who} holds {len(tokens)} values; expected x y z (3 numbers) or one vertex index",
-            line=lineno,
-        )
+        raise MeshFormatError(path, f"{who} holds {len(tokens)} values; expected x y z (3 numbers) or one vertex "
+                                    "index", line=lineno)
     try:
         point = np.array([float(t) for t in tokens], dtype=np.float64)
     except ValueError:
-        bad = next(t for t in tokens if not _is_number(t))
+        bad = next(t for t in tokens if not parses(float, t))
         raise MeshFormatError(path, f"{who}: {bad!r} is not a number", line=lineno) from None
     if not np.isfinite(point).all():
         raise MeshFormatError(path, f"{who} has a NaN or infinite coordinate {point.tolist()}", line=lineno)
     return point
 
 
-def _is_number(token: str) -> bool:
-    try:
-        float(token)
-    except ValueError:
-        return False
-    return True
-
-
 def _mesh_vertices(mesh):
-    if mesh is None:
-        return None
-    if isinstance(mesh, FaceMesh):
-        return mesh.V
-    V = np.asarray(mesh, dtype=np.float64)
-    if V.ndim != 2 or V.shape[1] != 3:
+    V = mesh.V if isinstance(mesh, FaceMesh) else None if mesh is None else np.asarray(mesh, dtype=np.float64)
+    if V is not None and (V.ndim != 2 or V.shape[1] != 3):
         raise ValueError(f"mesh must be a FaceMesh or an (n, 3) vertex array, got shape {V.shape}")
     return V
 
@@ -194,32 +163,19 @@ def _resolve(path, lineno, value, V) -> np.ndarray:
     if not isinstance(value, int):
         return value
     if V is None:
-        raise LandmarkError(
-            f"{path}, line {lineno}: the row holds vertex index {value}; "
-            "pass mesh= to turn indices into points"
-        )
+        raise LandmarkError(f"{path}, line {lineno}: the row holds vertex index {value}; pass mesh= to turn "
+                            "indices into points")
     if not 0 <= value < len(V):
-        raise LandmarkError(
-            f"{path}, line {lineno}: vertex index {value} is out of range; the mesh has {len(V)} vertices "
-            f"(valid indices 0 to {len(V) - 1})"
-        )
+        raise LandmarkError(f"{path}, line {lineno}: vertex index {value} is out of range; the mesh has {len(V)} "
+                            f"vertices (valid indices 0 to {len(V) - 1})")
     return np.array(V[value], dtype=np.float64)
 
 
 def write_landmarks(path, landmarks: Mapping[str, np.ndarray]) -> None:
-    """Write ``name x y z`` rows, atomically, in a form :func:`read_landmarks` reads back.
+    """Write ``name x y z`` rows (full precision), atomically, in a form :func:`read_landmarks` reads back.
 
-    Parameters
-    ----------
-    path : str or path-like
-    landmarks : mapping of str to (3,) array_like of float
-        Names must be non-empty, hold no white space, comma or ``#``, and not
-        read as a number.  Points are written with full precision.
-
-    Raises
-    ------
-    ValueError
-        On an empty mapping, a bad name, or a point that is not 3 finite numbers.
+    ``landmarks`` maps names to (3,) points.  A ``ValueError`` on an empty mapping, a point that is
+    not 3 finite numbers, or a name that is empty, holds white space, a comma or ``#``, or reads as a number.
     """
     if not isinstance(landmarks, Mapping):
         raise TypeError(f"landmarks must be a mapping of names to points, got {type(landmarks).__name__}")
@@ -227,11 +183,9 @@ def write_landmarks(path, landmarks: Mapping[str, np.ndarray]) -> None:
         raise ValueError("landmarks is empty; there is nothing to write")
     lines = ["# tprl landmarks: name x y z\n"]
     for name, point in landmarks.items():
-        if not isinstance(name, str) or not _GOOD_NAME.fullmatch(name) or _is_number(name):
-            raise ValueError(
-                f"landmark name {name!r} cannot be written: it must be a word without white space, "
-                "commas or '#' that does not read as a number"
-            )
+        if not isinstance(name, str) or not _GOOD_NAME.fullmatch(name) or parses(float, name):
+            raise ValueError(f"landmark name {name!r} cannot be written: it must be a word without white space, "
+                             "commas or '#' that does not read as a number")
         p = np.asarray(point, dtype=np.float64).reshape(-1)
         if p.shape != (3,) or not all(math.isfinite(c) for c in p.tolist()):
             raise ValueError(f"landmark {name!r} must be 3 finite numbers, got {point!r}")

@@ -19,10 +19,9 @@ import re
 import numpy as np
 
 from ..errors import MeshFormatError
+from ..files import atomic_write, read_bytes, to_floats
 from ..mesh import FaceMesh
-from ._atomic import atomic_write
-from ._reading import line_at, make_mesh, read_bytes, to_floats
-from ._writing import writable_mesh
+from .checks import line_at, make_mesh, writable_mesh
 
 __all__ = ["read_stl", "write_stl"]
 
@@ -35,25 +34,9 @@ _LOOP = re.compile(rb"\bouter\s+loop\b", re.IGNORECASE)
 
 
 def read_stl(path) -> FaceMesh:
-    """Read an ASCII or binary STL file.
-
-    Parameters
-    ----------
-    path : str or path-like
-
-    Returns
-    -------
-    mesh : FaceMesh
-        ``V`` (n, 3) float64 -- the distinct corner positions, sorted -- and
-        ``F`` (m, 3) int64, one row per facet, named ``str(path)``.
-
-    Raises
-    ------
-    MeshFormatError
-        On an empty, truncated or malformed file, a NaN or infinite corner, or
-        no facets.
-    FileNotFoundError
-        If ``path`` does not exist.
+    """Read an ASCII or binary STL file as :func:`tprl.io.read_mesh` does: ``V`` holds the distinct
+    corner positions, sorted, ``F`` one row per facet.  A truncated or malformed file, a NaN or
+    infinite corner or no facets is a MeshFormatError.
     """
     data = read_bytes(path)
     if len(data) >= _HEADER_SIZE:
@@ -64,21 +47,14 @@ def read_stl(path) -> FaceMesh:
     if data.lstrip()[:5].lower() == b"solid":
         return _read_ascii(path, data)
     if len(data) < _HEADER_SIZE:
-        raise MeshFormatError(
-            path,
-            f"too short for a binary STL ({len(data)} bytes, at least {_HEADER_SIZE} needed) "
-            "and it does not begin with 'solid'",
-        )
+        raise MeshFormatError(path, f"too short for a binary STL ({len(data)} bytes, at least {_HEADER_SIZE} "
+                                    "needed) and it does not begin with 'solid'")
     if n > 0 and len(data) > expected:
-        logger.warning(
-            "%s: ignoring %d bytes after the %d triangles of the binary STL", path, len(data) - expected, n
-        )
+        logger.warning("%s: ignoring %d bytes after the %d triangles of the binary STL", path, len(data) - expected, n)
         return _read_binary(path, data[:expected], n)
-    raise MeshFormatError(
-        path,
-        "truncated or not an STL: it does not begin with 'solid', and read as binary STL "
-        f"its header announces {n} triangles ({expected} bytes), but the file has {len(data)} bytes",
-    )
+    raise MeshFormatError(path, "truncated or not an STL: it does not begin with 'solid', and read as binary STL "
+                                f"its header announces {n} triangles ({expected} bytes), but the file has "
+                                f"{len(data)} bytes")
 
 
 def _read_binary(path, data: bytes, n: int) -> FaceMesh:
@@ -97,10 +73,8 @@ def _read_ascii(path, data: bytes) -> FaceMesh:
         raise MeshFormatError(path, "the file has no faces (an ASCII STL without 'vertex' lines)")
     n_loops = len(_LOOP.findall(data, body_start))
     if len(matches) != 3 * n_loops:
-        raise MeshFormatError(
-            path, f"the file has {n_loops} 'outer loop' facets but {len(matches)} 'vertex' lines; "
-            "each facet needs exactly 3"
-        )
+        raise MeshFormatError(path, f"the file has {n_loops} 'outer loop' facets but {len(matches)} 'vertex' "
+                                    "lines; each facet needs exactly 3")
     tokens = [t for m in matches for t in m.groups()]
     corners = to_floats(
         path, tokens, "vertex coordinate", locate=lambda k: line_at(data, matches[k // 3].start())
@@ -113,11 +87,8 @@ def _merge_corners(path, corners: np.ndarray, *, locate=None) -> FaceMesh:
     bad = ~np.isfinite(corners).all(axis=1)
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
-        raise MeshFormatError(
-            path,
-            f"facet {i // 3} has a NaN or infinite corner {corners[i].tolist()}",
-            line=locate(i) if locate else None,
-        )
+        raise MeshFormatError(path, f"facet {i // 3} has a NaN or infinite corner {corners[i].tolist()}",
+                              line=locate(i) if locate else None)
     V, inverse = _unique_rows(corners)
     return make_mesh(path, V, inverse.reshape(-1, 3))
 
@@ -137,16 +108,7 @@ def _unique_rows(P: np.ndarray):
 
 
 def write_stl(path, mesh: FaceMesh) -> None:
-    """Write ``mesh`` as a binary STL file with facet normals, atomically.
-
-    Parameters
-    ----------
-    path : str or path-like
-    mesh : FaceMesh
-        ``V`` (n, 3) is stored as float32 (STL has no other type), each
-        triangle of ``F`` (m, 3) with its own copy of its corners.  A
-        degenerate triangle gets the normal (0, 0, 0).
-    """
+    """Write ``mesh`` as a binary STL file (float32 corners, facet normals; (0, 0, 0) if degenerate), atomically."""
     mesh = writable_mesh(path, mesh)
     largest = float(np.abs(mesh.V).max())
     if largest > np.finfo(np.float32).max:

@@ -1,9 +1,11 @@
-"""Atomic file writing, so that no reader ever sees a half-written file.
+"""Files in and out: reading a whole data file, parsing its numbers, and writing atomically.
 
-A writer fills a temporary file in the target's folder, flushes it to disk and
-then moves it onto the target with :func:`os.replace`, which is atomic on POSIX
-and Windows when both names are on the same file system.  If anything fails on
-the way, the temporary file is removed and the target is left as it was.
+Reading: :func:`read_bytes` and :func:`to_floats` turn every failure into a
+:class:`~tprl.errors.MeshFormatError` naming the file (a missing file stays a
+``FileNotFoundError``).  Writing: a writer fills a temporary file in the
+target's folder, flushes it to disk and moves it onto the target with
+:func:`os.replace`, atomic on POSIX and Windows when both names are on the
+same file system; if anything fails on the way, the target is left as it was.
 """
 
 from __future__ import annotations
@@ -14,11 +16,90 @@ import secrets
 import shutil
 from contextlib import contextmanager
 from pathlib import Path
-from typing import BinaryIO, Iterator
+from typing import BinaryIO, Callable, Iterator, Optional
 
-__all__ = ["atomic_write", "write_bytes_atomic", "write_text_atomic", "StagedFolder", "staged_folder"]
+import numpy as np
+
+from .errors import MeshFormatError
+
+__all__ = [
+    "Locator",
+    "read_bytes",
+    "to_floats",
+    "to_ints",
+    "show",
+    "parses",
+    "atomic_write",
+    "write_bytes_atomic",
+    "write_text_atomic",
+    "StagedFolder",
+    "staged_folder",
+]
 
 _TEMP_SUFFIX = ".tmp"
+
+#: Maps a 0-based item number (a vertex, a face) to its 1-based line, or None.
+Locator = Optional[Callable[[int], Optional[int]]]
+
+
+def read_bytes(path) -> bytes:
+    """The whole content of ``path``; an empty or unreadable file is a MeshFormatError."""
+    try:
+        data = Path(path).read_bytes()
+    except FileNotFoundError:
+        raise
+    except IsADirectoryError as exc:
+        raise MeshFormatError(path, "is a folder, not a file") from exc
+    except PermissionError as exc:
+        raise MeshFormatError(path, "cannot be read: permission denied") from exc
+    except OSError as exc:
+        raise MeshFormatError(path, f"cannot be read: {exc.strerror or exc}") from exc
+    if not data:
+        raise MeshFormatError(path, "the file is empty")
+    if data.isspace():
+        raise MeshFormatError(path, "the file holds only white space")
+    return data
+
+
+def show(token: bytes, limit: int = 40) -> str:
+    """A token as it may appear in a message: printable and not too long."""
+    text = token[:limit].decode("ascii", "backslashreplace")
+    return repr(text + ("..." if len(token) > limit else ""))
+
+
+def to_floats(path, tokens, what: str, *, locate: Locator = None) -> np.ndarray:
+    """Parse byte-string ``tokens`` as float64; a bad one is reported with ``locate(k)``'s line."""
+    return _parse(path, tokens, what, np.float64, float, "is not a number", locate)
+
+
+def to_ints(path, tokens, what: str, *, locate: Locator = None) -> np.ndarray:
+    """Parse byte-string ``tokens`` as int64; a bad or too large one is a MeshFormatError."""
+    return _parse(path, tokens, what, np.int64, _int64, "is not an integer index", locate)
+
+
+def _parse(path, tokens, what, dtype, parse, complaint, locate) -> np.ndarray:
+    try:
+        return np.array(tokens, dtype=dtype).reshape(-1)
+    except (ValueError, OverflowError, TypeError) as exc:
+        k, bad = next(((k, t) for k, t in enumerate(tokens) if not parses(parse, t)), (0, b"?"))
+        line = locate(k) if locate else None
+        raise MeshFormatError(path, f"{what}: {show(bytes(bad))} {complaint}", line=line) from exc
+
+
+def _int64(token):
+    value = int(token)
+    if not -(2**63) <= value < 2**63:
+        raise OverflowError(value)
+    return value
+
+
+def parses(parse, token) -> bool:
+    """Whether ``parse(token)`` (``float``, ``int``, ...) succeeds."""
+    try:
+        parse(token)
+    except (ValueError, OverflowError, TypeError):
+        return False
+    return True
 
 
 @contextmanager
