@@ -38,8 +38,9 @@ def main(argv=None):
         (f"ICP + Hausdorff, one pair ({a.n_found} and {b.n_found} points)", t_pair, 0.005),
         ("indexed distance, one pair", t_indexed, None),
     ]
-    print_table(rows, f"{len(result.infos)} built-in faces, K={result.config.levels}, M={result.config.lines}, "
-                      f"{result.config.target_vertices} vertices each; pair times: median of {args.repeat}")
+    described, remeshed = result.config.descriptor, result.config.preprocess
+    print_table(rows, f"{len(result.infos)} built-in faces, K={described.levels}, M={described.lines}, "
+                      f"{remeshed.target_vertices} vertices each; pair times: median of {args.repeat}")
 
 
 if __name__ == "__main__":

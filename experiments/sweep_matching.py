@@ -46,8 +46,8 @@ def main(argv=None) -> int:
     for weights in ("uniform", "upper", *(args.weights or ())):
         for combine, trim in COMBINES:
             for quality in QUALITIES:
-                config = StudyConfig(**base, weights=weights, curve_combine=combine, curve_trim=trim,
-                                     curve_quality=quality)
+                config = StudyConfig.from_options(**base, weights=weights, curve_combine=combine, curve_trim=trim,
+                                                  curve_quality=quality)
                 result = run_study(config)
                 for metric, m in result.measures.items():
                     rows.append({"weights": weights, "combine": combine, "trim": trim, "quality": quality,

@@ -11,8 +11,8 @@ from tprl.ablation import AblationConfig, run_ablation, write_ablation
 from tprl.cli import main
 from tprl.study import StudyConfig
 
-SMALL_STUDY = StudyConfig(subjects=2, expressions=("NE", "HA", "SU"), target_vertices=3000, levels=8, lines=12,
-                          baselines=False)
+SMALL_STUDY = StudyConfig.from_options(subjects=2, expressions=("NE", "HA", "SU"), target_vertices=3000, levels=8,
+                                       lines=12, baselines=False)
 
 
 @pytest.fixture(scope="module")

@@ -56,8 +56,10 @@ def test_suite_file_lays_preset_over_shared_options(suite):
     config = load_benchmark_config(suite)
     default, literal = (r.study for r in config.runs)
     assert default.protocol == literal.protocol == "identification"
-    assert (default.geodesic, default.extract, default.alpha) == ("heat", "exact", "boundary")
-    assert (literal.geodesic, literal.extract, literal.alpha) == ("dijkstra", "band", "max")
+    assert (default.descriptor.geodesic, default.descriptor.extract, default.descriptor.alpha) == (
+        "heat", "exact", "boundary")
+    assert (literal.descriptor.geodesic, literal.descriptor.extract, literal.descriptor.alpha) == (
+        "dijkstra", "band", "max")
     assert literal.metrics == ("hausdorff_normalized",) and default.metrics == ("hausdorff", "indexed")
     assert literal.subjects == default.subjects == 3       # the preset's own subjects = 6 is not a method option
     assert [s.seed for _, _, s in config.studies()] == [0, 1, 0, 1]

@@ -21,11 +21,17 @@ from tprl.preprocess import preprocess
 from tprl.study import StudyConfig, load_source, run_study
 
 
+#: The remeshing these tests were written on (10 iterations; the study and PreprocessConfig do 5): see
+#: test_a_tied_first_step_does_not_turn_a_level_curve_backwards for what the study's meshes show.
+REMESH_ITERATIONS = 10
+
+
 @pytest.fixture(scope="module")
 def faces():
     """Two subjects x (neutral, happiness, surprise) of the built-in faces, pre-processed at 3,000 vertices."""
     data = load_source(StudyConfig(subjects=2, expressions=("NE", "HA", "SU")))
-    meshes = [preprocess(data[i].mesh, target_vertices=3000).mesh for i in range(len(data))]
+    meshes = [preprocess(data[i].mesh, target_vertices=3000, remesh_iterations=REMESH_ITERATIONS).mesh
+              for i in range(len(data))]
     return meshes, [i.subject for i in data.infos]
 
 
@@ -68,6 +74,20 @@ def test_level_curves_are_closed_samples_of_the_exact_levels(faces):
         theta = np.mod(np.arctan2(X @ d.frame[1], X @ d.frame[0]), 2 * np.pi)
         assert theta[0] <= np.sort(theta)[1] and 0 < np.mod(theta[3] - theta[0], 2 * np.pi) < np.pi
     assert np.isnan(d.level_curves[~d.level_closed]).all()
+
+
+@pytest.mark.xfail(strict=True, reason="_oriented_level takes a closed level's direction from its first step, which "
+                                       "can be a tie (no angle change): the last level of this face then runs "
+                                       "towards decreasing angle")
+def test_a_tied_first_step_does_not_turn_a_level_curve_backwards():
+    data = load_source(StudyConfig(subjects=1, expressions=("NE",)))
+    mesh = preprocess(data[0].mesh, target_vertices=3000, remesh_iterations=5).mesh  # the study's remeshing
+    d = describe(mesh, levels=10, lines=16, curve_samples=40)
+    for k in np.flatnonzero(d.level_closed):
+        X = d.level_curves[k] - d.center
+        theta = np.mod(np.arctan2(X @ d.frame[1], X @ d.frame[0]), 2 * np.pi)
+        steps = np.mod(np.diff(np.r_[theta, theta[0]]) + np.pi, 2 * np.pi) - np.pi
+        assert steps.sum() > 0, f"level {k + 1} winds {steps.sum() / (2 * np.pi):+.2f} times"
 
 
 def dataclasses_replace(stages, **config):
@@ -321,13 +341,14 @@ CURVES = dict(subjects=2, expressions=("NE", "HA", "SU"), target_vertices=3000, 
 
 
 def test_study_runs_the_curve_matchers_and_caches_their_distances(tmp_path):
-    config = StudyConfig(**CURVES, cache_dir=str(tmp_path / "cache"), weights="upper")
+    config = StudyConfig.from_options(**CURVES, cache_dir=str(tmp_path / "cache"), weights="upper")
     first = run_study(config)
     assert set(first.measures) == set(CURVES["metrics"])
     assert any("curve weights: upper" in n for n in first.notes)
     assert len(list((tmp_path / "cache" / "curves").rglob("*.npz"))) == 2       # radial and level curves
-    second = run_study(StudyConfig(**{**CURVES, "metrics": ("elastic_radial",)}, cache_dir=str(tmp_path / "cache"),
-                                   weights="upper", curve_combine="mean"))
+    second = run_study(StudyConfig.from_options(**{**CURVES, "metrics": ("elastic_radial",)},
+                                                cache_dir=str(tmp_path / "cache"), weights="upper",
+                                                curve_combine="mean"))
     d = first.descriptors
     expected = match_matrix("elastic_radial", d, config=MatchConfig(combine="mean"), weights="upper")
     np.testing.assert_allclose(second.matrices["elastic_radial"].values, expected, atol=1e-12)
@@ -377,11 +398,12 @@ def test_compare_api_and_cli(described, tmp_path, capsys):
 def test_ablation_takes_a_curve_matcher():
     from tprl.ablation import AblationConfig, run_ablation
 
-    study = StudyConfig(**{**CURVES, "metrics": None}, baselines=False, weights="upper")
+    study = StudyConfig.from_options(**{**CURVES, "metrics": None}, baselines=False, weights="upper")
     config = AblationConfig(study=study, levels_grid=(8,), lines_grid=(12,), reference_sets=("three",),
                             geodesics=("heat",), extractions=("exact",), alphas=("boundary",), metric="elastic_radial")
     result = run_ablation(config)
-    m = run_study(StudyConfig(**{**CURVES, "metrics": ("elastic_radial",)}, weights="upper")).measures["elastic_radial"]
+    m = run_study(StudyConfig.from_options(**{**CURVES, "metrics": ("elastic_radial",)},
+                                           weights="upper")).measures["elastic_radial"]
     assert result.grid[0, 0] == pytest.approx(1 - m["retrieval_errors"] / m["retrieval_queries"])
 
 

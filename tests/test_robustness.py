@@ -14,6 +14,7 @@ from tprl import surfaces
 from tprl.descriptor import describe
 from tprl.errors import LandmarkError, TprlError
 from tprl.mesh import FaceMesh
+from tprl.preprocess import PreprocessConfig
 from tprl.robustness import (
     REPRESENTATIONS,
     RobustnessConfig,
@@ -26,12 +27,12 @@ from tprl.cli.robustness import add_commands as add_robustness_command
 from tprl.cli.robustness import robustness_config
 from tprl.study import StudyConfig
 
-SMALL_STUDY = StudyConfig(subjects=2, expressions=("NE", "HA"), target_vertices=2000, levels=6, lines=10,
-                          baselines=False)
+SMALL_STUDY = StudyConfig.from_options(subjects=2, expressions=("NE", "HA"), target_vertices=2000, levels=6,
+                                       lines=10, baselines=False)
 SMALL = RobustnessConfig(study=SMALL_STUDY, sigmas=(0, 1, 3), noise_sigmas=(0, 0.5), resolutions=(1500, 2000),
                          trials=2)
 TINY = RobustnessConfig(study=dataclasses.replace(SMALL_STUDY, subjects=1, expressions=("NE",),
-                                                  target_vertices=1500),
+                                                  preprocess=PreprocessConfig(target_vertices=1500)),
                         sigmas=(0, 2), noise_sigmas=(0.3,), resolutions=(), trials=1, retrieval=False)
 
 
@@ -226,14 +227,14 @@ def test_command_writes_the_report_and_prints_the_table(tmp_path, capsys):
     printed = capsys.readouterr().out
     assert "robustness of 1 scans" in printed and "landmark sigma" in printed and "2 mm" in printed
     saved = json.loads((tmp_path / "out" / "config.json").read_text())
-    assert saved["sigmas"] == [0.0, 2.0] and saved["trials"] == 1 and saved["study"]["levels"] == 5
+    assert saved["sigmas"] == [0.0, 2.0] and saved["trials"] == 1 and saved["study"]["descriptor"]["levels"] == 5
     assert saved["resolutions"] == [] and saved["retrieval"] is False
 
 
 def test_quick_flag_and_overrides(tmp_path):
     args = _parser().parse_args(["robustness", "--out", str(tmp_path), "--quick", "--trials", "2"])
     config = robustness_config(args)
-    assert config.study.subjects == 2 and config.study.target_vertices == 3000 and config.trials == 2
+    assert config.study.subjects == 2 and config.study.preprocess.target_vertices == 3000 and config.trials == 2
     bad = tmp_path / "bad.toml"
     bad.write_text("[robustness\n")
     args = _parser().parse_args(["robustness", "--out", str(tmp_path), "--config", str(bad)])

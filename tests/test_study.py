@@ -11,6 +11,7 @@ import pytest
 from tprl.cli import main
 from tprl.errors import TprlError
 from tprl.io import write_landmarks, write_mesh
+from tprl.preprocess import PreprocessConfig
 from tprl.study import StudyConfig, run_study, write_study
 
 SMALL = dict(subjects=2, expressions=("NE", "HA", "SU"), target_vertices=3000, levels=8, lines=12)
@@ -18,7 +19,7 @@ SMALL = dict(subjects=2, expressions=("NE", "HA", "SU"), target_vertices=3000, l
 
 @pytest.fixture(scope="module")
 def small_result():
-    return run_study(StudyConfig(**SMALL))
+    return run_study(StudyConfig.from_options(**SMALL))
 
 
 def test_small_study_measures_every_metric(small_result):
@@ -52,7 +53,7 @@ def test_write_study_files(small_result, tmp_path):
 
 
 def test_same_config_same_numbers(small_result):
-    again = run_study(StudyConfig(**SMALL, baselines=False))
+    again = run_study(StudyConfig.from_options(**SMALL, baselines=False))
     np.testing.assert_array_equal(again.matrices["indexed"].values, small_result.matrices["indexed"].values)
 
 
@@ -84,8 +85,9 @@ def _manifest(tmp_path, small_result, extra_rows=()):
 def test_manifest_study_and_bad_rows(small_result, tmp_path):
     path = _manifest(tmp_path, small_result, ["missing.ply,s0.lmk,X9,NE"])
     with pytest.raises(TprlError, match=r"scans.csv, line 8: mesh file .*missing.ply does not exist"):
-        run_study(StudyConfig(source="manifest", manifest=str(path), **SMALL))
-    r = run_study(StudyConfig(source="manifest", manifest=str(path), skip_bad=True, baselines=False, **SMALL))
+        run_study(StudyConfig.from_options(source="manifest", manifest=str(path), **SMALL))
+    r = run_study(StudyConfig.from_options(source="manifest", manifest=str(path), skip_bad=True, baselines=False,
+                                           **SMALL))
     assert len(r.infos) == 6
     assert len(r.skipped) == 1 and "missing.ply" in r.skipped[0][1]
 
@@ -114,9 +116,9 @@ def test_manifest_rows_without_landmarks_get_them_detected(tmp_path):
 
 
 def test_study_with_detected_landmarks_on_raw_faces():
-    config = StudyConfig(subjects=2, expressions=("NE", "HA"), target_vertices=3000, levels=8, lines=12,
-                         metrics=("indexed",), artifacts="raw", landmarks="auto", raw=True, cache=False)
-    assert config.preprocess_config().remove_spikes is not None
+    config = StudyConfig.from_options(subjects=2, expressions=("NE", "HA"), target_vertices=3000, levels=8, lines=12,
+                                      metrics=("indexed",), artifacts="raw", landmarks="auto", raw=True, cache=False)
+    assert config.preprocess == PreprocessConfig.for_raw_scans(target_vertices=3000)
     r = run_study(config)
     assert len(r.infos) == 4 and not r.skipped
     from tprl.data.artifacts import Artifacts
@@ -138,15 +140,16 @@ def test_study_with_detected_landmarks_on_raw_faces():
 ])
 def test_bad_landmark_and_raw_options(options, message):
     with pytest.raises(ValueError, match=message):
-        StudyConfig(**options)
+        StudyConfig.from_options(**options)
 
 
 def test_empty_selection_and_no_match(tmp_path, small_result):
     with pytest.raises(TprlError, match="holds no scan"):
         path = _manifest(tmp_path, small_result)
-        run_study(StudyConfig(source="manifest", manifest=str(path), **{**SMALL, "expressions": ("FE",)}))
+        run_study(StudyConfig.from_options(source="manifest", manifest=str(path),
+                                           **{**SMALL, "expressions": ("FE",)}))
     with pytest.raises(TprlError, match="no query has another scan"):
-        run_study(StudyConfig(**{**SMALL, "expressions": ("NE",)}))
+        run_study(StudyConfig.from_options(**{**SMALL, "expressions": ("NE",)}))
 
 
 @pytest.mark.parametrize("options, message", [
@@ -158,7 +161,7 @@ def test_empty_selection_and_no_match(tmp_path, small_result):
 ])
 def test_bad_config(options, message):
     with pytest.raises(ValueError, match=message):
-        StudyConfig(**options)
+        StudyConfig.from_options(**options)
 
 
 def test_cli_study_with_toml_config(tmp_path, capsys):
@@ -170,12 +173,12 @@ def test_cli_study_with_toml_config(tmp_path, capsys):
     printed = capsys.readouterr().out
     assert "hausdorff" in printed and "6 scans of 2 subjects" in printed
     config = json.loads((out / "config.json").read_text())
-    assert config["levels"] == 8 and config["baselines"] is False
+    assert config["descriptor"]["levels"] == 8 and config["baselines"] is False
     assert main(["study", "--config", str(cfg), "--intensity", "9", "--out", str(out)]) == 2
 
 
 def test_two_jobs_give_the_same_numbers(small_result):
-    parallel = run_study(StudyConfig(**SMALL, baselines=False, jobs=2))
+    parallel = run_study(StudyConfig.from_options(**SMALL, baselines=False, jobs=2))
     np.testing.assert_array_equal(parallel.matrices["hausdorff"].values, small_result.matrices["hausdorff"].values)
     assert [i.key for i in parallel.infos] == [i.key for i in small_result.infos]
 
@@ -192,17 +195,17 @@ def test_full_protocol_uses_every_scan_of_the_subjects():
 
 
 def test_cache_reuses_geodesics_and_descriptors(tmp_path):
-    config = StudyConfig(**SMALL, baselines=False, cache_dir=str(tmp_path / "cache"))
+    config = StudyConfig.from_options(**SMALL, baselines=False, cache_dir=str(tmp_path / "cache"))
     first = run_study(config)
     assert first.cache["hits"] == 0 and first.cache["writes"] > 0
     again = run_study(config)
     assert again.cache["misses"] == 0 and again.cache["hits"] == 2 * len(again.infos)  # mesh + descriptor
     np.testing.assert_array_equal(again.matrices["hausdorff"].values, first.matrices["hausdorff"].values)
-    other_lines = run_study(StudyConfig(**{**SMALL, "lines": 10}, baselines=False,
-                                        cache_dir=str(tmp_path / "cache")))
+    other_lines = run_study(StudyConfig.from_options(**{**SMALL, "lines": 10}, baselines=False,
+                                                     cache_dir=str(tmp_path / "cache")))
     # new descriptors, but the pre-processed meshes and the potentials come from the cache
     assert other_lines.cache["hits"] == 2 * len(other_lines.infos)
-    off = run_study(StudyConfig(**SMALL, baselines=False, cache=False))
+    off = run_study(StudyConfig.from_options(**SMALL, baselines=False, cache=False))
     assert off.cache["hits"] == off.cache["writes"] == 0
     np.testing.assert_array_equal(off.matrices["hausdorff"].values, first.matrices["hausdorff"].values)
 
@@ -211,8 +214,8 @@ def test_a_rerun_on_files_reads_no_mesh_and_a_changed_file_is_recomputed(small_r
     import tprl.data.manifest as manifest_module
 
     path = _manifest(tmp_path, small_result)
-    config = StudyConfig(source="manifest", manifest=str(path), baselines=False,
-                         cache_dir=str(tmp_path / "cache"), **SMALL)
+    config = StudyConfig.from_options(source="manifest", manifest=str(path), baselines=False,
+                                      cache_dir=str(tmp_path / "cache"), **SMALL)
     first = run_study(config)
     reads = []
     real_read = manifest_module.read_mesh
@@ -235,8 +238,8 @@ def test_a_rerun_on_files_reads_no_mesh_and_a_changed_file_is_recomputed(small_r
 def test_two_jobs_keep_order_and_report_bad_scans(small_result, tmp_path):
     path = _manifest(tmp_path, small_result, ["missing.ply,s0.lmk,X9,NE"])
     (tmp_path / "s3.lmk").write_text("nose_tip 0 0 0\n")  # a scan in the middle lacks its eye corners
-    config = StudyConfig(source="manifest", manifest=str(path), skip_bad=True, baselines=False, jobs=2,
-                         cache=False, **SMALL)
+    config = StudyConfig.from_options(source="manifest", manifest=str(path), skip_bad=True, baselines=False, jobs=2,
+                                      cache=False, **SMALL)
     r = run_study(config)
     serial = run_study(dataclasses.replace(config, jobs=1))
     assert [i.key for i in r.infos] == [i.key for i in serial.infos] == [
@@ -248,7 +251,7 @@ def test_two_jobs_keep_order_and_report_bad_scans(small_result, tmp_path):
 
 
 def test_study_on_a_local_dask_cluster_gives_the_same_matrices(small_result):
-    r = run_study(StudyConfig(**SMALL, dask_local=2))
+    r = run_study(StudyConfig.from_options(**SMALL, dask_local=2))
     for name in ("hausdorff", "baseline_mesh_icp", "indexed"):
         np.testing.assert_array_equal(r.matrices[name].values, small_result.matrices[name].values)
 
@@ -270,7 +273,7 @@ def test_cli_study_with_an_unreachable_scheduler_fails_fast(tmp_path, capsys):
 
 
 def test_a_chosen_metric_describes_only_what_it_needs(small_result, tmp_path):
-    r = run_study(StudyConfig(**SMALL, metrics="indexed", cache_dir=str(tmp_path / "cache")))
+    r = run_study(StudyConfig.from_options(**SMALL, metrics="indexed", cache_dir=str(tmp_path / "cache")))
     assert list(r.matrices) == list(r.measures) == ["indexed"] and r.primary == "indexed"
     assert r.cache["writes"] == 3 * len(r.infos)          # mesh, potentials, one descriptor per scan
     np.testing.assert_array_equal(r.matrices["indexed"].values, small_result.matrices["indexed"].values)
@@ -278,7 +281,7 @@ def test_a_chosen_metric_describes_only_what_it_needs(small_result, tmp_path):
     written = {p.name for p in write_study(r, tmp_path / "out")}
     assert {"distances_indexed.npz", "fig3_distance_matrix.png", "fig4_retrieval.png"} <= written
     assert "(indexed)" in (tmp_path / "out" / "report.md").read_text()
-    unipolar = run_study(StudyConfig(**SMALL, metrics=("baseline_unipolar", "hausdorff"), cache=False))
+    unipolar = run_study(StudyConfig.from_options(**SMALL, metrics=("baseline_unipolar", "hausdorff"), cache=False))
     assert list(unipolar.matrices) == ["baseline_unipolar", "hausdorff"] and unipolar.primary == "hausdorff"
     np.testing.assert_array_equal(unipolar.matrices["baseline_unipolar"].values,
                                   small_result.matrices["baseline_unipolar"].values)
@@ -288,7 +291,7 @@ def test_a_chosen_metric_describes_only_what_it_needs(small_result, tmp_path):
 
 
 def test_a_corrupt_cache_entry_is_recomputed_and_reported(tmp_path):
-    config = StudyConfig(**SMALL, metrics="hausdorff", cache_dir=str(tmp_path / "cache"))
+    config = StudyConfig.from_options(**SMALL, metrics="hausdorff", cache_dir=str(tmp_path / "cache"))
     first = run_study(config)
     entries = sorted((tmp_path / "cache" / "descriptor").rglob("*.npz"))
     assert len(entries) == len(first.infos)
@@ -312,7 +315,7 @@ IDENT = dict(subjects=3, expressions=("NE", "HA", "SU"), intensity=(2, 4), targe
 
 @pytest.fixture(scope="module")
 def ident_result():
-    return run_study(StudyConfig(**IDENT, distractors=1))
+    return run_study(StudyConfig.from_options(**IDENT, distractors=1))
 
 
 def test_identification_gallery_and_probes(ident_result):
@@ -411,3 +414,4 @@ def test_identification_with_no_probe_is_a_clear_error(tmp_path, capsys):
                  "--out", str(tmp_path / "out")])
     assert code == 2 and "no probe" in capsys.readouterr().err
     assert not (tmp_path / "out").exists()
+

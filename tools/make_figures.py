@@ -55,12 +55,13 @@ def main(argv=None) -> int:
         written.append(path)
 
     start = time.perf_counter()
-    face = preprocess(synthetic_face().mesh, target_vertices=config.target_vertices).mesh
-    stages = tprl.describe_stages(face, config.descriptor_config())
-    descriptor = tprl.describe(face, config.descriptor_config())
+    face = preprocess(synthetic_face().mesh, config.preprocess).mesh
+    stages = tprl.describe_stages(face, config.descriptor)
+    descriptor = tprl.describe(face, config.descriptor)
     save(plot_potentials(stages), "fig1_potential.png")
-    save(plot_description(stages, descriptor, title=f"The average built-in face: K={config.levels} levels x "
-                                                    f"M={config.lines} radial curves"), "fig2_description.png")
+    save(plot_description(stages, descriptor, title=f"The average built-in face: K={config.descriptor.levels} "
+                                                    f"levels x M={config.descriptor.lines} radial curves"),
+         "fig2_description.png")
 
     result = run_study(config)
     save(plot_distance_matrix(result.matrices["hausdorff"], result.infos), "fig3_distance_matrix.png")

@@ -63,8 +63,8 @@ class AblationConfig:
     Parameters
     ----------
     study : StudyConfig
-        The faces and the base setting (its levels, lines, geodesic, extract
-        and alpha are the point every factor is varied around).
+        The faces, their pre-processing (``study.preprocess``) and the base
+        setting (``study.descriptor``: the point every factor is varied around).
     levels_grid, lines_grid : tuple of int
         The K x M grid.
     reference_sets : tuple of str
@@ -179,9 +179,7 @@ class _Faces:
         try:
             for k in order:
                 mesh = data[k].mesh
-                self.meshes.append(preprocess(mesh, target_vertices=study.target_vertices,
-                                              remesh=study.target_vertices is not None,
-                                              remesh_iterations=study.remesh_iterations).mesh)
+                self.meshes.append(preprocess(mesh, study.preprocess).mesh)
                 bar.update(1)
         finally:
             bar.close()
@@ -218,7 +216,7 @@ def run_ablation(config: AblationConfig | None = None, *, progress: Callable = n
     config = config or AblationConfig()
     start = time.perf_counter()
     faces = _Faces(config, progress)
-    base = config.study.descriptor_config()
+    base = config.study.descriptor
     notes = []
 
     def evaluate(label, **changes):
@@ -231,7 +229,7 @@ def run_ablation(config: AblationConfig | None = None, *, progress: Callable = n
         bar = progress(label, n_pairs)
         try:
             if config.metric in CURVE_METRICS:
-                values = match_matrix(config.metric, descriptors, None, config.study.match_config(),
+                values = match_matrix(config.metric, descriptors, None, config.study.match,
                                       config.study.weights, jobs=config.study.jobs)
                 bar.update(n_pairs)
             else:
@@ -278,7 +276,8 @@ def _markdown(result: AblationResult) -> str:
              "| --- |" + " ---: |" * len(c.lines_grid)]
     for K, row in zip(c.levels_grid, result.grid):
         lines.append(f"| {K} | " + " | ".join(f"{v:.3f}" for v in row) + " |")
-    lines += ["", f"## One factor at a time (K={c.study.levels}, M={c.study.lines} otherwise)", "",
+    base = c.study.descriptor
+    lines += ["", f"## One factor at a time (K={base.levels}, M={base.lines} otherwise)", "",
               "| factor | value | wrong / retrieved | accuracy | rank-1 | mAP | EER |",
               "| --- | --- | ---: | ---: | ---: | ---: | ---: |"]
     for r in result.factors:

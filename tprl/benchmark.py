@@ -15,13 +15,13 @@ The suite is a TOML file (``experiments/configs/benchmark_*.toml``)::
     [benchmark]
     seeds = [0, 1, 2]
 
-    [benchmark.study]          # options every run shares (StudyConfig fields)
+    [benchmark.study]          # options every run shares (StudyConfig options by flat key)
     subjects = 100
     intensity = [2, 4]
     metrics = ["hausdorff", "indexed", "baseline_mesh_icp"]
 
     [[benchmark.runs]]
-    name = "synthetic"         # each run: a name, then StudyConfig fields of its own
+    name = "synthetic"         # each run: a name, then study options of its own
     source = "synthetic"
 
     [[benchmark.runs]]
@@ -30,7 +30,9 @@ The suite is a TOML file (``experiments/configs/benchmark_*.toml``)::
     preset = "paper_literal.toml"   # the method options of that file's [study] table
 
 A run's options are laid over its preset's method options (:data:`METHOD_OPTIONS`),
-over the shared ``[benchmark.study]`` table, over the study defaults.
+over the shared ``[benchmark.study]`` table, over the study defaults.  Options
+are given by flat key (:data:`tprl.study.STUDY_OPTIONS`) or in nested tables
+(``[benchmark.study.descriptor]``).
 """
 
 from __future__ import annotations
@@ -48,17 +50,19 @@ import numpy as np
 from . import __version__
 from .errors import TprlError
 from .evaluation import paired_differences, pooled_recognition_measures
-from .study import StudyConfig, format_interval, recognition_figures, recognition_table, run_study
+from .study import (STUDY_OPTIONS, StudyConfig, flat_study_options, format_interval, recognition_figures,
+                    recognition_table, run_study)
 
 __all__ = ["METHOD_OPTIONS", "BenchmarkRun", "BenchmarkConfig", "BenchmarkResult", "load_benchmark_config",
            "run_benchmark", "report_markdown", "write_benchmark"]
 
 log = logging.getLogger("tprl.benchmark")
 
-#: The study options that say how faces are described and compared (what a preset sets),
-#: as opposed to which faces and how the run is executed.
-METHOD_OPTIONS = ("geodesic", "levels", "lines", "extract", "alpha", "target_vertices", "remesh_iterations",
-                  "mesh_icp_points", "baselines", "metrics")
+#: The study options that say how faces are pre-processed, described and compared (what a preset sets):
+#: every option of the study's nested configs, ``raw``, and the choice of metrics; as opposed to which
+#: faces and how the run is executed.
+METHOD_OPTIONS = (*(key for key, o in STUDY_OPTIONS.items() if o.section is not None),
+                  "raw", "mesh_icp_points", "baselines", "metrics")
 
 #: Sources whose scans do not depend on the seed (read from files).
 _FILE_SOURCES = ("bu3dfe", "bosphorus", "manifest")
@@ -161,7 +165,7 @@ class BenchmarkConfig:
         unknown = sorted(set(data) - {"seeds", "study", "runs", "reference"})
         if unknown:
             raise ValueError(f"unknown benchmark option {unknown[0]!r} (known: reference, runs, seeds, study)")
-        shared = dict(data.get("study", {}))
+        shared = flat_study_options(data.get("study", {}))
         runs = []
         for k, entry in enumerate(data.get("runs", [])):
             entry = dict(entry)
@@ -170,8 +174,9 @@ class BenchmarkConfig:
                 raise ValueError(f"benchmark run {k + 1} has no name")
             preset = entry.pop("preset", None)
             method = _preset_options(preset, base_dir, name) if preset is not None else {}
-            options = {**shared, **method, **entry, **(overrides or {}), "protocol": "identification"}
             try:
+                options = {**shared, **method, **flat_study_options(entry), **flat_study_options(overrides or {}),
+                           "protocol": "identification"}
                 study = StudyConfig.from_dict(options)
             except (ValueError, TypeError) as exc:
                 raise ValueError(f"benchmark run {name!r}: {exc}") from None
@@ -191,7 +196,11 @@ def _preset_options(preset, base_dir, name) -> dict:
         raise ValueError(f"benchmark run {name!r}: preset {path} does not exist") from None
     except tomllib.TOMLDecodeError as exc:
         raise ValueError(f"benchmark run {name!r}: preset {path} is not valid TOML ({exc})") from None
-    return {k: v for k, v in table.items() if k in METHOD_OPTIONS}
+    try:
+        options = flat_study_options(table)
+    except ValueError as exc:
+        raise ValueError(f"benchmark run {name!r}: preset {path}: {exc}") from None
+    return {k: v for k, v in options.items() if k in METHOD_OPTIONS}
 
 
 def load_benchmark_config(path, *, overrides: dict | None = None) -> BenchmarkConfig:
@@ -412,12 +421,13 @@ def report_markdown(report: dict) -> str:
              f"population together); tprl {report['tprl_version']}; {report['seconds']:.0f} s.", ""]
     for name, run in report["runs"].items():
         s = run["study"]
+        d, pre = s["descriptor"], s["preprocess"]
         intensity = s["intensity"] if isinstance(s["intensity"], int) else ", ".join(map(str, s["intensity"]))
         sizes = run["studies"]
         lines += [f"## {name}", "",
                   f"Source `{s['source']}`, {s['subjects']} subjects (+{s['distractors']} distractors), expressions "
-                  f"{', '.join(s['expressions'])}, intensity {intensity}; {s['geodesic']} geodesics, {s['extract']} "
-                  f"extraction, alpha={s['alpha']}, K={s['levels']}, M={s['lines']}, {s['target_vertices']} "
+                  f"{', '.join(s['expressions'])}, intensity {intensity}; {d['geodesic']} geodesics, {d['extract']} "
+                  f"extraction, alpha={d['alpha']}, K={d['levels']}, M={d['lines']}, {pre['target_vertices']} "
                   f"vertices. " + "; ".join(f"seed {seed}: {v['n_gallery']} gallery x {v['n_probes']} probes"
                                           for seed, v in sizes.items()) + ".", ""]
         lines += recognition_table(run["metrics"])

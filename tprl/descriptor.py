@@ -45,7 +45,7 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__
-from .config import check_count, with_overrides
+from .config import check_count, option, with_overrides
 from .errors import TprlError
 from .geodesics import METHODS, GeodesicSolver
 from .levels import LevelValues, level_band, level_curves, level_values, three_polar_potential
@@ -91,11 +91,13 @@ class DescriptorConfig:
     extract : {"exact", "band"}
         Exact curves or the paper's vertex bands.
     alpha : {"boundary", "max"} or float
-        The choice of the last level value ``alpha_K`` (see :mod:`tprl.levels`).
+        The choice of the last level value ``alpha_K`` (see :mod:`tprl.levels`);
+        a span written as text (``"100"``) is read as a number.
     representation : {"3prl", "levels", "radial"}
     reference : tuple of str
         The landmarks whose potentials are summed: the paper's three by
-        default, ``("nose_tip",)`` for the unipolar baseline.  The radial
+        default, ``("nose_tip",)`` for the unipolar baseline (or their names
+        comma-separated).  The radial
         frame is always built from the three reference points.
     eps : float, optional
         Level band half-width, in potential units (mm); also the width of the
@@ -124,20 +126,24 @@ class DescriptorConfig:
         ``Descriptor.level_curves``, the input of the elastic matchers), 4 to 10000.
     """
 
-    levels: int = 20
-    lines: int = 36
-    geodesic: str = "heat"
-    extract: str = "exact"
-    alpha: str | float = "boundary"
-    representation: str = "3prl"
-    reference: tuple[str, ...] = REFERENCE_LANDMARKS
-    eps: float | None = None
-    eps_p: float | None = None
-    heat_time_factor: float = 1.0
-    axis: str = "reference"
-    axis_radius: float = 10.0
-    up: str = "center"
-    curve_samples: int = 50
+    levels: int = option(20, help="K, the number of level curves")
+    lines: int = option(36, help="M, the number of radial curves")
+    geodesic: str = option("heat", choices=METHODS, help="how the geodesic potentials are computed")
+    extract: str = option("exact", choices=EXTRACTIONS, help="exact curves, or the paper's vertex bands")
+    alpha: str | float = option("boundary", help="the last level: 'boundary' (the lowest potential on the border), "
+                                                 "'max' (the paper's), or a span in mm above the minimum")
+    representation: str = option("3prl", choices=REPRESENTATIONS,
+                                 help="3prl, or a baseline: the level curves alone, the radial curves alone")
+    reference: tuple[str, ...] = option(REFERENCE_LANDMARKS, help="the landmarks whose potentials are summed "
+                                                                   "(comma-separated)")
+    eps: float | None = option(None, help="level band half-width, in mm (default: 2 x the mean edge length)")
+    eps_p: float | None = option(None, help="radial band half-width, in mm (default: the mean edge length)")
+    heat_time_factor: float = option(1.0, help="heat method time step, in squared mean edge lengths")
+    axis: str = option("reference", choices=AXES, help="axis of the radial half-planes: the normal of the "
+                                                       "reference-point triangle, or the surface normal at C_e")
+    axis_radius: float = option(10.0, help="radius (mm) of the patch whose normal is axis='surface'")
+    up: str = option("center", choices=UPS, help="where angle 0 points from: C_e, or the nose tip")
+    curve_samples: int = option(50, help="T, the samples of each whole curve the curve matchers compare")
 
     def __post_init__(self):
         check_count("levels", self.levels, 1, 1000)
@@ -147,12 +153,16 @@ class DescriptorConfig:
                               ("representation", REPRESENTATIONS), ("axis", AXES), ("up", UPS)):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{name} must be one of {', '.join(allowed)}; got {getattr(self, name)!r}")
-        if isinstance(self.alpha, str):
-            if self.alpha not in ("boundary", "max"):
-                raise ValueError(f"alpha must be 'boundary', 'max' or a span in mm, got {self.alpha!r}")
-        elif not (isinstance(self.alpha, (int, float)) and np.isfinite(self.alpha) and self.alpha > 0):
+        if isinstance(self.alpha, str) and self.alpha not in ("boundary", "max"):
+            try:  # a span written as text (a flag's value): "100"
+                object.__setattr__(self, "alpha", float(self.alpha))
+            except ValueError:
+                raise ValueError(f"alpha must be 'boundary', 'max' or a span in mm, got {self.alpha!r}") from None
+        if not isinstance(self.alpha, str) and not (
+                isinstance(self.alpha, (int, float)) and np.isfinite(self.alpha) and self.alpha > 0):
             raise ValueError(f"an alpha span must be a positive number of mm, got {self.alpha!r}")
-        reference = tuple(self.reference) if not isinstance(self.reference, str) else (self.reference,)
+        reference = tuple(self.reference) if not isinstance(self.reference, str) else tuple(
+            name.strip() for name in self.reference.split(","))
         if not reference or len(set(reference)) != len(reference):
             raise ValueError(f"reference must name one or more distinct landmarks, got {self.reference!r}")
         object.__setattr__(self, "reference", reference)

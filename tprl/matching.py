@@ -47,6 +47,7 @@ from typing import Sequence
 
 import numpy as np
 
+from .config import config_from_dict, config_to_dict, option
 from .distances import kabsch
 from .elastic import COMBINE_RULES, DEFAULT_NEIGHBOURHOOD, batch_distances, check_options
 from .errors import TprlError
@@ -127,17 +128,32 @@ class MatchConfig:
         The metrics the fusion adds, from :data:`FUSABLE`.
     fusion_weights : tuple of float, optional
         One per fusion metric (default: equal).
+
+    Nested in a :class:`~tprl.study.StudyConfig`, ``combine``, ``trim``,
+    ``quality``, ``rotation``, ``grid``, ``neighbourhood`` and ``seed_window``
+    are the flat keys (and flags) ``curve_combine``, ``curve_trim``,
+    ``curve_quality``, ``elastic_rotation``, ``elastic_grid``,
+    ``elastic_neighbourhood`` and ``elastic_seed_window``.
     """
 
-    combine: str = "trimmed"
-    trim: float = 0.2
-    quality: float = 0.5
-    rotation: bool = False
-    grid: int | None = None
-    neighbourhood: int = DEFAULT_NEIGHBOURHOOD
-    seed_window: int = 0
-    fusion: tuple = ("indexed_weighted", "elastic_radial", "elastic_levels")
-    fusion_weights: tuple | None = None
+    combine: str = option("trimmed", key="curve_combine", choices=COMBINE_RULES,
+                          help="curve matchers: how the per-curve distances of two faces combine")
+    trim: float = option(0.2, key="curve_trim", help="curve matchers: the fraction of largest per-curve distances "
+                                                     "the trimmed mean drops")
+    quality: float = option(0.5, key="curve_quality", help="curve matchers: leave out the curves shorter than this "
+                                                           "fraction of the median or of their neighbours")
+    rotation: bool = option(False, key="elastic_rotation", help="curve matchers: also optimize a rotation of each "
+                                                                "curve")
+    grid: int | None = option(None, key="elastic_grid", help="curve matchers: samples per curve in the elastic "
+                                                             "matching (default: the descriptor's)")
+    neighbourhood: int = option(DEFAULT_NEIGHBOURHOOD, key="elastic_neighbourhood",
+                                help="curve matchers: the largest step of the elastic matching")
+    seed_window: int = option(0, key="elastic_seed_window", help="curve matchers: level curves' starts are searched "
+                                                                 "this many samples either side")
+    fusion: tuple = option(("indexed_weighted", "elastic_radial", "elastic_levels"),
+                           help="the metrics the fusion adds (comma-separated)")
+    fusion_weights: tuple | None = option(None, help="one weight per fusion metric, comma-separated "
+                                                     "(default: equal)")
 
     def __post_init__(self):
         if self.combine not in COMBINE_RULES:
@@ -161,6 +177,13 @@ class MatchConfig:
                 raise ValueError(f"fusion_weights must be {len(fusion)} non-negative numbers, not all zero "
                                  f"(one per fusion metric); got {self.fusion_weights!r}")
             object.__setattr__(self, "fusion_weights", w)
+
+    def to_dict(self) -> dict:
+        return config_to_dict(self)
+
+    @classmethod
+    def from_dict(cls, d) -> "MatchConfig":
+        return config_from_dict(cls, d, what="curve matching")
 
     def elastic_options(self, closed: bool):
         return check_options(closed=closed, rotation=self.rotation, grid=self.grid,

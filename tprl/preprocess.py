@@ -38,6 +38,7 @@ returns a :class:`~tprl.mesh.FaceMesh`.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 from dataclasses import dataclass
@@ -49,7 +50,7 @@ import scipy.sparse as sp
 from scipy.sparse import csgraph
 from scipy.spatial import ConvexHull, QhullError
 
-from tprl.config import with_overrides
+from tprl.config import Option, config_from_dict, config_to_dict, option, with_overrides
 from tprl.errors import LandmarkError, PreprocessError
 from tprl.mesh import (
     REFERENCE_LANDMARKS,
@@ -62,7 +63,8 @@ from tprl.mesh import (
     mesh_edges,
 )
 
-__all__ = ["PreprocessConfig", "PreprocessStep", "PreprocessResult", "preprocess"]
+__all__ = ["DEFAULT_TARGET_VERTICES", "RAW_OPTION", "PreprocessConfig", "PreprocessStep", "PreprocessResult",
+           "preprocess"]
 
 logger = logging.getLogger(__name__)
 
@@ -71,6 +73,15 @@ CROP_METRICS = ("geodesic", "euclidean")
 
 #: Fewest vertices a remeshing target may ask for.
 MIN_TARGET_VERTICES = 100
+#: The remeshing target of every face by default (the paper: the same number of points on every face).
+DEFAULT_TARGET_VERTICES = 8000
+#: The remeshing options, which an override replaces together (see :class:`PreprocessConfig`).
+REMESH_OPTIONS = ("remesh", "target_vertices", "target_edge_length")
+#: The flat option ``raw`` of a study and of ``tprl describe``: the pre-processing starts from
+#: :meth:`PreprocessConfig.for_raw_scans`, the other pre-processing options laid over it.
+RAW_OPTION = Option("raw", None, None, False, "bool", "pre-process as raw scans: remove spikes and outliers, fill "
+                                                      "eye and brow holes, upsample coarse scans "
+                                                      "(PreprocessConfig.for_raw_scans)")
 #: Shortest remeshing edge length, as a fraction of the bounding-box diagonal.
 MIN_EDGE_FRACTION = 1e-3
 #: Relative error on the vertex count that remeshing aims at, and the most it accepts.
@@ -94,6 +105,22 @@ MAX_UPSAMPLE_ITERATIONS = 3
 #: Smallest area of a usable face scan in mm^2 (a face is about 30,000 mm^2, the area inside the
 #: eyes, nose and mouth about 5,000 mm^2): ``min_area`` of :meth:`PreprocessConfig.for_raw_scans`.
 MIN_FACE_AREA = 2000.0
+
+
+class _DefaultTarget:
+    """The default of ``target_vertices``: :data:`DEFAULT_TARGET_VERTICES`, unless remeshing has no vertex target.
+
+    :class:`PreprocessConfig` replaces it by the number (or by None when
+    ``remesh`` is False or ``target_edge_length`` is given): a config never holds it.
+    """
+
+    __slots__ = ()
+
+    def __repr__(self):
+        return f"{DEFAULT_TARGET_VERTICES} (None with target_edge_length or remesh=False)"
+
+
+_DEFAULT_TARGET = _DefaultTarget()
 
 # pymeshlab renamed its absolute-value parameter type (AbsoluteValue -> PureValue in 2022.2).
 _ABSOLUTE_VALUE = getattr(pymeshlab, "PureValue", None) or getattr(pymeshlab, "AbsoluteValue")
@@ -182,7 +209,8 @@ class PreprocessConfig:
         naming the mesh and what each step removed.  None skips the check.
     remesh : bool
         Remesh with MeshLab's isotropic explicit remeshing.  Without a target
-        the edge length is the mean edge length of the mesh.
+        (``target_vertices=None`` and no ``target_edge_length``) the edge
+        length is the mean edge length of the mesh.
     upsample : bool
         Before remeshing to ``target_vertices`` or ``target_edge_length``,
         subdivide a mesh whose mean edge is more than :data:`UPSAMPLE_RATIO`
@@ -199,12 +227,16 @@ class PreprocessConfig:
         remeshing target.
     target_vertices : int or None
         Vertex count of the remeshed mesh, met within 5 % (the edge length is
-        corrected over a few rounds, aiming at 3 %).
+        corrected over a few rounds, aiming at 3 %).  By default
+        :data:`DEFAULT_TARGET_VERTICES` (8,000: the paper remeshes every face
+        of a study to the same number of points), or None when
+        ``target_edge_length`` is given or ``remesh`` is False.
     target_edge_length : float or None
         Edge length of the remeshed mesh, in mesh units.  At most one of
         ``target_vertices`` and ``target_edge_length`` may be given.
     remesh_iterations : int
-        Iterations of each remeshing round.
+        Iterations of each remeshing round (5: the study's, half of what
+        MeshLab's filter does by default, for speed).
     remesh_check_surface : bool
         Let MeshLab refuse every remeshing operation that would move the
         surface by more than 1 % of the bounding-box diagonal (its
@@ -229,6 +261,16 @@ class PreprocessConfig:
         units (mm for faces).  None means 2 % of the bounding-box diagonal of
         the input mesh.
 
+    Each field's ``help`` (:func:`tprl.config.option`) is its flag's help
+    and its TOML key's documentation.
+
+    The remeshing options ``remesh``, ``target_vertices`` and
+    ``target_edge_length`` are one choice: an override of any of them
+    (:func:`preprocess`'s keywords, :meth:`for_raw_scans`) replaces the
+    three, those not given taking their defaults, so that
+    ``preprocess(mesh, config, target_edge_length=1.5)`` or ``remesh=False``
+    drops the default vertex count.
+
     Raises
     ------
     ValueError
@@ -238,28 +280,41 @@ class PreprocessConfig:
     --------
     >>> PreprocessConfig().remove_spikes is None  # the raw-scan steps are off by default
     True
+    >>> PreprocessConfig().target_vertices, PreprocessConfig(target_edge_length=1.5).target_vertices
+    (8000, None)
     >>> config = PreprocessConfig.for_raw_scans(target_vertices=8000)
     >>> config.remove_spikes, config.remove_outliers, config.close_holes_diameter, config.upsample
     (6.0, 3.0, 25.0, True)
     """
 
-    clean: bool = True
-    repair_non_manifold: bool = True
-    remove_outliers: float | None = None
-    remove_spikes: float | None = None
-    keep_component: str = "landmarks"
-    close_holes: int | None = 30
-    close_holes_diameter: float | None = None
-    min_area: float | None = None
-    remesh: bool = True
-    upsample: bool = False
-    target_vertices: int | None = None
-    target_edge_length: float | None = None
-    remesh_iterations: int = 10
-    remesh_check_surface: bool = False
-    crop_radius: float | None = None
-    crop_metric: str = "geodesic"
-    landmark_tolerance: float | None = None
+    clean: bool = option(True, help="merge duplicate vertices, remove duplicate and zero-area faces and "
+                                    "unreferenced vertices")
+    repair_non_manifold: bool = option(True, help="remove the faces on non-manifold edges, split non-manifold "
+                                                  "vertices")
+    remove_outliers: float | None = option(None, help="remove the vertices standing off the plane of their ring by "
+                                                      "more than the mean height plus this many standard deviations "
+                                                      "(e.g. 3; default: not)")
+    remove_spikes: float | None = option(None, help="remove the triangles with an edge longer than this many median "
+                                                    "edges (e.g. 6; default: not)")
+    keep_component: str = option("landmarks", choices=KEEP_COMPONENT_MODES,
+                                 help="the connected component kept: the landmarks', the largest, or all")
+    close_holes: int | None = option(30, help="fill the holes of at most this many boundary edges")
+    close_holes_diameter: float | None = option(None, help="also fill the holes at most this large, in mm "
+                                                           "(default: by edges only)")
+    min_area: float | None = option(None, help="refuse a cleaned scan smaller than this, in mm^2 (default: no check)")
+    remesh: bool = option(True, help="remesh isotropically", flag_help="do not remesh (no remeshing target)")
+    upsample: bool = option(False, help="subdivide a scan much coarser than the remeshing target first")
+    target_vertices: int | None = option(_DEFAULT_TARGET, default_text=str(DEFAULT_TARGET_VERTICES),
+                                         help="remesh every face to this many vertices (within 5%)")
+    target_edge_length: float | None = option(None, help="remesh to this edge length in mm instead of a vertex "
+                                                         "count")
+    remesh_iterations: int = option(5, help="iterations of each isotropic remeshing round")
+    remesh_check_surface: bool = option(False, help="let MeshLab refuse remeshing moves that leave the surface")
+    crop_radius: float | None = option(None, help="keep the surface within this distance of the nose tip, in mm "
+                                                  "(default: no crop)")
+    crop_metric: str = option("geodesic", choices=CROP_METRICS, help="how the crop distance is measured")
+    landmark_tolerance: float | None = option(None, help="largest landmark distance from the surface, in mm "
+                                                         "(default: 2% of the bounding-box diagonal)")
 
     def __post_init__(self):
         for name in ("clean", "repair_non_manifold", "remesh", "upsample", "remesh_check_surface"):
@@ -267,6 +322,9 @@ class PreprocessConfig:
             if not isinstance(value, (bool, np.bool_)):
                 raise ValueError(f"{name} must be True or False, got {value!r}")
             object.__setattr__(self, name, bool(value))
+        if self.target_vertices is _DEFAULT_TARGET:
+            object.__setattr__(self, "target_vertices", DEFAULT_TARGET_VERTICES
+                               if self.remesh and self.target_edge_length is None else None)
         if self.keep_component not in KEEP_COMPONENT_MODES:
             raise ValueError(
                 f"keep_component must be one of {KEEP_COMPONENT_MODES}, got {self.keep_component!r}"
@@ -341,7 +399,22 @@ class PreprocessConfig:
         """
         preset = cls(remove_spikes=6.0, remove_outliers=3.0, close_holes_diameter=25.0, upsample=True,
                      min_area=MIN_FACE_AREA)
-        return with_overrides(cls, preset, overrides, what="pre-processing")
+        return _with_overrides(preset, overrides)
+
+    def to_dict(self) -> dict:
+        return config_to_dict(self)
+
+    @classmethod
+    def from_dict(cls, d) -> "PreprocessConfig":
+        return config_from_dict(cls, d, what="pre-processing")
+
+
+def _with_overrides(config, overrides: dict) -> PreprocessConfig:
+    """``config`` (or the defaults) with ``overrides``; the remeshing options are replaced together."""
+    if any(name in overrides for name in REMESH_OPTIONS):
+        defaults = {f.name: f.default for f in dataclasses.fields(PreprocessConfig) if f.name in REMESH_OPTIONS}
+        overrides = {**defaults, **overrides}
+    return with_overrides(PreprocessConfig, config, overrides, what="pre-processing")
 
 
 def _integer(name, value, *, minimum):
@@ -438,7 +511,9 @@ def preprocess(mesh: FaceMesh, config: PreprocessConfig | None = None, **overrid
         What to do; the defaults of :class:`PreprocessConfig` if omitted.
     **overrides
         Fields of :class:`PreprocessConfig` that replace those of ``config``,
-        e.g. ``preprocess(mesh, target_vertices=12000)``.
+        e.g. ``preprocess(mesh, target_vertices=12000)`` (the remeshing
+        options are replaced together: ``target_edge_length=1.5`` drops the
+        vertex count).
 
     Returns
     -------
@@ -476,7 +551,7 @@ def preprocess(mesh: FaceMesh, config: PreprocessConfig | None = None, **overrid
     """
     if not isinstance(mesh, FaceMesh):
         raise TypeError(f"mesh must be a FaceMesh, got {type(mesh).__name__}")
-    config = with_overrides(PreprocessConfig, config, overrides, what="pre-processing")
+    config = _with_overrides(config, overrides)
     return _Run(mesh, config).run()
 
 

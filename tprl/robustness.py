@@ -199,9 +199,9 @@ class RobustnessConfig:
     ----------
     study : StudyConfig
         The faces (source, subjects, expressions, intensity), their
-        pre-processing (``target_vertices``) and how they are described
-        (levels, lines, geodesic, extract, alpha).  Its baseline options are
-        not used.
+        pre-processing (``study.preprocess``; each resolution replaces its
+        ``target_vertices``) and how they are described (``study.descriptor``).
+        Its baseline options are not used.
     sigmas : tuple of float
         Standard deviations (mm) of the landmark displacement (sorted).
     noise_sigmas : tuple of float
@@ -255,8 +255,8 @@ class RobustnessConfig:
 
 def representation_configs(study: StudyConfig) -> dict:
     """The three-polar and unipolar descriptor configs of a study (the unipolar one as in its baseline)."""
-    return {"three_polar": study.descriptor_config(),
-            "unipolar": study.descriptor_config(reference=("nose_tip",), axis="surface")}
+    return {"three_polar": study.descriptor,
+            "unipolar": dataclasses.replace(study.descriptor, reference=("nose_tip",), axis="surface")}
 
 
 # -- results -----------------------------------------------------------------
@@ -459,9 +459,9 @@ def _rng(seed, scan, trial, stream):
     return np.random.default_rng([seed, scan, trial, stream])
 
 
-def _preprocess(mesh, study: StudyConfig, target):
-    return preprocess(mesh, target_vertices=target, remesh=target is not None,
-                      remesh_iterations=study.remesh_iterations).mesh
+def _preprocess(mesh, study: StudyConfig, target=None):
+    """The study's pre-processing of ``mesh``, remeshed to ``target`` vertices if given."""
+    return preprocess(mesh, study.preprocess, **({} if target is None else {"target_vertices": target})).mesh
 
 
 class _Scan:
@@ -495,7 +495,7 @@ def _measure_scan(scan, index, config: RobustnessConfig, representations) -> _Sc
     """Every perturbation of one scan (raises if the clean face cannot be described)."""
     study = config.study
     raw = scan.mesh
-    clean = _preprocess(raw, study, study.target_vertices)
+    clean = _preprocess(raw, study)
     reference = {rep: describe(clean, description) for rep, description in representations.items()}
     out = _Scan(scan.key, config, representations)
     marks = clean.landmark_points(REFERENCE_LANDMARKS)
@@ -523,7 +523,7 @@ def _measure_resolutions(out: _Scan, raw, study: StudyConfig, resolutions, clean
     """The 3PRL points at each resolution against those at the highest one (``clean`` is reused at its own)."""
     described = {}  # target -> {rep: Descriptor or TprlError}, or a TprlError if remeshing failed
     for target in resolutions:
-        if target == study.target_vertices:
+        if target == study.preprocess.target_vertices:
             described[target] = dict(reference)
             continue
         try:
@@ -665,12 +665,13 @@ def _retrieval(keys, scans, infos, progress):
 
 def _markdown(result: RobustnessResult) -> str:
     c, s = result.config, result.config.study
+    d = s.descriptor
     lines = [
         "# tprl robustness", "",
         f"Source `{s.source}`, {len(result.scans)} scans ({s.subjects} subjects, expressions "
-        f"{', '.join(s.expressions)}, intensity {s.intensity}); {s.target_vertices} vertices, K={s.levels}, "
-        f"M={s.lines}, {s.geodesic} geodesics, {s.extract} extraction; {c.trials} trial(s) per setting, seed "
-        f"{c.seed}; tprl {__version__}.", "",
+        f"{', '.join(s.expressions)}, intensity {s.intensity}); {s.preprocess.target_vertices} vertices, "
+        f"K={d.levels}, M={d.lines}, {d.geodesic} geodesics, {d.extract} extraction; {c.trials} trial(s) per "
+        f"setting, seed {c.seed}; tprl {__version__}.", "",
         "Point displacement: mean distance (mm) between corresponding 3PRL points (k, j) of the clean and the "
         "perturbed face, with no re-alignment, averaged over scans and trials (std over them in brackets; the "
         "median of the same per-face means beside it); kept: fraction of the points still present; C_e: mean "

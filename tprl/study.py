@@ -43,23 +43,25 @@ from typing import Callable
 import numpy as np
 
 from . import __version__
+from .config import config_options, config_to_dict, flatten_options, nested_configs, option
 from .descriptor import DescriptorConfig, describe_stages, descriptor_from_stages
 from .distances import DistanceMatrix, canonical_points, hausdorff_icp
 from .evaluation import recognition_measures
 from .pairwise import cross_indexed_matrix, cross_matrix, indexed_matrix, pairwise_matrix
 from .errors import TprlError
-from .matching import CURVE_METRICS, match_matrix, resolve_weights
+from .matching import CURVE_METRICS, MatchConfig, match_matrix, resolve_weights
 from .cache import (CacheStats, curves_key, descriptor_key, file_key, key, mesh_key, open_cache, potentials_key,
                     preprocess_key)
 from .geodesics import GeodesicSolver
 from .landmarks import DETECTOR_REVISION, with_detected_landmarks
-from .preprocess import PreprocessConfig, preprocess
+from .preprocess import MIN_TARGET_VERTICES, RAW_OPTION, PreprocessConfig, preprocess
 from .retrieval import RetrievalResult, paper_retrieval, retrieval_measures
 from .data.scan import EXPRESSIONS, FaceDataset
 
-__all__ = ["SOURCES", "PROTOCOLS", "GALLERY_FALLBACKS", "METRIC_NAMES", "StudyConfig", "StudyResult",
-           "IdentificationSplit", "identification_split", "load_source", "each_scan", "run_study", "write_study",
-           "recognition_table", "recognition_figures", "format_interval", "fit_population_weights"]
+__all__ = ["SOURCES", "PROTOCOLS", "GALLERY_FALLBACKS", "METRIC_NAMES", "STUDY_OPTIONS", "StudyConfig",
+           "StudyResult", "flat_study_options", "IdentificationSplit", "identification_split", "load_source",
+           "each_scan", "run_study", "write_study", "recognition_table", "recognition_figures", "format_interval",
+           "fit_population_weights"]
 
 log = logging.getLogger("tprl.study")
 
@@ -85,6 +87,16 @@ FIG4_QUERIES, FIG4_RANKS = 6, 8
 class StudyConfig:
     """What the study runs on and how.
 
+    The faces (which scans, how they are run) are the study's own fields; how
+    every face is pre-processed, described and compared are the nested
+    configs ``preprocess``, ``descriptor`` and ``match``, each default in one
+    place.  :meth:`from_options` (and :meth:`from_dict`, a TOML ``[study]``
+    table) takes every option by its flat key instead: a field of the study,
+    or of a nested config (by its name: ``levels``, ``target_vertices``; the
+    curve matchers' as ``curve_combine``, ``curve_trim``, ``curve_quality``,
+    ``elastic_rotation``, ...), or ``raw``; :data:`STUDY_OPTIONS` lists them
+    with their help.
+
     Parameters
     ----------
     source : {"synthetic", "sfm", "bu3dfe", "bosphorus", "frgc", "manifest"}
@@ -105,13 +117,19 @@ class StudyConfig:
         protocol takes several (``(2, 4)`` or ``"2,4"``).
     seed : int
         Seeds the generated populations.
-    geodesic, levels, lines, extract, alpha
-        How faces are described (see :class:`~tprl.descriptor.DescriptorConfig`).
-    target_vertices : int or None
-        Pre-processing remeshes every face to this many vertices (the paper:
-        the same number of points on every face); None keeps each mesh's resolution.
-    remesh_iterations : int
-        Iterations of the isotropic remeshing (5: half the library default, for speed).
+    preprocess : PreprocessConfig
+        How every scan is pre-processed (:class:`~tprl.preprocess.PreprocessConfig`:
+        by default remeshed to 8,000 vertices in 5 iterations, as the paper
+        gives every face the same number of points).  The flat option ``raw``
+        starts it from :meth:`~tprl.preprocess.PreprocessConfig.for_raw_scans`
+        (spikes and outliers removed, eye and brow holes filled, coarse scans
+        upsampled).
+    descriptor : DescriptorConfig
+        How every face is described (:class:`~tprl.descriptor.DescriptorConfig`);
+        the baselines change its ``representation``, or its ``reference`` and ``axis``.
+    match : MatchConfig
+        How the curve matchers (``elastic_radial``, ``elastic_levels``,
+        ``indexed_weighted``, ``fusion``) compare faces (:class:`~tprl.matching.MatchConfig`).
     mesh_icp_points : int
         The whole-surface baseline runs ICP on an evenly strided subset of this
         many vertices per face (the Hausdorff distance then uses every vertex).
@@ -131,10 +149,6 @@ class StudyConfig:
         The reference points: the data's own (default), or detected from the
         geometry of every scan (:func:`tprl.landmarks.with_detected_landmarks`),
         the data's own being ignored.
-    raw : bool
-        Pre-process the scans as raw scans
-        (:meth:`~tprl.preprocess.PreprocessConfig.for_raw_scans`: spikes and
-        outliers removed, eye and brow holes filled, coarse scans upsampled).
     artifacts : {None, "raw"}
         Give a generated population (``synthetic``, ``sfm``) the raw-scan
         artifacts of :meth:`~tprl.data.artifacts.Artifacts.raw` (spikes, eye
@@ -174,57 +188,69 @@ class StudyConfig:
         that changes only ``lines``, reuses what did not change.
     cache_dir : str, optional
         Where the cache lives: else ``TPRL_CACHE_DIR``, else the user's cache folder.
-    curve_combine, curve_trim, curve_quality, elastic_rotation, fusion, fusion_weights
-        How the curve matchers (``elastic_radial``, ``elastic_levels``,
-        ``indexed_weighted``, ``fusion``) compare faces: ``combine``, ``trim``,
-        ``quality``, ``rotation``, ``fusion`` and ``fusion_weights`` of
-        :class:`~tprl.matching.MatchConfig`.
     weights : str, optional
         Weights of the curve matchers: ``"upper"`` (the fixed upper face), a
         ``.npz`` written by ``tprl fit-weights`` (learned on a training
         population, with the impostor statistics that normalize the fusion),
         or None (uniform).
+
+    Examples
+    --------
+    >>> config = StudyConfig.from_options(subjects=2, target_vertices=3000, levels=8, curve_trim=0.1)
+    >>> config.preprocess.target_vertices, config.descriptor.levels, config.match.trim
+    (3000, 8, 0.1)
+    >>> StudyConfig().preprocess == PreprocessConfig()  # the same pre-processing as tprl describe's
+    True
     """
 
-    source: str = "synthetic"
-    data_dir: str | None = None
-    manifest: str | None = None
-    subjects: int = 6
-    expressions: tuple = ("NE", "HA", "SU", "AN", "DI")
-    intensity: int = 4
-    seed: int = 0
-    geodesic: str = "heat"
-    levels: int = 20
-    lines: int = 36
-    extract: str = "exact"
-    alpha: str | float = "boundary"
-    target_vertices: int | None = 8000
-    remesh_iterations: int = 5
-    mesh_icp_points: int = 2000
-    baselines: bool = True
-    metrics: tuple | None = None
-    skip_bad: bool = False
-    landmarks: str = "given"
-    raw: bool = False
-    artifacts: str | None = None
-    protocol: str = "paper"
-    distractors: int = 0
-    gallery_fallback: str = "first"
-    bootstrap_resamples: int = 1000
-    jobs: int = 1
-    scheduler: str | None = None
-    dask_local: int | None = None
-    cache: bool = True
-    cache_dir: str | None = None
-    curve_combine: str = "trimmed"
-    curve_trim: float = 0.2
-    curve_quality: float = 0.5
-    elastic_rotation: bool = False
-    weights: str | None = None
-    fusion: tuple = ("indexed_weighted", "elastic_radial", "elastic_levels")
-    fusion_weights: tuple | None = None
+    source: str = option("synthetic", choices=SOURCES, help="where the faces come from")
+    data_dir: str | None = option(None, help="the SFM folder (else TPRL_SFM_DIR), or the BU-3DFE / Bosphorus / "
+                                             "FRGC root")
+    manifest: str | None = option(None, help="a CSV with columns mesh,landmarks,subject,expression")
+    subjects: int = option(6, help="the first N subjects")
+    expressions: tuple = option(("NE", "HA", "SU", "AN", "DI"), help="comma-separated BU-3DFE codes")
+    intensity: int | tuple = option(4, help="intensity of the expressive scans, 1-4, or several for the "
+                                            "identification protocol, e.g. 2,4")
+    seed: int = option(0, help="seed of the generated populations")
+    preprocess: PreprocessConfig = option(PreprocessConfig(), help="how every scan is pre-processed")
+    descriptor: DescriptorConfig = option(DescriptorConfig(), help="how every face is described")
+    match: MatchConfig = option(MatchConfig(), help="how the curve matchers compare faces")
+    mesh_icp_points: int = option(2000, help="the whole-surface baseline's ICP runs on this many vertices per face")
+    baselines: bool = option(True, help="also compute the baselines", flag_help="only the 3PRL metrics")
+    metrics: tuple | None = option(None, help="comma-separated metrics to compute, e.g. hausdorff,indexed "
+                                              "(default: hausdorff, indexed and the baselines)")
+    skip_bad: bool = option(False, help="report and skip scans that cannot be read or described (or where no face "
+                                        "is found)")
+    landmarks: str = option("given", choices=LANDMARK_SOURCES,
+                            help="reference points: the data's own (given) or detected from the geometry (auto)")
+    artifacts: str | None = option(None, choices=ARTIFACT_PRESETS,
+                                   help="give the generated faces raw-scan artifacts (spikes, holes, coarse "
+                                        "resampling, any pose)")
+    protocol: str = option("paper", choices=PROTOCOLS,
+                           help="paper: the expressions at one intensity; full: every scan of the subjects; "
+                                "identification: a neutral gallery against every other scan (see tprl benchmark)")
+    distractors: int = option(0, help="identification: this many more subjects join the gallery with their "
+                                      "neutral scan only")
+    gallery_fallback: str = option("first", choices=GALLERY_FALLBACKS,
+                                   help="identification: a subject with no neutral scan gets its first scan as "
+                                        "gallery scan, is left out of the gallery, or stops the study")
+    bootstrap_resamples: int = option(1000, help="identification: bootstrap resamples of the 95% intervals")
+    jobs: int = option(1, help="worker processes for describing the faces and the ICP matrices")
+    scheduler: str | None = option(None, help="compute the distance matrices on this Dask scheduler "
+                                              "(tcp://HOST:PORT)")
+    dask_local: int | None = option(None, metavar="N", help="... on a local Dask cluster of N workers")
+    cache: bool = option(True, help="keep meshes, potentials and descriptors in the cache",
+                         flag_help="do not use the cache")
+    cache_dir: str | None = option(None, help="where cached meshes, potentials and descriptors live "
+                                              "(default $TPRL_CACHE_DIR, else the user's cache folder)")
+    weights: str | None = option(None, help="curve matchers: weights fitted by tprl fit-weights (W.npz), or 'upper' "
+                                            "(the fixed upper face); default uniform")
 
     def __post_init__(self):
+        for name, cls in (("preprocess", PreprocessConfig), ("descriptor", DescriptorConfig), ("match", MatchConfig)):
+            if not isinstance(getattr(self, name), cls):
+                raise TypeError(f"{name} must be a {cls.__name__}, got {type(getattr(self, name)).__name__} "
+                                f"(StudyConfig.from_options takes its options by flat key)")
         if self.source not in SOURCES:
             raise ValueError(f"source must be one of {', '.join(SOURCES)}; got {self.source!r}")
         if self.source == "manifest" and not self.manifest:
@@ -233,8 +259,6 @@ class StudyConfig:
             raise ValueError(f"source {self.source!r} needs the database folder (--data-dir DIR)")
         if self.landmarks not in LANDMARK_SOURCES:
             raise ValueError(f"landmarks must be one of {', '.join(LANDMARK_SOURCES)}; got {self.landmarks!r}")
-        if not isinstance(self.raw, (bool, np.bool_)):
-            raise ValueError(f"raw must be true or false, got {self.raw!r}")
         if self.artifacts is not None:
             if self.artifacts not in ARTIFACT_PRESETS:
                 raise ValueError(f"artifacts must be one of {', '.join(ARTIFACT_PRESETS)} (or none); "
@@ -275,31 +299,43 @@ class StudyConfig:
             raise ValueError("give at most one of scheduler and dask_local")
         if self.dask_local is not None and (isinstance(self.dask_local, bool) or self.dask_local < 1):
             raise ValueError(f"dask_local must be a positive number of workers, got {self.dask_local!r}")
-        if self.target_vertices is not None and self.target_vertices < 100:
-            raise ValueError(f"target_vertices must be at least 100 (or None), got {self.target_vertices!r}")
-        self.descriptor_config()  # validates levels, lines, geodesic, extract, alpha
-        match = self.match_config()  # validates the curve matchers' options
-        object.__setattr__(self, "fusion", match.fusion)
-        object.__setattr__(self, "fusion_weights", match.fusion_weights)
+        target = self.preprocess.target_vertices
+        if target is not None and target < MIN_TARGET_VERTICES:
+            raise ValueError(f"target_vertices must be at least {MIN_TARGET_VERTICES}, got {target!r}")
         if self.weights is not None and not isinstance(self.weights, str):
             object.__setattr__(self, "weights", str(self.weights))
 
-    def preprocess_config(self) -> PreprocessConfig:
-        """How every scan is pre-processed (remeshed to ``target_vertices``, if given; as a raw scan with ``raw``)."""
-        base = PreprocessConfig.for_raw_scans() if self.raw else PreprocessConfig()
-        return dataclasses.replace(base, remesh=self.target_vertices is not None,
-                                   target_vertices=self.target_vertices, remesh_iterations=self.remesh_iterations)
+    @classmethod
+    def from_options(cls, **options) -> "StudyConfig":
+        """A study from options by flat key (see :data:`STUDY_OPTIONS`), as a TOML ``[study]`` table gives them.
 
-    def descriptor_config(self, **overrides) -> DescriptorConfig:
-        return DescriptorConfig(levels=self.levels, lines=self.lines, geodesic=self.geodesic, extract=self.extract,
-                                alpha=self.alpha, **overrides)
+        Parameters
+        ----------
+        **options
+            Fields of the study; fields of its nested configs by flat key
+            (``levels=8``, ``target_vertices=3000``, ``curve_trim=0.1``), or a
+            nested config's table under its name (``descriptor={"levels": 8}``);
+            ``raw=True`` starts the pre-processing from
+            :meth:`PreprocessConfig.for_raw_scans() <tprl.preprocess.PreprocessConfig.for_raw_scans>`,
+            the other pre-processing options laid over it.
 
-    def match_config(self):
-        """How the curve matchers compare faces (:class:`~tprl.matching.MatchConfig`)."""
-        from .matching import MatchConfig
-
-        return MatchConfig(combine=self.curve_combine, trim=self.curve_trim, quality=self.curve_quality,
-                           rotation=self.elastic_rotation, fusion=self.fusion, fusion_weights=self.fusion_weights)
+        Raises
+        ------
+        ValueError
+            An unknown option (the message lists the known ones), an option
+            given twice, or a bad value.
+        """
+        flat = flat_study_options(options)
+        raw = flat.pop("raw", False)
+        if not isinstance(raw, (bool, np.bool_)):
+            raise ValueError(f"raw must be true or false, got {raw!r}")
+        own, nested = {}, {name: {} for name in _NESTED}
+        for name, value in flat.items():
+            o = STUDY_OPTIONS[name]
+            (own if o.section is None else nested[o.section])[o.field] = value
+        preprocess = (PreprocessConfig.for_raw_scans if raw else PreprocessConfig)(**nested["preprocess"])
+        return cls(**own, preprocess=preprocess, descriptor=DescriptorConfig(**nested["descriptor"]),
+                   match=MatchConfig(**nested["match"]))
 
     def metric_names(self) -> tuple:
         """The metrics the study computes, in order."""
@@ -319,28 +355,30 @@ class StudyConfig:
         return ("3prl", *needed)
 
     def to_dict(self) -> dict:
-        d = dataclasses.asdict(self)
-        d["expressions"] = list(self.expressions)
-        if isinstance(self.intensity, tuple):
-            d["intensity"] = list(self.intensity)
-        if self.metrics is not None:
-            d["metrics"] = list(self.metrics)
-        d["fusion"] = list(self.fusion)
-        if self.fusion_weights is not None:
-            d["fusion_weights"] = list(self.fusion_weights)
-        return d
+        """The config as JSON-able data: the study's fields, and ``preprocess``, ``descriptor``, ``match`` as tables."""
+        return config_to_dict(self)
 
     @classmethod
     def from_dict(cls, d) -> "StudyConfig":
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise ValueError(f"unknown study option {unknown[0]!r} (known: {', '.join(sorted(known))})")
-        d = dict(d)
-        for name in ("expressions", "metrics", "intensity", "fusion", "fusion_weights"):
-            if isinstance(d.get(name), list):
-                d[name] = tuple(d[name])
-        return cls(**d)
+        """The inverse of :meth:`to_dict`; also takes flat keys as :meth:`from_options` does (a TOML ``[study]``)."""
+        return cls.from_options(**dict(d))
+
+
+def flat_study_options(data) -> dict:
+    """Study options given flat, by nested table (``[study.descriptor]``) or both, as flat keys (:data:`STUDY_OPTIONS`).
+
+    Raises
+    ------
+    ValueError
+        An unknown key (the message lists the known ones), or an option given twice.
+    """
+    return flatten_options(data, STUDY_OPTIONS, what="study")
+
+
+_NESTED = nested_configs(StudyConfig)
+#: Every study option by flat key (its TOML key; ``--key-with-dashes`` its flag), with its help and default:
+#: the study's fields, the fields of its nested configs, and ``raw``.
+STUDY_OPTIONS = config_options(StudyConfig, RAW_OPTION)
 
 
 def _intensity(value):
@@ -617,7 +655,7 @@ def _describe_scan(data: FaceDataset, index: int, config: StudyConfig):
     its 3PRL descriptor (None without a cache).
     """
     cache = open_cache(config.cache_dir, enabled=config.cache)
-    pconfig = config.preprocess_config()
+    pconfig = config.preprocess
     # without a cache nothing is looked up: any key will do, and the scan is loaded below
     source, scan = _source_key(data, index) if config.cache else (key("uncached"), None)
     if config.landmarks == "auto":
@@ -650,11 +688,11 @@ def _describe_scan(data: FaceDataset, index: int, config: StudyConfig):
         return cache.get_or_compute("descriptor", descriptor_key(pre, dconfig), lambda: descriptor_from_stages(
             describe_stages(mesh, dconfig, potentials=potentials_for(dconfig))))
 
-    base = config.descriptor_config()
+    base = config.descriptor
     configs = {"3prl": base,
                "baseline_levels": dataclasses.replace(base, representation="levels"),
                "baseline_radial": dataclasses.replace(base, representation="radial"),
-               "baseline_unipolar": config.descriptor_config(reference=("nose_tip",), axis="surface")}
+               "baseline_unipolar": dataclasses.replace(base, reference=("nose_tip",), axis="surface")}
     out = {name: describe_with(configs[name]) for name in config.representations()}
     return mesh, out, cache.stats, descriptor_key(pre, base) if config.cache else None
 
@@ -825,7 +863,7 @@ def run_study(config: StudyConfig | None = None, *, dataset: FaceDataset | None 
 
                     values = match_matrix(metric, [these[i] for i in rows] if split is not None else these,
                                           [these[j] for j in cols] if split is not None else None,
-                                          config.match_config(), weights, jobs=config.jobs, components=done,
+                                          config.match, weights, jobs=config.jobs, components=done,
                                           tensors=_curve_tensors(config, row_keys, col_keys),
                                           progress=advance if metric != "fusion" else None)
                     bar.update(max(0, n_pairs - counted[0]))
@@ -891,9 +929,9 @@ def fit_population_weights(config: StudyConfig, *, impostors: int = 20, progress
     descriptors = [d["3prl"] for _, d, _, _ in results]
     meta = {"source": config.source, "seed": int(config.seed), "subjects": int(config.subjects),
             "expressions": list(config.expressions), "intensity": list(config.intensities),
-            "protocol": config.protocol, "levels": config.levels, "lines": config.lines,
+            "protocol": config.protocol, "levels": config.descriptor.levels, "lines": config.descriptor.lines,
             "skipped": [item for item, _ in skipped]}
-    return fit_weights(descriptors, [i.subject for i in infos], config.match_config(), impostors=impostors,
+    return fit_weights(descriptors, [i.subject for i in infos], config.match, impostors=impostors,
                        seed=config.seed, jobs=config.jobs, meta=meta)
 
 
@@ -904,7 +942,7 @@ def _curve_tensors(config: StudyConfig, row_keys, col_keys):
     from .matching import elastic_cache_options
 
     cache = open_cache(config.cache_dir, enabled=True)
-    match = config.match_config()
+    match = config.match
 
     def get(metric, compute):
         return cache.get_or_compute("curves", curves_key(elastic_cache_options(match, metric), row_keys, col_keys),
@@ -927,12 +965,12 @@ def _weights_notes(config: StudyConfig, weights, tasks) -> tuple:
     else:
         notes.append(f"curve weights: {kind}")
     if "fusion" in tasks:
-        missing = [m for m in config.fusion if m not in weights.impostor]
+        missing = [m for m in config.match.fusion if m not in weights.impostor]
         how = ("each normalized by its impostor mean and standard deviation on the training population"
                if not missing else
                f"normalized by the mean and standard deviation of this study's own distances for "
                f"{', '.join(missing)} (no labels used; fit weights for training statistics)")
-        notes.append(f"fusion of {', '.join(config.fusion)}: {how}")
+        notes.append(f"fusion of {', '.join(config.match.fusion)}: {how}")
     return tuple(notes)
 
 
@@ -990,12 +1028,13 @@ def recognition_table(measures: dict) -> list:
 
 def _report_markdown(result: StudyResult) -> str:
     c = result.config
+    d = c.descriptor
     lines = [
         "# tprl study report", "",
         f"Source: `{c.source}`, {len(result.infos)} scans of {len(set(i.subject for i in result.infos))} subjects "
         f"({_selection(c)}, seed {c.seed}); "
-        f"K={c.levels} levels, M={c.lines} radial curves, {c.geodesic} geodesics, {c.extract} extraction, "
-        f"alpha={c.alpha}; tprl {__version__}.", "",
+        f"K={d.levels} levels, M={d.lines} radial curves, {d.geodesic} geodesics, {d.extract} extraction, "
+        f"alpha={d.alpha}; tprl {__version__}.", "",
     ]
     if result.notes:
         lines += ["## Matching notes", ""] + [f"- {note}" for note in result.notes] + [""]

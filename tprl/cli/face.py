@@ -10,7 +10,7 @@ import numpy as np
 
 from ..errors import TprlError
 from ..mesh import FaceMesh
-from .options import alpha_option, int_list, landmarks_argument
+from .options import add_option_flags, given_options, int_list, landmarks_argument
 
 __all__ = ["add_commands"]
 
@@ -93,23 +93,30 @@ def _run_geodesics_check(args):
     return 0
 
 
+#: The pre-processing options ``tprl preprocess`` has as flags (``--close-holes`` is its own: 0 keeps every hole).
+_PREPROCESS_FLAGS = ("target_vertices", "target_edge_length", "remesh", "remesh_iterations", "crop_radius",
+                     "crop_metric")
+
+
 def _add_preprocess(sub):
+    from ..config import config_options
+    from ..preprocess import PreprocessConfig
+
     p = sub.add_parser(
         "preprocess",
         help="clean, fill holes and remesh a face scan",
         description="Pre-process a face scan as the paper does: clean it, keep the face's "
-                    "component, close small holes and remesh it to a target vertex count.",
+                    "component, close small holes and remesh it to a target vertex count "
+                    "(the pre-processing of tprl describe and tprl study, whose defaults it has).",
     )
     p.add_argument("mesh", type=Path, help="input mesh file")
     p.add_argument("-o", "--output", type=Path, required=True, help="output mesh file")
     p.add_argument("--landmarks", type=Path, help="landmark file (right eye outer, left eye outer, nose tip)")
     p.add_argument("--landmarks-out", type=Path, help="write the carried-over landmarks here")
-    p.add_argument("--target-vertices", type=int, help="remesh to this many vertices (within 5%%)")
-    p.add_argument("--target-edge-length", type=float, help="remesh to this edge length")
-    p.add_argument("--close-holes", type=int, default=30,
-                   help="close holes of up to this many boundary edges (default 30; 0 keeps every hole)")
-    p.add_argument("--crop-radius", type=float, help="keep the surface within this radius of the nose tip")
-    p.add_argument("--crop-metric", choices=("geodesic", "euclidean"), default="geodesic")
+    add_option_flags(p, config_options(PreprocessConfig), _PREPROCESS_FLAGS)
+    p.add_argument("--close-holes", type=int,
+                   help=f"close holes of up to this many boundary edges (default {PreprocessConfig().close_holes}; "
+                        f"0 keeps every hole)")
     p.set_defaults(run=_run_preprocess)
 
 
@@ -121,12 +128,10 @@ def _run_preprocess(args):
     mesh = read_mesh(args.mesh)
     if args.landmarks:
         mesh = mesh.with_landmarks(read_landmarks(args.landmarks, mesh=mesh))
-    remesh = args.target_vertices is not None or args.target_edge_length is not None
-    config = PreprocessConfig(
-        close_holes=args.close_holes or None, remesh=remesh, target_vertices=args.target_vertices,
-        target_edge_length=args.target_edge_length, crop_radius=args.crop_radius,
-        crop_metric=args.crop_metric,
-    )
+    options = given_options(args, {key: None for key in _PREPROCESS_FLAGS})
+    if args.close_holes is not None:
+        options["close_holes"] = args.close_holes or None
+    config = PreprocessConfig(**options)
     result = preprocess(mesh, config)
     write_mesh(args.output, result.mesh)
     if args.landmarks_out:
@@ -173,9 +178,14 @@ def _run_landmarks(args):
     return 0
 
 
+#: The description options ``tprl describe`` has as flags.
+_DESCRIBE_FLAGS = ("levels", "lines", "geodesic", "extract", "alpha", "representation", "axis", "eps", "eps_p")
+
+
 def _add_describe(sub):
-    from ..descriptor import EXTRACTIONS, REPRESENTATIONS
-    from ..geodesics import METHODS
+    from ..config import config_options
+    from ..descriptor import DescriptorConfig
+    from ..preprocess import RAW_OPTION, PreprocessConfig
 
     p = sub.add_parser(
         "describe",
@@ -184,58 +194,46 @@ def _add_describe(sub):
                     "level curves and radial curves, and write their intersection points (3PRL) "
                     "to an .npz file with arrays points (K, M, 3) and mask (K, M), and the whole curves the "
                     "curve matchers compare: radial_curves (M, T, 3), radial_mask, level_curves (K, T, 3), "
-                    "level_closed.",
+                    "level_closed.  The defaults are tprl study's: the same file gives the same points.",
     )
     p.add_argument("mesh", type=Path, help="face mesh file (.obj .ply .off .stl .wrl)")
     p.add_argument("--landmarks", type=landmarks_argument, required=True,
                    help="landmark file: three rows 'x y z' (optionally preceded by a name): "
                         "right eye outer corner, left eye outer corner, nose tip; or 'auto' to detect "
                         "them from the geometry (recorded in the .npz's metadata as detected)")
-    p.add_argument("--raw", action="store_true",
-                   help="the scan is raw: remove spikes and outliers, fill eye and brow holes, upsample a "
-                        "coarse scan (PreprocessConfig.for_raw_scans)")
+    add_option_flags(p, {"raw": RAW_OPTION}, ("raw",))
     p.add_argument("-o", "--output", type=Path, required=True, help="output .npz")
-    p.add_argument("--levels", type=int, default=20, help="K, number of level curves (default 20)")
-    p.add_argument("--lines", type=int, default=36, help="M, number of radial curves (default 36)")
-    p.add_argument("--geodesic", choices=METHODS, default="heat", help="geodesic method (default heat)")
-    p.add_argument("--extract", choices=EXTRACTIONS, default="exact",
-                   help="exact curves, or the paper's vertex bands (default exact)")
-    p.add_argument("--alpha", type=alpha_option, default="boundary",
-                   help="last level: 'boundary' (lowest potential on the border, default), "
-                        "'max' (the paper's), or a span in mm above the minimum")
-    p.add_argument("--representation", choices=REPRESENTATIONS, default="3prl",
-                   help="3prl (default), or a baseline: level curves alone, radial curves alone")
+    add_option_flags(p, config_options(DescriptorConfig), _DESCRIBE_FLAGS)
     p.add_argument("--unipolar", action="store_true",
-                   help="levels of the nose-tip potential only (the unipolar baseline)")
-    p.add_argument("--axis", choices=("reference", "surface"), default="reference",
-                   help="axis of the radial half-planes: normal of the reference-point triangle (default) "
-                        "or the surface normal at C_e (better for --unipolar)")
-    p.add_argument("--eps", type=float, help="level band half-width (default 2 x mean edge length)")
-    p.add_argument("--eps-p", type=float, help="radial band half-width (default the mean edge length)")
+                   help="levels of the nose-tip potential only (the unipolar baseline; with --axis surface "
+                        "as the study's)")
     p.add_argument("--no-preprocess", action="store_true", help="use the mesh as it is")
-    p.add_argument("--target-vertices", type=int, help="remesh to this many vertices first")
+    add_option_flags(p, config_options(PreprocessConfig), ("target_vertices",))
     p.add_argument("--figure", type=Path, help="also draw the face, curves and points (.png or .svg)")
     p.set_defaults(run=_run_describe)
 
 
 def _run_describe(args):
+    from ..config import config_options
     from ..descriptor import DescriptorConfig, describe_stages, descriptor_from_stages
     from ..pipeline import prepare_file, with_detection_record
 
     start = time.perf_counter()
-    config = DescriptorConfig(
-        levels=args.levels, lines=args.lines, geodesic=args.geodesic, extract=args.extract,
-        alpha=args.alpha, representation=args.representation, eps=args.eps, eps_p=args.eps_p, axis=args.axis,
-        reference=("nose_tip",) if args.unipolar else DescriptorConfig().reference,
-    )
+    options = given_options(args, config_options(DescriptorConfig))
+    if args.unipolar:
+        options["reference"] = ("nose_tip",)
+    config = DescriptorConfig(**options)
     if args.figure is not None and args.figure.suffix.lower() not in (".png", ".svg", ".pdf"):
         raise ValueError(f"{args.figure}: --figure must end in .png, .svg or .pdf")
-    if args.no_preprocess and args.raw:
-        raise ValueError("--raw cleans the scan in pre-processing: it cannot go with --no-preprocess")
+    raw = bool(args.raw)
+    remeshing = given_options(args, {"target_vertices": None})
+    if args.no_preprocess and (raw or remeshing):
+        raise ValueError("--raw and --target-vertices are pre-processing options: they cannot go with "
+                         "--no-preprocess")
     if args.no_preprocess:
         mesh, detected = prepare_file(args.mesh, args.landmarks, preprocess_config=False)
     else:
-        mesh, detected = prepare_file(args.mesh, args.landmarks, raw=args.raw, target_vertices=args.target_vertices)
+        mesh, detected = prepare_file(args.mesh, args.landmarks, raw=raw, **remeshing)
     if detected is not None:
         print(f"{args.mesh}: landmarks detected, {detected.summary()}")
     stages = describe_stages(mesh, config)

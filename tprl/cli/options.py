@@ -1,8 +1,12 @@
 """Command-line options shared by several commands, and the helpers that read them.
 
-The study's options (:func:`add_study_options`, :data:`STUDY_FLAGS`) are
-shared by ``study``, ``ablate``, ``fit-weights`` and ``robustness``; a TOML
-file (``--config``) gives defaults that the flags override.
+Every option of a config has one flag, made from its field by
+:func:`add_option_flags`: ``--levels`` from ``DescriptorConfig.levels``,
+``--curve-trim`` from ``MatchConfig.trim`` (keyed ``curve_trim`` in a study),
+with the field's help and default.  The study's options
+(:data:`tprl.study.STUDY_OPTIONS`) are shared by ``study``, ``benchmark``,
+``fit-weights``, ``ablate`` and ``robustness``; a TOML file (``--config``)
+gives defaults that the flags override (:func:`study_options`).
 """
 
 from __future__ import annotations
@@ -11,8 +15,14 @@ import argparse
 import sys
 from pathlib import Path
 
-__all__ = ["STUDY_FLAGS", "add_match_options", "add_study_options", "alpha_option", "int_list",
-           "landmarks_argument", "progress_bars", "read_toml", "study_options"]
+__all__ = ["FACE_FLAGS", "add_match_options", "add_option_flags", "add_study_options", "alpha_option",
+           "given_options", "int_list", "landmarks_argument", "match_flags", "progress_bars", "read_toml",
+           "study_options"]
+
+#: The study options every population command has as flags: which faces, how they are pre-processed and described.
+FACE_FLAGS = ("source", "data_dir", "manifest", "subjects", "expressions", "intensity", "seed", "geodesic",
+              "levels", "lines", "extract", "alpha", "target_vertices", "skip_bad", "landmarks", "raw", "artifacts")
+
 
 def int_list(text: str):
     try:
@@ -38,64 +48,84 @@ def landmarks_argument(value: str):
     return "auto" if value == "auto" else Path(value)
 
 
+def _default_text(o) -> str | None:
+    if o.default_text is not None:
+        return o.default_text
+    if o.default is None or isinstance(o.default, bool):
+        return None
+    if isinstance(o.default, tuple):
+        return ",".join(map(str, o.default))
+    return str(o.default)
+
+
+def add_option_flags(p, options: dict, keys, *, help: dict | None = None) -> None:
+    """Add the flag of each option of ``keys``, made from its config field (:class:`tprl.config.Option`).
+
+    A flag is ``--key`` with dashes (``dest`` the key), or for a switch that
+    is on by default ``--no-key``; its type is the field's (``int``,
+    ``float``; other values are passed as text for the config to parse:
+    ``NE,HA``, ``2,4``, ``boundary`` or ``100``), its choices and help the
+    field's, with the default added.  Every flag defaults to None: not given.
+
+    Parameters
+    ----------
+    p : argparse.ArgumentParser or argument group
+    options : dict of str to Option
+        E.g. :data:`tprl.study.STUDY_OPTIONS`, or ``tprl.config.config_options(DescriptorConfig)``.
+    keys : iterable of str
+        Which options get a flag, in order.
+    help : dict of str to str, optional
+        The help of some flags in this command, as written, instead of the
+        field's (e.g. ``tprl benchmark``'s, which replace the suite file's).
+    """
+    for key in keys:
+        o = options[key]
+        if key in (help or {}):
+            text = help[key]
+        else:
+            text = o.flag_help if o.kind == "bool" and o.default is True and o.flag_help else o.help
+            default = _default_text(o)
+            if default is not None and "default" not in text:
+                text = f"{text} (default {default})"
+        text = text.replace("%", "%%")
+        flag = "--" + key.replace("_", "-")
+        if o.kind == "bool":
+            if o.default is True:
+                p.add_argument("--no-" + key.replace("_", "-"), dest=key, action="store_false", default=None,
+                               help=text)
+            else:
+                p.add_argument(flag, dest=key, action="store_true", default=None, help=text)
+            continue
+        kwargs = {"type": {"int": int, "float": float}.get(o.kind), "choices": o.choices, "metavar": o.metavar}
+        p.add_argument(flag, dest=key, help=text, **{k: v for k, v in kwargs.items() if v is not None})
+
+
+def given_options(args, options: dict) -> dict:
+    """The options of ``options`` given on the command line (their flags' values that are not None)."""
+    return {key: getattr(args, key) for key in options if getattr(args, key, None) is not None}
+
+
 def add_study_options(p, out_help: str = "output folder"):
-    """The options that choose the faces and the base description (shared by study, ablate, fit-weights)."""
-    from ..descriptor import EXTRACTIONS
-    from ..geodesics import METHODS
-    from ..study import ARTIFACT_PRESETS, LANDMARK_SOURCES, SOURCES
+    """``--config``, the options that choose the faces and the base description (:data:`FACE_FLAGS`), ``--out``."""
+    from ..study import STUDY_OPTIONS
 
     p.add_argument("--config", type=Path, help="a TOML file of options (see experiments/configs/)")
-    p.add_argument("--source", choices=SOURCES, help="where the faces come from (default synthetic)")
-    p.add_argument("--data-dir", help="the SFM folder (else TPRL_SFM_DIR), or the BU-3DFE / Bosphorus / FRGC root")
-    p.add_argument("--manifest", help="a CSV with columns mesh,landmarks,subject,expression")
-    p.add_argument("--subjects", type=int, help="the first N subjects (default 6)")
-    p.add_argument("--expressions", help="comma-separated BU-3DFE codes (default NE,HA,SU,AN,DI)")
-    p.add_argument("--intensity", help="intensity of the expressive scans, 1-4, or several for the "
-                                       "identification protocol, e.g. 2,4 (default 4)")
-    p.add_argument("--seed", type=int, help="seed of the generated populations (default 0)")
-    p.add_argument("--geodesic", choices=METHODS, help="geodesic method (default heat)")
-    p.add_argument("--levels", type=int, help="K (default 20)")
-    p.add_argument("--lines", type=int, help="M (default 36)")
-    p.add_argument("--extract", choices=EXTRACTIONS, help="exact (default) or band")
-    p.add_argument("--alpha", type=alpha_option, help="boundary (default), max, or a span in mm")
-    p.add_argument("--target-vertices", type=int, help="remesh every face to this many vertices (default 8000)")
-    p.add_argument("--skip-bad", action="store_true", default=None,
-                   help="report and skip scans that cannot be read or described (or where no face is found)")
-    p.add_argument("--landmarks", choices=LANDMARK_SOURCES,
-                   help="reference points: the data's own (given, default) or detected from the geometry (auto)")
-    p.add_argument("--raw", action="store_true", default=None,
-                   help="pre-process as raw scans: remove spikes and outliers, fill eye and brow holes, "
-                        "upsample coarse scans")
-    p.add_argument("--artifacts", choices=ARTIFACT_PRESETS,
-                   help="give the generated faces raw-scan artifacts (spikes, holes, coarse resampling, any pose)")
+    add_option_flags(p, STUDY_OPTIONS, FACE_FLAGS)
     p.add_argument("--out", type=Path, required=True, help=out_help)
 
 
-STUDY_FLAGS = ("source", "data_dir", "manifest", "subjects", "expressions", "intensity", "seed", "geodesic",
-                "levels", "lines", "extract", "alpha", "target_vertices", "baselines", "skip_bad", "landmarks",
-                "raw", "artifacts", "protocol",
-                "distractors", "gallery_fallback", "jobs", "scheduler", "dask_local", "cache", "cache_dir", "metrics",
-                "weights", "curve_combine", "curve_trim", "curve_quality", "elastic_rotation", "fusion",
-                "fusion_weights")
+def match_flags() -> tuple:
+    """The curve matchers' options: ``weights`` and every option of the study's ``match`` config."""
+    from ..study import STUDY_OPTIONS
+
+    return ("weights", *(key for key, o in STUDY_OPTIONS.items() if o.section == "match"))
 
 
 def add_match_options(p):
     """The options of the curve matchers (elastic_radial, elastic_levels, indexed_weighted, fusion)."""
-    from ..elastic import COMBINE_RULES
+    from ..study import STUDY_OPTIONS
 
-    p.add_argument("--weights", help="curve matchers: weights fitted by tprl fit-weights (W.npz), or 'upper' "
-                                     "(the fixed upper face); default uniform")
-    p.add_argument("--curve-combine", choices=COMBINE_RULES,
-                   help="curve matchers: how per-curve distances combine (default trimmed)")
-    p.add_argument("--curve-trim", type=float, help="curve matchers: fraction of largest distances the "
-                                                    "trimmed mean drops (default 0.2)")
-    p.add_argument("--curve-quality", type=float, help="curve matchers: leave out curves shorter than this "
-                                                       "fraction of the median or of their neighbours (default 0.5)")
-    p.add_argument("--elastic-rotation", action="store_true", default=None,
-                   help="curve matchers: also optimize a rotation of each curve")
-    p.add_argument("--fusion", help="the metrics the fusion adds (default indexed_weighted,elastic_radial,"
-                                    "elastic_levels)")
-    p.add_argument("--fusion-weights", help="one weight per fusion metric, comma-separated (default equal)")
+    add_option_flags(p, STUDY_OPTIONS, match_flags())
 
 
 def read_toml(path, table: str) -> dict:
@@ -111,13 +141,18 @@ def read_toml(path, table: str) -> dict:
     return dict(data.get(table, {}))
 
 
-def study_options(args, options: dict) -> dict:
-    """``options`` (from a config file) with the study flags given on the command line laid over."""
-    options = dict(options)
-    for name in STUDY_FLAGS:
-        value = getattr(args, name, None)
-        if value is not None:
-            options[name] = value
+def study_options(args, *tables) -> dict:
+    """The study options of ``tables`` (a config file's; later ones win), the flags given laid over, by flat key.
+
+    Each table may give options flat or in nested tables (``[study.descriptor]``):
+    see :func:`tprl.study.flat_study_options`.
+    """
+    from ..study import STUDY_OPTIONS, flat_study_options
+
+    options = {}
+    for table in tables:
+        options.update(flat_study_options(table))
+    options.update(given_options(args, STUDY_OPTIONS))
     return options
 
 

@@ -8,7 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .options import add_match_options, add_study_options, int_list, progress_bars, read_toml, study_options
+from .options import (add_match_options, add_option_flags, add_study_options, int_list, progress_bars, read_toml,
+                      study_options)
 
 __all__ = ["add_commands"]
 
@@ -21,6 +22,8 @@ def add_commands(sub) -> None:
     _add_ablate(sub)
 
 def _add_study(sub):
+    from ..study import STUDY_OPTIONS
+
     p = sub.add_parser(
         "study",
         help="the paper's study: describe faces, distance matrices, retrieval",
@@ -29,34 +32,18 @@ def _add_study(sub):
                     "Options given here override those of --config, which override the defaults.",
     )
     add_study_options(p)
-    p.add_argument("--no-baselines", dest="baselines", action="store_false", default=None,
-                   help="only the 3PRL metrics")
-    p.add_argument("--metrics", help="comma-separated metrics to compute, e.g. hausdorff,indexed "
-                                     "(default: hausdorff, indexed and the baselines)")
-    p.add_argument("--protocol", choices=("paper", "full", "identification"),
-                   help="paper (default): the expressions at one intensity; full: every scan of the subjects; "
-                        "identification: a neutral gallery against every other scan (see tprl benchmark)")
-    p.add_argument("--distractors", type=int, help="identification: this many more subjects join the gallery "
-                                                   "with their neutral scan only (default 0)")
-    p.add_argument("--gallery-fallback", choices=("first", "skip", "error"),
-                   help="identification: a subject with no neutral scan gets its first scan as gallery scan "
-                        "(default), is left out of the gallery, or stops the study")
-    p.add_argument("--jobs", type=int, help="worker processes for describing the faces and the ICP matrices "
-                                            "(default 1)")
+    add_option_flags(p, STUDY_OPTIONS, ("baselines", "metrics", "protocol", "distractors", "gallery_fallback",
+                                         "jobs"))
     add_match_options(p)
-    where = p.add_mutually_exclusive_group()
-    where.add_argument("--scheduler", help="compute the distance matrices on this Dask scheduler (tcp://HOST:PORT)")
-    where.add_argument("--dask-local", type=int, metavar="N", help="... on a local Dask cluster of N workers")
-    p.add_argument("--cache-dir", help="where cached meshes, potentials and descriptors live "
-                                       "(default $TPRL_CACHE_DIR, else the user's cache folder)")
-    p.add_argument("--no-cache", dest="cache", action="store_false", default=None, help="do not use the cache")
+    add_option_flags(p.add_mutually_exclusive_group(), STUDY_OPTIONS, ("scheduler", "dask_local"))
+    add_option_flags(p, STUDY_OPTIONS, ("cache_dir", "cache"))
     p.set_defaults(run=_run_study)
 
 
 def _study_config(args):
     from ..study import StudyConfig
 
-    return StudyConfig.from_dict(study_options(args, read_toml(args.config, "study")))
+    return StudyConfig.from_options(**study_options(args, read_toml(args.config, "study")))
 
 
 def _run_study(args):
@@ -89,6 +76,8 @@ def _run_study(args):
 
 
 def _add_benchmark(sub):
+    from ..study import STUDY_OPTIONS
+
     p = sub.add_parser(
         "benchmark",
         help="the recognition benchmark: identification and verification with 95%% intervals",
@@ -101,17 +90,12 @@ def _add_benchmark(sub):
     p.add_argument("--seeds", help="comma-separated seeds, instead of the file's (e.g. 0,1,2)")
     p.add_argument("--run", dest="runs", action="append", metavar="NAME",
                    help="run only this run of the suite (repeat for several; names may hold commas)")
-    p.add_argument("--subjects", type=int, help="probe subjects in every run, instead of the file's")
-    p.add_argument("--data-dir", help="the SFM folder (else TPRL_SFM_DIR), or a database root, for every run")
-    p.add_argument("--jobs", type=int, help="worker processes (default 1)")
-    where = p.add_mutually_exclusive_group()
-    where.add_argument("--scheduler", help="compute the distance matrices on this Dask scheduler (tcp://HOST:PORT)")
-    where.add_argument("--dask-local", type=int, metavar="N", help="... on a local Dask cluster of N workers")
-    p.add_argument("--skip-bad", action="store_true", default=None,
-                   help="report and skip scans that cannot be read or described")
-    p.add_argument("--cache-dir", help="where cached meshes, potentials and descriptors live")
-    p.add_argument("--no-cache", dest="cache", action="store_false", default=None, help="do not use the cache")
-    p.add_argument("--weights", help="curve weights (tprl fit-weights) for every run, instead of the file's")
+    instead = {"subjects": "probe subjects in every run, instead of the file's",
+               "data_dir": "the SFM folder (else TPRL_SFM_DIR), or a database root, for every run",
+               "weights": "curve weights (tprl fit-weights) for every run, instead of the file's"}
+    add_option_flags(p, STUDY_OPTIONS, ("subjects", "data_dir", "jobs"), help=instead)
+    add_option_flags(p.add_mutually_exclusive_group(), STUDY_OPTIONS, ("scheduler", "dask_local"))
+    add_option_flags(p, STUDY_OPTIONS, ("skip_bad", "cache_dir", "cache", "weights"), help=instead)
     p.add_argument("--out", type=Path, required=True, help="output folder")
     p.set_defaults(run=_run_benchmark)
 
@@ -121,9 +105,7 @@ def _run_benchmark(args):
 
     from ..benchmark import load_benchmark_config, run_benchmark, write_benchmark
 
-    overrides = {name: getattr(args, name) for name in ("subjects", "data_dir", "jobs", "scheduler", "dask_local",
-                                                        "skip_bad", "cache_dir", "cache", "weights")
-                 if getattr(args, name) is not None}
+    overrides = study_options(args)
     config = load_benchmark_config(args.config, overrides=overrides)
     if args.seeds:
         config = dataclasses.replace(config, seeds=tuple(int_list(args.seeds)))
@@ -139,6 +121,8 @@ def _run_benchmark(args):
 
 
 def _add_fit_weights(sub):
+    from ..study import STUDY_OPTIONS
+
     p = sub.add_parser(
         "fit-weights",
         help="learn curve weights for the curve matchers from a training population",
@@ -149,15 +133,14 @@ def _add_fit_weights(sub):
                     "file with --weights in tprl study and tprl benchmark, on another population.",
     )
     add_study_options(p, out_help="the weights file to write (.npz)")
-    p.add_argument("--protocol", choices=("paper", "full", "identification"),
-                   help="which scans of the subjects (default identification: neutral and every expression "
-                        "at --intensity)")
+    add_option_flags(p, STUDY_OPTIONS, ("protocol",), help={
+        "protocol": "which scans of the subjects (default identification: neutral and every expression at "
+                    "--intensity)"})
     p.add_argument("--impostors", type=int, default=20, help="impostor pairs per scan (default 20)")
     p.add_argument("--figure", type=Path, help="also draw the weights (.png, .svg or .pdf)")
-    p.add_argument("--jobs", type=int, help="worker processes (default 1)")
+    add_option_flags(p, STUDY_OPTIONS, ("jobs",))
     add_match_options(p)
-    p.add_argument("--cache-dir", help="where cached meshes, potentials and descriptors live")
-    p.add_argument("--no-cache", dest="cache", action="store_false", default=None, help="do not use the cache")
+    add_option_flags(p, STUDY_OPTIONS, ("cache_dir", "cache"))
     p.set_defaults(run=_run_fit_weights)
 
 
@@ -169,7 +152,7 @@ def _run_fit_weights(args):
     options.pop("weights", None)
     if args.impostors < 1:
         raise ValueError(f"--impostors must be a positive integer, got {args.impostors}")
-    config = StudyConfig.from_dict(options)
+    config = StudyConfig.from_options(**options)
     out = Path(args.out)
     if out.suffix != ".npz":
         raise ValueError(f"--out must name a .npz file, got {out}")
@@ -220,7 +203,7 @@ def _run_ablate(args):
     from ..ablation import AblationConfig, run_ablation, write_ablation
 
     options = read_toml(args.config, "ablation")
-    options["study"] = study_options(args, {**read_toml(args.config, "study"), **options.get("study", {})})
+    options["study"] = study_options(args, read_toml(args.config, "study"), options.get("study", {}))
     for name in ("levels_grid", "lines_grid"):
         if getattr(args, name):
             options[name] = tuple(int_list(getattr(args, name)))

@@ -34,11 +34,11 @@ def add_commands(subparsers) -> None:
 def robustness_config(args) -> RobustnessConfig:
     """The :class:`~tprl.robustness.RobustnessConfig` of the parsed arguments (flags over --config over defaults)."""
     options = read_toml(args.config, "robustness")
-    study = {**read_toml(args.config, "study"), **options.pop("study", {})}
+    tables = [read_toml(args.config, "study"), options.pop("study", {})]
     if args.quick:
-        study.update(QUICK_STUDY)
+        tables.append(QUICK_STUDY)
         options.update(QUICK_OPTIONS)
-    options["study"] = study_options(args, study)
+    options["study"] = study_options(args, *tables)
     for name in ("sigmas", "noise_sigmas", "resolutions", "trials", "retrieval"):
         if getattr(args, name) is not None:
             options[name] = getattr(args, name)
