@@ -131,6 +131,20 @@ def test_bad_suites(tmp_path, text, message):
         load_benchmark_config(path)
 
 
+def test_suite_options_by_flat_key_or_nested_table(tmp_path):
+    preset = tmp_path / "preset.toml"
+    preset.write_text("[study]\nsubjects = 9\ncurve_trim = 0.1\n[study.descriptor]\nlevels = 8\n")
+    path = tmp_path / "suite.toml"
+    path.write_text("[benchmark]\n[benchmark.study]\nraw = true\n[benchmark.study.preprocess]\ntarget_vertices = 3000\n"
+                    "[[benchmark.runs]]\nname = 'a'\nlines = 12\n"
+                    "[[benchmark.runs]]\nname = 'b'\npreset = 'preset.toml'\n[benchmark.runs.descriptor]\nlines = 10\n")
+    a, b = (run.study for run in load_benchmark_config(path, overrides={"jobs": 2}).runs)
+    assert a.preprocess.target_vertices == b.preprocess.target_vertices == 3000 and a.preprocess.remove_spikes == 6.0
+    assert (a.descriptor.levels, a.descriptor.lines, a.jobs) == (20, 12, 2)
+    # a preset lends its method options (the nested configs' and the metrics), not its faces
+    assert (b.descriptor.levels, b.descriptor.lines, b.match.trim, b.subjects) == (8, 10, 0.1, 6)
+
+
 def test_bad_suite_through_the_cli_writes_nothing(tmp_path, capsys):
     path = tmp_path / "suite.toml"
     path.write_text("[benchmark]\nseeds = [0, 0]\n[[benchmark.runs]]\nname = 'a'\n")

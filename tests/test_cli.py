@@ -67,6 +67,21 @@ def test_preprocess_writes_the_mesh_and_landmarks(tmp_path, capsys):
         assert np.linalg.norm(moved[name] - V[i]) < 3.0  # within about one edge length
 
 
+def test_preprocess_has_the_pre_processing_defaults_and_other_remeshing_choices(tmp_path, capsys):
+    V, F = surfaces.bumpy_disk(60.0, n_vertices=2000, seed=4)
+    write_mesh(tmp_path / "raw.obj", V, F)
+    assert main(["preprocess", str(tmp_path / "raw.obj"), "-o", str(tmp_path / "default.ply")]) == 0
+    assert abs(read_mesh(tmp_path / "default.ply").n_vertices - 8000) <= 400   # PreprocessConfig's target
+    assert main(["preprocess", str(tmp_path / "raw.obj"), "-o", str(tmp_path / "kept.ply"), "--no-remesh"]) == 0
+    assert read_mesh(tmp_path / "kept.ply").n_vertices == len(V)
+    assert main(["preprocess", str(tmp_path / "raw.obj"), "-o", str(tmp_path / "edge.ply"),
+                 "--target-edge-length", "3"]) == 0
+    assert "remesh" in capsys.readouterr().out
+    assert main(["preprocess", str(tmp_path / "raw.obj"), "-o", str(tmp_path / "both.ply"),
+                 "--target-edge-length", "3", "--target-vertices", "3000"]) == 2
+    assert "at most one of target_vertices and target_edge_length" in capsys.readouterr().err
+
+
 def test_preprocess_refuses_a_landmark_off_the_face(tmp_path, capsys):
     V, F = surfaces.bumpy_disk(60.0, n_vertices=1000, seed=5)
     write_mesh(tmp_path / "raw.obj", FaceMesh(V, F))

@@ -177,6 +177,16 @@ def test_bad_config(dome_face, overrides, error, message):
         describe(dome_face, **overrides)
 
 
+def test_options_written_as_text_are_read():
+    """A flag's value arrives as text: a span of alpha, landmark names comma-separated."""
+    from tprl.descriptor import DescriptorConfig
+
+    assert DescriptorConfig(alpha="100").alpha == 100.0 and DescriptorConfig(alpha="max").alpha == "max"
+    assert DescriptorConfig(reference="nose_tip, right_eye_outer").reference == ("nose_tip", "right_eye_outer")
+    with pytest.raises(ValueError, match="alpha must be 'boundary', 'max' or a span in mm, got 'far'"):
+        DescriptorConfig(alpha="far")
+
+
 def test_bad_reference_points(dome_face):
     marks = dict(dome_face.landmarks)
     marks["left_eye_outer"] = marks["right_eye_outer"]

@@ -251,6 +251,26 @@ def test_landmark_far_from_the_surface_is_an_error(clean_disk):
     preprocess(FaceMesh(V, F, marks), landmark_tolerance=25.0, remesh=False, clean=False)
 
 
+def test_default_remeshing_is_the_studys():
+    config = PreprocessConfig()
+    assert (config.remesh, config.target_vertices, config.remesh_iterations) == (True, 8000, 5)
+    # the default vertex count gives way to another remeshing choice, given or not
+    assert PreprocessConfig(target_edge_length=1.5).target_vertices is None
+    assert PreprocessConfig(remesh=False).target_vertices is None
+    assert PreprocessConfig(target_vertices=None).target_vertices is None  # remesh at the mesh's mean edge
+    assert PreprocessConfig.from_dict(PreprocessConfig(target_edge_length=1.5).to_dict()).target_edge_length == 1.5
+
+
+def test_an_override_of_a_remeshing_option_replaces_the_remeshing_choice(clean_disk):
+    raw = PreprocessConfig.for_raw_scans(target_edge_length=2.0)
+    assert (raw.target_vertices, raw.target_edge_length, raw.remove_spikes) == (None, 2.0, 6.0)
+    assert PreprocessConfig.for_raw_scans(remesh=False).target_vertices is None
+    V, F = clean_disk
+    result = preprocess(FaceMesh(V, F), PreprocessConfig(target_edge_length=2.0, close_holes=20), remesh=False)
+    assert result.config == PreprocessConfig(remesh=False, close_holes=20)
+    assert "remesh" not in [step.name for step in result.log]
+
+
 def test_both_targets_is_an_error():
     with pytest.raises(ValueError, match="at most one of target_vertices and target_edge_length"):
         PreprocessConfig(target_vertices=6000, target_edge_length=1.0)

@@ -8,6 +8,7 @@ import json
 import numpy as np
 import pytest
 
+import tprl
 from tprl.cli import main
 from tprl.errors import TprlError
 from tprl.io import write_landmarks, write_mesh
@@ -90,6 +91,40 @@ def test_manifest_study_and_bad_rows(small_result, tmp_path):
                                            **SMALL))
     assert len(r.infos) == 6
     assert len(r.skipped) == 1 and "missing.ply" in r.skipped[0][1]
+
+
+def test_describe_and_study_build_the_same_mesh_and_points_from_a_file(tmp_path, capsys):
+    """One config tree: with default options, tprl describe and tprl study pre-process and describe a file alike."""
+    from tprl.cli import build_parser
+    from tprl.cli.options import study_options
+    from tprl.data.synthetic import synthetic_population
+    from tprl.descriptor import load_descriptor
+    from tprl.pipeline import prepare_file
+
+    rows = ["mesh,landmarks,subject,expression"]
+    for k, scan in enumerate(synthetic_population(2, seed=0).select(expressions=("NE", "HA"), intensities=(4,))):
+        write_mesh(tmp_path / f"s{k}.ply", scan.mesh)
+        write_landmarks(tmp_path / f"s{k}.lmk", {n: scan.mesh.landmarks[n] for n in
+                                                 ("right_eye_outer", "left_eye_outer", "nose_tip")})
+        rows.append(f"s{k}.ply,s{k}.lmk,{scan.subject},{scan.expression}")
+    (tmp_path / "scans.csv").write_text("\n".join(rows) + "\n")
+    args = build_parser().parse_args(["study", "--source", "manifest", "--manifest", str(tmp_path / "scans.csv"),
+                                      "--metrics", "indexed", "--no-cache", "--out", str(tmp_path / "study")])
+    config = StudyConfig.from_options(**study_options(args, {}))  # what tprl study runs
+    assert (config.preprocess, config.descriptor) == (PreprocessConfig(), tprl.DescriptorConfig())
+    study = run_study(config)
+    assert [i.expression for i in study.infos] == ["NE", "HA", "NE", "HA"]
+
+    assert main(["describe", str(tmp_path / "s0.ply"), "--landmarks", str(tmp_path / "s0.lmk"),
+                 "-o", str(tmp_path / "s0.npz")]) == 0
+    described = load_descriptor(tmp_path / "s0.npz")
+    np.testing.assert_array_equal(described.points, study.descriptors[0].points)
+    np.testing.assert_array_equal(described.mask, study.descriptors[0].mask)
+    assert described.config == study.descriptors[0].config
+    mesh, _ = prepare_file(tmp_path / "s0.ply", tmp_path / "s0.lmk")  # tprl describe's pre-processing
+    np.testing.assert_array_equal(mesh.V, study.meshes[0].V)
+    np.testing.assert_array_equal(mesh.F, study.meshes[0].F)
+    assert abs(mesh.n_vertices - 8000) <= 400
 
 
 def test_manifest_rows_without_landmarks_get_them_detected(tmp_path):
@@ -415,3 +450,140 @@ def test_identification_with_no_probe_is_a_clear_error(tmp_path, capsys):
     assert code == 2 and "no probe" in capsys.readouterr().err
     assert not (tmp_path / "out").exists()
 
+
+# ------------------------------------------------------------------ one config tree: flat keys, nested tables, flags
+
+def test_flat_options_are_routed_to_the_nested_configs():
+    from tprl.descriptor import DescriptorConfig
+    from tprl.matching import MatchConfig
+
+    c = StudyConfig.from_options(subjects=2, levels=8, alpha=100.0, target_vertices=3000, remesh_iterations=3,
+                                 curve_trim=0.1, curve_combine="median", elastic_rotation=True, fusion="indexed")
+    assert c.subjects == 2
+    assert c.descriptor == DescriptorConfig(levels=8, alpha=100.0)
+    assert c.preprocess == PreprocessConfig(target_vertices=3000, remesh_iterations=3)
+    assert c.match == MatchConfig(trim=0.1, combine="median", rotation=True, fusion=("indexed",))
+    # raw: the raw-scan preset, the other pre-processing options laid over it
+    raw = StudyConfig.from_options(raw=True, target_vertices=3000, close_holes_diameter=30.0)
+    assert raw.preprocess == PreprocessConfig.for_raw_scans(target_vertices=3000, close_holes_diameter=30.0)
+    assert StudyConfig.from_options(raw=False) == StudyConfig()
+    # a nested table says the same as flat keys
+    nested = StudyConfig.from_dict({"subjects": 2, "descriptor": {"levels": 8, "alpha": 100.0},
+                                    "preprocess": {"target_vertices": 3000, "remesh_iterations": 3},
+                                    "match": {"trim": 0.1, "combine": "median", "rotation": True,
+                                              "fusion": ["indexed"]}})
+    assert nested == c
+
+
+def test_the_defaults_live_in_the_nested_configs():
+    from tprl.descriptor import DescriptorConfig
+    from tprl.matching import MatchConfig
+
+    c = StudyConfig()
+    assert (c.preprocess, c.descriptor, c.match) == (PreprocessConfig(), DescriptorConfig(), MatchConfig())
+    assert (c.preprocess.target_vertices, c.preprocess.remesh_iterations) == (8000, 5)
+
+
+def test_to_dict_is_nested_and_round_trips():
+    c = StudyConfig.from_options(protocol="identification", intensity="2,4", raw=True, target_vertices=3000,
+                                 levels=8, reference="nose_tip", fusion_weights="1,2,1", metrics="indexed,fusion")
+    d = json.loads(json.dumps(c.to_dict()))
+    assert d["descriptor"]["levels"] == 8 and d["preprocess"]["remove_spikes"] == 6.0
+    assert d["match"]["fusion_weights"] == [1.0, 2.0, 1.0] and "levels" not in d and "raw" not in d
+    assert StudyConfig.from_dict(d) == c
+    # a flat config of before (report.json of an earlier version) still reads
+    old = {"subjects": 2, "levels": 8, "target_vertices": 3000, "remesh_iterations": 5, "raw": False,
+           "curve_combine": "trimmed", "curve_trim": 0.2, "curve_quality": 0.5, "elastic_rotation": False,
+           "fusion": ["indexed_weighted", "elastic_radial", "elastic_levels"], "fusion_weights": None}
+    assert StudyConfig.from_dict(old) == StudyConfig.from_options(subjects=2, levels=8, target_vertices=3000)
+
+
+@pytest.mark.parametrize("options, error, message", [
+    ({"levles": 3}, ValueError, r"unknown study option 'levles' \(known: .*curve_trim.*levels.*raw.*"),
+    ({"descriptor": {"levles": 3}}, ValueError, r"unknown study option descriptor.levles \(known in descriptor: "),
+    ({"match": {"curve_trim": 0.1}}, ValueError, r"unknown study option match.curve_trim .*trim"),
+    ({"levels": 8, "descriptor": {"levels": 10}}, ValueError, "'levels' is given twice"),
+    ({"raw": "yes"}, ValueError, "raw must be true or false"),
+    ({"target_vertices": 50}, ValueError, "target_vertices must be at least 100"),
+    ({"target_vertices": 3000, "target_edge_length": 1.0}, ValueError, "at most one of target_vertices"),
+])
+def test_bad_flat_options(options, error, message):
+    with pytest.raises(error, match=message):
+        StudyConfig.from_options(**options)
+
+
+def test_the_constructor_takes_configs_not_flat_options():
+    with pytest.raises(TypeError, match="descriptor must be a DescriptorConfig.*from_options"):
+        StudyConfig(descriptor={"levels": 8})
+    with pytest.raises(TypeError, match="levels"):
+        StudyConfig(levels=8)
+
+
+#: Every flag of tprl study before the config tree, with a value: each still parses to the same option.
+OLD_STUDY_FLAGS = ["--source", "synthetic", "--subjects", "3", "--expressions", "NE,HA", "--intensity", "2", "--seed",
+              "1", "--geodesic", "dijkstra", "--levels", "8", "--lines", "12", "--extract", "band", "--alpha", "100",
+              "--target-vertices", "3000", "--skip-bad", "--landmarks", "auto", "--raw", "--artifacts", "raw",
+              "--no-baselines", "--metrics", "indexed,fusion", "--protocol", "identification", "--distractors", "1",
+              "--gallery-fallback", "skip", "--jobs", "2", "--weights", "upper", "--curve-combine", "median",
+              "--curve-trim", "0.1", "--curve-quality", "0.3", "--elastic-rotation", "--fusion", "indexed",
+              "--fusion-weights", "1", "--dask-local", "2", "--cache-dir", "C", "--no-cache", "--out", "x"]
+
+
+def test_every_flag_of_before_still_works_and_names_its_option():
+    from tprl.cli import build_parser
+    from tprl.cli.options import study_options
+
+    parser = build_parser()
+    c = StudyConfig.from_options(**study_options(parser.parse_args(["study", *OLD_STUDY_FLAGS]), {}))
+    assert (c.subjects, c.expressions, c.intensity, c.seed, c.landmarks, c.artifacts, c.skip_bad) == (
+        3, ("NE", "HA"), 2, 1, "auto", "raw", True)
+    assert (c.descriptor.geodesic, c.descriptor.levels, c.descriptor.lines, c.descriptor.extract,
+            c.descriptor.alpha) == ("dijkstra", 8, 12, "band", 100.0)
+    assert c.preprocess == PreprocessConfig.for_raw_scans(target_vertices=3000)
+    assert (c.baselines, c.metrics, c.protocol, c.distractors, c.gallery_fallback, c.jobs) == (
+        False, ("indexed", "fusion"), "identification", 1, "skip", 2)
+    assert (c.weights, c.match.combine, c.match.trim, c.match.quality, c.match.rotation, c.match.fusion,
+            c.match.fusion_weights) == ("upper", "median", 0.1, 0.3, True, ("indexed",), (1.0,))
+    assert (c.dask_local, c.cache_dir, c.cache) == (2, "C", False)
+    # the other commands' study flags
+    face = OLD_STUDY_FLAGS[:OLD_STUDY_FLAGS.index("--no-baselines")] + ["--out", "x"]
+    match = OLD_STUDY_FLAGS[OLD_STUDY_FLAGS.index("--weights"):OLD_STUDY_FLAGS.index("--dask-local")]
+    for command, extra in (("fit-weights", ["--protocol", "full", "--jobs", "2", *match, "--cache-dir", "C",
+                                            "--no-cache"]),
+                           ("ablate", match), ("robustness", [])):
+        options = study_options(parser.parse_args([command, *face, *extra]), {})
+        assert options["levels"] == 8 and options["raw"] is True, command
+    benchmark = parser.parse_args(["benchmark", "--config", "s.toml", "--subjects", "2", "--data-dir", "D",
+                                   "--jobs", "2", "--scheduler", "tcp://h:1", "--skip-bad", "--cache-dir", "C",
+                                   "--no-cache", "--weights", "upper", "--out", "x"])
+    assert study_options(benchmark) == {"subjects": 2, "data_dir": "D", "jobs": 2, "scheduler": "tcp://h:1",
+                                        "skip_bad": True, "cache_dir": "C", "cache": False, "weights": "upper"}
+
+
+def test_flags_override_a_nested_toml_table(tmp_path):
+    from tprl.cli import build_parser
+    from tprl.cli.options import read_toml, study_options
+
+    cfg = tmp_path / "c.toml"
+    cfg.write_text("[study]\nsubjects = 2\nraw = true\n[study.descriptor]\nlevels = 8\nlines = 12\n"
+                   "[study.preprocess]\ntarget_vertices = 3000\n")
+    args = build_parser().parse_args(["study", "--config", str(cfg), "--levels", "10", "--out", "x"])
+    c = StudyConfig.from_options(**study_options(args, read_toml(args.config, "study")))
+    assert (c.subjects, c.descriptor.levels, c.descriptor.lines) == (2, 10, 12)
+    assert c.preprocess == PreprocessConfig.for_raw_scans(target_vertices=3000)
+
+
+def test_every_option_has_help_and_a_flag_that_parses():
+    import argparse
+
+    from tprl.cli.options import add_option_flags
+    from tprl.study import STUDY_OPTIONS
+
+    assert all(o.help for o in STUDY_OPTIONS.values()), [k for k, o in STUDY_OPTIONS.items() if not o.help]
+    p = argparse.ArgumentParser()
+    add_option_flags(p, STUDY_OPTIONS, STUDY_OPTIONS)  # every option can be a flag: no clash, help formats
+    assert "--no-remesh" in p.format_help() and "--elastic-seed-window" in p.format_help()
+    args = p.parse_args(["--remesh-iterations", "3", "--eps", "1.5", "--reference", "nose_tip", "--no-remesh"])
+    c = StudyConfig.from_options(**{k: v for k, v in vars(args).items() if v is not None})
+    assert c.preprocess == PreprocessConfig(remesh=False, remesh_iterations=3)
+    assert (c.descriptor.eps, c.descriptor.reference) == (1.5, ("nose_tip",))
