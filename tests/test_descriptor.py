@@ -242,6 +242,21 @@ def test_cli_describe_refuses_bad_landmarks(dome_face, tmp_path, capsys):
     assert not out.exists()
 
 
+def test_cli_describe_reads_option_values_and_refuses_bad_ones(dome_face, tmp_path, capsys):
+    from tprl.descriptor import DescriptorConfig
+
+    write_mesh(tmp_path / "face.ply", dome_face)
+    write_landmarks(tmp_path / "face.lmk", dome_face.landmarks)
+    common = ["describe", str(tmp_path / "face.ply"), "--landmarks", str(tmp_path / "face.lmk"), "-o",
+              str(tmp_path / "face.npz"), "--levels", "6", "--lines", "8"]
+    assert main([*common, "--no-preprocess", "--alpha", "20"]) == 0
+    assert load_descriptor(tmp_path / "face.npz").config == DescriptorConfig(levels=6, lines=8, alpha=20.0)
+    assert main([*common, "--no-preprocess", "--alpha", "far"]) == 2
+    assert "alpha must be 'boundary', 'max' or a span in mm, got 'far'" in capsys.readouterr().err
+    assert main([*common, "--no-preprocess", "--target-vertices", "3000"]) == 2
+    assert "cannot go with --no-preprocess" in capsys.readouterr().err
+
+
 def test_up_from_the_nose_tip_for_the_eye_corners_alone(dome_face, rng):
     """With the eye corners alone, "up" from the nose tip still points towards the eyes, and is rigid."""
     d = describe(dome_face, reference=("right_eye_outer", "left_eye_outer"), up="nose")

@@ -128,7 +128,7 @@ def _run_preprocess(args):
     mesh = read_mesh(args.mesh)
     if args.landmarks:
         mesh = mesh.with_landmarks(read_landmarks(args.landmarks, mesh=mesh))
-    options = given_options(args, {key: None for key in _PREPROCESS_FLAGS})
+    options = given_options(args, _PREPROCESS_FLAGS)
     if args.close_holes is not None:
         options["close_holes"] = args.close_holes or None
     config = PreprocessConfig(**options)
@@ -226,7 +226,7 @@ def _run_describe(args):
     if args.figure is not None and args.figure.suffix.lower() not in (".png", ".svg", ".pdf"):
         raise ValueError(f"{args.figure}: --figure must end in .png, .svg or .pdf")
     raw = bool(args.raw)
-    remeshing = given_options(args, {"target_vertices": None})
+    remeshing = given_options(args, ("target_vertices",))
     if args.no_preprocess and (raw or remeshing):
         raise ValueError("--raw and --target-vertices are pre-processing options: they cannot go with "
                          "--no-preprocess")

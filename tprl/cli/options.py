@@ -15,9 +15,8 @@ import argparse
 import sys
 from pathlib import Path
 
-__all__ = ["FACE_FLAGS", "add_match_options", "add_option_flags", "add_study_options", "alpha_option",
-           "given_options", "int_list", "landmarks_argument", "match_flags", "progress_bars", "read_toml",
-           "study_options"]
+__all__ = ["FACE_FLAGS", "add_match_options", "add_option_flags", "add_study_options", "given_options", "int_list",
+           "landmarks_argument", "match_flags", "progress_bars", "read_toml", "study_options"]
 
 #: The study options every population command has as flags: which faces, how they are pre-processed and described.
 FACE_FLAGS = ("source", "data_dir", "manifest", "subjects", "expressions", "intensity", "seed", "geodesic",
@@ -29,18 +28,6 @@ def int_list(text: str):
         return [int(t) for t in text.replace(",", " ").split()]
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected comma-separated vertex indices, got {text!r}") from None
-
-
-def alpha_option(text: str):
-    if text in ("boundary", "max"):
-        return text
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected 'boundary', 'max' or a span in mm, got {text!r}") from None
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"an alpha span must be positive, got {text!r}")
-    return value
 
 
 def landmarks_argument(value: str):
@@ -100,9 +87,12 @@ def add_option_flags(p, options: dict, keys, *, help: dict | None = None) -> Non
         p.add_argument(flag, dest=key, help=text, **{k: v for k, v in kwargs.items() if v is not None})
 
 
-def given_options(args, options: dict) -> dict:
-    """The options of ``options`` given on the command line (their flags' values that are not None)."""
-    return {key: getattr(args, key) for key in options if getattr(args, key, None) is not None}
+def given_options(args, keys) -> dict:
+    """The options of ``keys`` (an iterable of flat keys, or a table of options) given on the command line.
+
+    Those whose flag's value is not None (every flag of :func:`add_option_flags` defaults to None).
+    """
+    return {key: getattr(args, key) for key in keys if getattr(args, key, None) is not None}
 
 
 def add_study_options(p, out_help: str = "output folder"):
