@@ -503,6 +503,7 @@ def test_to_dict_is_nested_and_round_trips():
     ({"descriptor": {"levles": 3}}, ValueError, r"unknown study option descriptor.levles \(known in descriptor: "),
     ({"match": {"curve_trim": 0.1}}, ValueError, r"unknown study option match.curve_trim .*trim"),
     ({"levels": 8, "descriptor": {"levels": 10}}, ValueError, "'levels' is given twice"),
+    ({"descriptor": 8}, ValueError, "'descriptor' must be a table of its options"),
     ({"raw": "yes"}, ValueError, "raw must be true or false"),
     ({"target_vertices": 50}, ValueError, "target_vertices must be at least 100"),
     ({"target_vertices": 3000, "target_edge_length": 1.0}, ValueError, "at most one of target_vertices"),

@@ -238,8 +238,9 @@ def flatten_options(data, options: dict, *, what: str) -> dict:
         flat[key], given[key] = value, spelled
 
     for name, value in dict(data).items():
-        if name in sections and not isinstance(value, (str, bytes)) and (
-                isinstance(value, Mapping) or dataclasses.is_dataclass(value)):
+        if name in sections:
+            if not (isinstance(value, Mapping) or dataclasses.is_dataclass(value) and not isinstance(value, type)):
+                raise ValueError(f"{what} option {name!r} must be a table of its options, got {value!r}")
             table = value if isinstance(value, Mapping) else {
                 f.name: getattr(value, f.name) for f in dataclasses.fields(value)}
             for field_name, v in table.items():
