@@ -177,6 +177,16 @@ def test_bad_config(dome_face, overrides, error, message):
         describe(dome_face, **overrides)
 
 
+def test_options_written_as_text_are_read():
+    """A flag's value arrives as text: a span of alpha, landmark names comma-separated."""
+    from tprl.descriptor import DescriptorConfig
+
+    assert DescriptorConfig(alpha="100").alpha == 100.0 and DescriptorConfig(alpha="max").alpha == "max"
+    assert DescriptorConfig(reference="nose_tip, right_eye_outer").reference == ("nose_tip", "right_eye_outer")
+    with pytest.raises(ValueError, match="alpha must be 'boundary', 'max' or a span in mm, got 'far'"):
+        DescriptorConfig(alpha="far")
+
+
 def test_bad_reference_points(dome_face):
     marks = dict(dome_face.landmarks)
     marks["left_eye_outer"] = marks["right_eye_outer"]
@@ -230,6 +240,21 @@ def test_cli_describe_refuses_bad_landmarks(dome_face, tmp_path, capsys):
                  "-o", str(out)]) == 2
     assert "bad.lmk" in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_cli_describe_reads_option_values_and_refuses_bad_ones(dome_face, tmp_path, capsys):
+    from tprl.descriptor import DescriptorConfig
+
+    write_mesh(tmp_path / "face.ply", dome_face)
+    write_landmarks(tmp_path / "face.lmk", dome_face.landmarks)
+    common = ["describe", str(tmp_path / "face.ply"), "--landmarks", str(tmp_path / "face.lmk"), "-o",
+              str(tmp_path / "face.npz"), "--levels", "6", "--lines", "8"]
+    assert main([*common, "--no-preprocess", "--alpha", "20"]) == 0
+    assert load_descriptor(tmp_path / "face.npz").config == DescriptorConfig(levels=6, lines=8, alpha=20.0)
+    assert main([*common, "--no-preprocess", "--alpha", "far"]) == 2
+    assert "alpha must be 'boundary', 'max' or a span in mm, got 'far'" in capsys.readouterr().err
+    assert main([*common, "--no-preprocess", "--target-vertices", "3000"]) == 2
+    assert "cannot go with --no-preprocess" in capsys.readouterr().err
 
 
 def test_up_from_the_nose_tip_for_the_eye_corners_alone(dome_face, rng):
