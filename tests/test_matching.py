@@ -76,10 +76,9 @@ def test_level_curves_are_closed_samples_of_the_exact_levels(faces):
     assert np.isnan(d.level_curves[~d.level_closed]).all()
 
 
-@pytest.mark.xfail(strict=True, reason="_oriented_level takes a closed level's direction from its first step, which "
-                                       "can be a tie (no angle change): the last level of this face then runs "
-                                       "towards decreasing angle")
 def test_a_tied_first_step_does_not_turn_a_level_curve_backwards():
+    # the first step of a closed level can be a tie (no angle change); the direction comes from the
+    # curve's signed area, so every closed level winds once towards increasing angle
     data = load_source(StudyConfig(subjects=1, expressions=("NE",)))
     mesh = preprocess(data[0].mesh, target_vertices=3000, remesh_iterations=5).mesh  # the study's remeshing
     d = describe(mesh, levels=10, lines=16, curve_samples=40)

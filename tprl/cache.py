@@ -95,9 +95,10 @@ logger = logging.getLogger("tprl.cache")
 #: Version of the entry layout; part of every key, so a change never reads old entries.
 CACHE_FORMAT = 1
 #: Version of how descriptors are made (2: they keep their whole curves; 3: C_e does not depend on
-#: the pose when its closest point lies on an edge); part of every
+#: the pose when its closest point lies on an edge; 4: closed level curves oriented by their signed
+#: area, not by their first step); part of every
 #: descriptor key, so descriptors made before are not read (the meshes and potentials still are).
-DESCRIPTOR_REVISION = 3
+DESCRIPTOR_REVISION = 4
 #: The stages the cache stores, each in its own sub-folder.
 STAGES = ("preprocess", "potentials", "descriptor", "curves")
 #: The environment variable that names the cache folder.

@@ -687,10 +687,13 @@ def _oriented_level(pieces, frame):
     X = P - frame.center
     theta = np.mod(np.arctan2(X @ frame.side, X @ frame.up), 2 * np.pi)
     if closed:
-        P, theta = P[:-1], theta[:-1]
+        P, X, theta = P[:-1], X[:-1], theta[:-1]
         start = int(np.argmin(theta))
-        P, theta = np.roll(P, -start, axis=0), np.roll(theta, -start)
-        if len(P) > 2 and np.mod(theta[1] - theta[0], 2 * np.pi) > np.pi:  # going clockwise
+        P, X = np.roll(P, -start, axis=0), np.roll(X, -start, axis=0)
+        # the direction from the signed area in the (up, side) plane, positive towards increasing
+        # angle: the first step alone can be a tie (no angle change) and point either way
+        u, v = X @ frame.up, X @ frame.side
+        if len(P) > 2 and np.dot(u, np.roll(v, -1)) - np.dot(np.roll(u, -1), v) < 0:
             P = np.concatenate([P[:1], P[1:][::-1]])
         P = np.concatenate([P, P[:1]])
     elif theta[-1] < theta[0]:
