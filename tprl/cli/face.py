@@ -23,6 +23,7 @@ def add_commands(sub) -> None:
     _add_describe(sub)
     _add_compare(sub)
 
+
 def _add_geodesics_check(sub):
     from ..geodesic_check import BUILTIN_SURFACES
     from ..geodesics import METHODS

@@ -21,6 +21,7 @@ def add_commands(sub) -> None:
     _add_fit_weights(sub)
     _add_ablate(sub)
 
+
 def _add_study(sub):
     from ..study import STUDY_OPTIONS
 
