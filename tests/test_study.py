@@ -93,6 +93,22 @@ def test_manifest_study_and_bad_rows(small_result, tmp_path):
     assert len(r.skipped) == 1 and "missing.ply" in r.skipped[0][1]
 
 
+@pytest.mark.parametrize("row, message", [
+    ("s0.ply,s0.lmk,F0001,NE,extra", r"scans.csv, line 2: 5 fields, where the header names 4 columns"),
+    ("s0.ply,s0.lmk,F0001," + "N" * 5000, r"scans.csv, line 2: a field of 5000 characters \(at most 4096"),
+    ("s0.ply,s0.lmk,F0001," + "N" * 200_000, r"scans.csv, line 2: a field of more than 131072 characters"),
+])
+def test_a_malformed_manifest_row_is_a_clear_error(tmp_path, row, message):
+    from tprl.data.manifest import manifest_dataset
+
+    (tmp_path / "scans.csv").write_text("mesh,landmarks,subject,expression\n" + row + "\n")
+    with pytest.raises(TprlError, match=message):
+        manifest_dataset(tmp_path / "scans.csv")
+    assert main(["study", "--source", "manifest", "--manifest", str(tmp_path / "scans.csv"),
+                 "--out", str(tmp_path / "out")]) == 2
+    assert not (tmp_path / "out").exists()
+
+
 def test_describe_and_study_build_the_same_mesh_and_points_from_a_file(tmp_path, capsys):
     """One config tree: with default options, tprl describe and tprl study pre-process and describe a file alike."""
     from tprl.cli import build_parser

@@ -60,6 +60,9 @@ def main(argv=None) -> int:
     logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
     try:
         return args.run(args)
+    except KeyboardInterrupt:  # Ctrl-C: one line, the shell's status for SIGINT; outputs are written atomically
+        print("tprl: interrupted", file=sys.stderr)
+        return 130
     except _USER_ERRORS as exc:
         if args.verbose >= 2:  # -vv: the full traceback, for debugging
             raise

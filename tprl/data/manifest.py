@@ -36,20 +36,41 @@ MANIFEST_COLUMNS = ("mesh", "landmarks", "subject", "expression")
 _DETECT = "detect"
 
 
+#: Longest cell of a manifest (characters): a path or a label, never a file's content.
+MAX_FIELD = 4096
+
+
 def _rows(path: Path):
+    """The manifest's rows as ``(line, {column: cell})``, or a MeshFormatError naming the file and line."""
     try:
         text = path.read_text(encoding="utf-8-sig")
     except UnicodeDecodeError as exc:
         raise MeshFormatError(path, f"not a UTF-8 text file ({exc})") from exc
-    reader = csv.DictReader(text.splitlines())
-    header = [h.strip() for h in (reader.fieldnames or [])]
+    reader = csv.reader(text.splitlines())
+    records = []
+    try:
+        for record in reader:
+            long = next((len(cell) for cell in record if len(cell) > MAX_FIELD), None)
+            if long is not None:
+                raise MeshFormatError(path, f"a field of {long} characters (at most {MAX_FIELD}: a path or a "
+                                            f"label)", line=reader.line_num)
+            records.append((reader.line_num, [cell.strip() for cell in record]))
+    except csv.Error as exc:
+        if "field larger than field limit" in str(exc):
+            raise MeshFormatError(path, f"a field of more than {csv.field_size_limit()} characters (at most "
+                                        f"{MAX_FIELD}: a path or a label)", line=reader.line_num) from None
+        raise MeshFormatError(path, f"not a readable CSV ({exc})", line=reader.line_num) from None
+    header = records[0][1] if records else []
     missing = [c for c in MANIFEST_COLUMNS if c not in header]
     if missing:
         raise MeshFormatError(path, f"the header must name the columns {', '.join(MANIFEST_COLUMNS)}; "
-                                    f"missing {', '.join(missing)} (header: {header})", line=1)
+                                    f"missing {', '.join(missing)} (header: {header[:8]})", line=1)
     rows = []
-    for number, row in enumerate(reader, start=2):
-        row = {(k or "").strip(): (v or "").strip() for k, v in row.items()}
+    for number, cells in records[1:]:
+        if len(cells) > len(header):
+            raise MeshFormatError(path, f"{len(cells)} fields, where the header names {len(header)} columns",
+                                  line=number)
+        row = dict(zip(header, cells + [""] * (len(header) - len(cells))))
         if any(row.values()):
             rows.append((number, row))
     if not rows:
