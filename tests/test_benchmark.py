@@ -142,7 +142,7 @@ def test_suite_options_by_flat_key_or_nested_table(tmp_path):
     assert a.preprocess.target_vertices == b.preprocess.target_vertices == 3000 and a.preprocess.remove_spikes == 6.0
     assert (a.descriptor.levels, a.descriptor.lines, a.jobs) == (20, 12, 2)
     # a preset lends its method options (the nested configs' and the metrics), not its faces
-    assert (b.descriptor.levels, b.descriptor.lines, b.match.trim, b.subjects) == (8, 10, 0.1, 6)
+    assert (b.descriptor.levels, b.descriptor.lines, b.match.trim, b.subjects) == (8, 10, 0.1, None)  # the source's own
 
 
 def test_bad_suite_through_the_cli_writes_nothing(tmp_path, capsys):

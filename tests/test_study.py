@@ -13,7 +13,7 @@ from tprl.cli import main
 from tprl.errors import TprlError
 from tprl.io import write_landmarks, write_mesh
 from tprl.preprocess import PreprocessConfig
-from tprl.study import StudyConfig, run_study, write_study
+from tprl.study import StudyConfig, load_source, run_study, write_study
 
 SMALL = dict(subjects=2, expressions=("NE", "HA", "SU"), target_vertices=3000, levels=8, lines=12)
 
@@ -91,6 +91,30 @@ def test_manifest_study_and_bad_rows(small_result, tmp_path):
                                            **SMALL))
     assert len(r.infos) == 6
     assert len(r.skipped) == 1 and "missing.ply" in r.skipped[0][1]
+
+
+def test_a_manifest_is_used_whole_by_default_and_the_report_says_what_was_available(tmp_path, capsys):
+    from tprl.data.synthetic import synthetic_population
+
+    rows = ["mesh,landmarks,subject,expression"]
+    scans = synthetic_population(7, seed=3).select(expressions=("NE", "HA"), intensities=(4,))
+    for k, scan in enumerate(scans):
+        write_mesh(tmp_path / f"s{k}.ply", scan.mesh)
+        write_landmarks(tmp_path / f"s{k}.lmk", {n: scan.mesh.landmarks[n] for n in
+                                                 ("right_eye_outer", "left_eye_outer", "nose_tip")})
+        rows.append(f"s{k}.ply,s{k}.lmk,{scan.subject},{scan.expression}")
+    (tmp_path / "scans.csv").write_text("\n".join(rows) + "\n")
+    options = dict(source="manifest", manifest=str(tmp_path / "scans.csv"), expressions=("NE", "HA"),
+                   target_vertices=2000, levels=6, lines=10, metrics=("indexed",), cache=False)
+    whole = run_study(StudyConfig.from_options(**options))
+    assert len({i.subject for i in whole.infos}) == 7 and whole.available == (14, 7)  # not the 6 of a population
+    assert whole.report()["available"] == {"scans": 14, "subjects": 7}
+    three = run_study(StudyConfig.from_options(subjects=3, **options))
+    assert len({i.subject for i in three.infos}) == 3 and three.available == (14, 7)
+    write_study(three, tmp_path / "out")
+    assert "6 scans of 3 subjects used, of 14 scans of 7 subjects available" in (tmp_path / "out" / "report.md").read_text()
+    # a generated population keeps its default of 6 subjects
+    assert len(load_source(StudyConfig(expressions=("NE",))).subjects) == 6
 
 
 @pytest.mark.parametrize("row, message", [

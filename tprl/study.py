@@ -65,6 +65,9 @@ __all__ = ["SOURCES", "PROTOCOLS", "GALLERY_FALLBACKS", "METRIC_NAMES", "STUDY_O
 
 log = logging.getLogger("tprl.study")
 
+#: Subjects of a generated population (``synthetic``, ``sfm``) when the config names no number: the paper's 6.
+GENERATED_SUBJECTS = 6
+
 SOURCES = ("synthetic", "sfm", "bu3dfe", "bosphorus", "frgc", "manifest")
 #: Where the reference points come from: the data's own, or detected from the geometry.
 LANDMARK_SOURCES = ("given", "auto")
@@ -108,8 +111,10 @@ class StudyConfig:
         The SFM folder (else ``TPRL_SFM_DIR``) or the BU-3DFE root.
     manifest : str, optional
         The manifest CSV (``mesh,landmarks,subject,expression``).
-    subjects : int
-        The first N subjects.
+    subjects : int or None
+        The first N subjects; by default (None) :data:`GENERATED_SUBJECTS` of a
+        generated population (``synthetic``, ``sfm``) and every subject of a
+        database folder or manifest.
     expressions : tuple of str
         BU-3DFE codes; the paper: neutral, happiness, surprise, anger, disgust.
     intensity : int or tuple of int
@@ -207,7 +212,8 @@ class StudyConfig:
     data_dir: str | None = option(None, help="the SFM folder (else TPRL_SFM_DIR), or the BU-3DFE / Bosphorus / "
                                              "FRGC root")
     manifest: str | None = option(None, help="a CSV with columns mesh,landmarks,subject,expression")
-    subjects: int = option(6, help="the first N subjects")
+    subjects: int | None = option(None, help="the first N subjects",
+                                  default_text="6 of a generated population, every subject of a database or manifest")
     expressions: tuple = option(("NE", "HA", "SU", "AN", "DI"), help="comma-separated BU-3DFE codes")
     intensity: int | tuple = option(4, help="intensity of the expressive scans, 1-4, or several for the "
                                             "identification protocol, e.g. 2,4")
@@ -265,8 +271,10 @@ class StudyConfig:
                                  f"got {self.artifacts!r}")
             if self.source not in ("synthetic", "sfm"):
                 raise ValueError(f"artifacts are added to generated faces (synthetic, sfm), not to {self.source!r}")
-        if isinstance(self.subjects, bool) or not isinstance(self.subjects, (int, np.integer)) or self.subjects < 1:
-            raise ValueError(f"subjects must be a positive integer, got {self.subjects!r}")
+        if self.subjects is not None and (isinstance(self.subjects, bool) or
+                                          not isinstance(self.subjects, (int, np.integer)) or self.subjects < 1):
+            raise ValueError(f"subjects must be a positive integer (or none: the source's default), "
+                             f"got {self.subjects!r}")
         expressions = tuple(e.strip().upper() for e in (self.expressions.split(",") if isinstance(self.expressions, str)
                                                         else self.expressions))
         bad = [e for e in expressions if e not in EXPRESSIONS]
@@ -401,17 +409,26 @@ def load_source(config: StudyConfig) -> FaceDataset:
 
     For the identification protocol the first ``subjects`` subjects give
     every selected scan, and the next ``distractors`` subjects their neutral
-    scans only (the gallery's distractors).
+    scans only (the gallery's distractors).  Without ``subjects``, a generated
+    population has :data:`GENERATED_SUBJECTS` and a database or manifest every
+    subject it holds.
     """
+    return _selected_source(config)[0]
+
+
+def _selected_source(config: StudyConfig):
+    """:func:`load_source`, and ``(scans, subjects)`` the source held before the selection."""
+    wanted = config.subjects
     if config.source == "synthetic":
         from .data.synthetic import synthetic_population
 
-        data = synthetic_population(config.subjects + config.distractors, seed=config.seed,
-                                    artifacts=_artifacts(config))
+        wanted = wanted or GENERATED_SUBJECTS
+        data = synthetic_population(wanted + config.distractors, seed=config.seed, artifacts=_artifacts(config))
     elif config.source == "sfm":
         from .data.sfm import sfm_population
 
-        data = sfm_population(config.subjects + config.distractors, sfm_dir=config.data_dir, seed=config.seed,
+        wanted = wanted or GENERATED_SUBJECTS
+        data = sfm_population(wanted + config.distractors, sfm_dir=config.data_dir, seed=config.seed,
                               artifacts=_artifacts(config))
     elif config.source == "bu3dfe":
         from .data.bu3dfe import bu3dfe_dataset
@@ -429,7 +446,9 @@ def load_source(config: StudyConfig) -> FaceDataset:
         from .data.manifest import manifest_dataset
 
         data = manifest_dataset(config.manifest, skip_bad=config.skip_bad)
-    subjects = min(config.subjects, len(data.subjects)) if data.subjects else None
+    available = (len(data), len(data.subjects))
+    subjects = (min(wanted, len(data.subjects)) if wanted else len(data.subjects) - config.distractors) \
+        if data.subjects else None
     if config.protocol == "full":
         data = data.select(subjects=subjects)
     elif config.protocol == "paper":
@@ -450,7 +469,9 @@ def load_source(config: StudyConfig) -> FaceDataset:
     if len(data) == 0:
         raise TprlError(f"{data.name}: the selection (subjects={config.subjects}, expressions="
                         f"{','.join(config.expressions)}, intensity={config.intensity}) holds no scan")
-    return data
+    log.info("%s: %d scans of %d subjects available, %d scans of %d subjects used", data.name, *available,
+             len(data), len(data.subjects))
+    return data, available
 
 
 @dataclass(frozen=True)
@@ -562,6 +583,9 @@ class StudyResult:
         Per metric, for the identification protocol (``measures`` holds their ``to_dict()``).
     notes : tuple of str
         How the curve matchers were weighted and the fusion normalized.
+    available : (int, int) or None
+        Scans and subjects the source held before the selection (None for a
+        dataset given to :func:`run_study`).
     """
 
     config: StudyConfig
@@ -577,6 +601,7 @@ class StudyResult:
     split: IdentificationSplit | None = None
     recognition: dict = dataclasses.field(default_factory=dict)
     notes: tuple = ()
+    available: tuple | None = None
 
     @property
     def labels(self) -> tuple:
@@ -593,6 +618,8 @@ class StudyResult:
             "tprl_version": __version__,
             "config": self.config.to_dict(),
             "n_scans": len(self.infos),
+            **({} if self.available is None else {
+                "available": {"scans": self.available[0], "subjects": self.available[1]}}),
             "subjects": list(dict.fromkeys(i.subject for i in self.infos)),
             "scans": list(self.labels),
             "metrics": self.measures,
@@ -794,7 +821,7 @@ def run_study(config: StudyConfig | None = None, *, dataset: FaceDataset | None 
     config = config or StudyConfig()
     seconds = {}
     start = time.perf_counter()
-    data = dataset if dataset is not None else load_source(config)
+    data, available = (dataset, None) if dataset is not None else _selected_source(config)
     infos, results, skipped = each_scan(data, functools.partial(_describe_scan, config=config),
                                         skip_bad=config.skip_bad, progress=progress,
                                         description="describing faces", jobs=config.jobs, load=False)
@@ -902,7 +929,8 @@ def run_study(config: StudyConfig | None = None, *, dataset: FaceDataset | None 
             measures[name] = retrieval_measures(matrices[name].values, subjects, is_query)
     notes = _weights_notes(config, weights, tasks)
     return StudyResult(config, infos, matrices, measures, retrieval, skipped, meshes,
-                       [d["3prl"] for d in described], seconds, cache_stats.to_dict(), split, recognition, notes)
+                       [d["3prl"] for d in described], seconds, cache_stats.to_dict(), split, recognition, notes,
+                       available)
 
 
 def fit_population_weights(config: StudyConfig, *, impostors: int = 20, progress: Callable = no_progress):
@@ -927,8 +955,8 @@ def fit_population_weights(config: StudyConfig, *, impostors: int = 20, progress
     if len(infos) < 2:
         raise TprlError(f"only {len(infos)} scan(s) could be described: nothing to fit weights on")
     descriptors = [d["3prl"] for _, d, _, _ in results]
-    meta = {"source": config.source, "seed": int(config.seed), "subjects": int(config.subjects),
-            "expressions": list(config.expressions), "intensity": list(config.intensities),
+    meta = {"source": config.source, "seed": int(config.seed),
+            "subjects": len(dict.fromkeys(i.subject for i in infos)), "expressions": list(config.expressions), "intensity": list(config.intensities),
             "protocol": config.protocol, "levels": config.descriptor.levels, "lines": config.descriptor.lines,
             "skipped": [item for item, _ in skipped]}
     return fit_weights(descriptors, [i.subject for i in infos], config.match, impostors=impostors,
@@ -977,7 +1005,9 @@ def _weights_notes(config: StudyConfig, weights, tasks) -> tuple:
 def _probe_subjects(infos, config: StudyConfig, given: bool):
     """The first ``config.subjects`` subjects (the rest are distractors), or every subject of a given dataset."""
     subjects = list(dict.fromkeys(i.subject for i in infos))
-    return set(subjects) if given else set(subjects[:config.subjects])
+    if given:
+        return set(subjects)
+    return set(subjects[:config.subjects or len(subjects) - config.distractors])
 
 
 #: Each metric: the representation it compares and the distance, from the study config.
@@ -1026,13 +1056,20 @@ def recognition_table(measures: dict) -> list:
     return lines
 
 
+def _available_text(result: StudyResult) -> str:
+    """``"used of 374 scans of 40 subjects available "`` (empty for a dataset given directly)."""
+    if result.available is None:
+        return ""
+    return f"used, of {result.available[0]} scans of {result.available[1]} subjects available "
+
+
 def _report_markdown(result: StudyResult) -> str:
     c = result.config
     d = c.descriptor
     lines = [
         "# tprl study report", "",
         f"Source: `{c.source}`, {len(result.infos)} scans of {len(set(i.subject for i in result.infos))} subjects "
-        f"({_selection(c)}, seed {c.seed}); "
+        f"{_available_text(result)}({_selection(c)}, seed {c.seed}); "
         f"K={d.levels} levels, M={d.lines} radial curves, {d.geodesic} geodesics, {d.extract} extraction, "
         f"alpha={d.alpha}; tprl {__version__}.", "",
     ]

@@ -54,7 +54,9 @@ def _run_study(args):
     start = time.perf_counter()
     result = run_study(config, progress=progress_bars)
     written = write_study(result, args.out)
-    print(f"{len(result.infos)} scans of {len(set(i.subject for i in result.infos))} subjects "
+    available = "" if result.available is None else \
+        f" used, of {result.available[0]} scans of {result.available[1]} subjects available"
+    print(f"{len(result.infos)} scans of {len(set(i.subject for i in result.infos))} subjects{available} "
           f"({config.source}), {time.perf_counter() - start:.1f} s; wrote {len(written)} files to {args.out}")
     if result.split is not None:
         print(f"{len(result.split.gallery)} gallery scans, {len(result.split.probes)} probes (95% intervals)")
