@@ -270,3 +270,10 @@ def test_up_from_the_nose_tip_for_the_eye_corners_alone(dome_face, rng):
     np.testing.assert_allclose(e.points_valid(), d.points_valid() @ R.T + t, atol=1e-6 * 120)
     with pytest.raises(ValueError, match="up must be one of center, nose"):
         describe(dome_face, up="chin")
+
+
+def test_reference_points_that_coincide_are_named(dome_face):
+    marks = dict(dome_face.landmarks)
+    marks["left_eye_outer"] = marks["right_eye_outer"].copy()  # one vertex index given twice, say
+    with pytest.raises(TprlError, match="the reference points right_eye_outer and left_eye_outer coincide"):
+        describe(dome_face.with_landmarks(marks))

@@ -84,3 +84,24 @@ def test_bad_options_are_named(face_files, call, error, message):
 def test_a_missing_file_names_it(tmp_path):
     with pytest.raises(FileNotFoundError, match="nope.obj"):
         tprl.describe_file(tmp_path / "nope.obj", "auto")
+
+
+def test_describe_writes_the_figure_and_the_descriptor_together_or_neither(face_files, tmp_path, monkeypatch):
+    mesh_path, marks_path, _ = face_files
+    args = ["describe", str(mesh_path), "--landmarks", str(marks_path), "--target-vertices", "3000",
+            "--levels", "8", "--lines", "12"]
+    # the descriptor cannot be written (its folder does not exist): no figure either
+    assert main(args + ["-o", str(tmp_path / "nowhere" / "d.npz"), "--figure", str(tmp_path / "d.png")]) == 2
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
+    # the figure cannot be drawn: no descriptor either
+    import tprl.viz
+
+    def broken(*a, **k):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(tprl.viz, "save_figure", broken)
+    assert main(args + ["-o", str(tmp_path / "d.npz"), "--figure", str(tmp_path / "d.png")]) == 2
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
+    monkeypatch.undo()
+    assert main(args + ["-o", str(tmp_path / "d.npz"), "--figure", str(tmp_path / "d.png")]) == 0
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["d.npz", "d.png"]

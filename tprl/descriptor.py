@@ -67,6 +67,8 @@ __all__ = [
 ]
 
 REPRESENTATIONS = ("3prl", "levels", "radial")
+#: Reference points closer than this many mean edge lengths coincide (one vertex given twice, say).
+COINCIDE_EDGES = 1e-3
 EXTRACTIONS = ("exact", "band")
 AXES = ("reference", "surface")
 UPS = ("center", "nose")
@@ -408,6 +410,12 @@ def describe_stages(mesh: FaceMesh, config: DescriptorConfig | None = None, *, p
         raise TprlError(f"{mesh.name}: no landmark {missing[0]!r} (has: {have}); describe needs {', '.join(needed)}")
     V, F = mesh.V, mesh.F
     h = mean_edge_length(V, F)
+    points = mesh.landmark_points(needed)
+    for i in range(len(needed)):
+        for j in range(i + 1, len(needed)):
+            if np.linalg.norm(points[i] - points[j]) <= COINCIDE_EDGES * h:
+                raise TprlError(f"{mesh.name}: the reference points {needed[i]} and {needed[j]} coincide "
+                                f"(both at {np.round(points[i], 3).tolist()}): check the landmark file")
     eps = config.eps if config.eps is not None else EPS_LEVEL_EDGES * h
     eps_p = config.eps_p if config.eps_p is not None else EPS_PLANE_EDGES * h
     seconds = {}

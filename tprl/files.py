@@ -34,6 +34,7 @@ __all__ = [
     "write_text_atomic",
     "StagedFolder",
     "staged_folder",
+    "remove_dead_stages",
 ]
 
 _TEMP_SUFFIX = ".tmp"
@@ -226,6 +227,40 @@ class StagedFolder:
         return [self.out / n for n in self.names]
 
 
+def remove_dead_stages(out: Path) -> list[Path]:
+    """Remove the staging folders (``.partial-<pid>``) that processes no longer alive left in ``out``.
+
+    A run killed while it wrote its results leaves its staging folder
+    behind; the next run into the same folder removes it.  A folder of a
+    process still running (another run writing there now) is left alone.
+
+    Returns
+    -------
+    list of Path
+        The folders removed.
+    """
+    removed = []
+    for stage in out.glob(".partial-*"):
+        pid = stage.name[len(".partial-"):]
+        if not (stage.is_dir() and pid.isdigit()) or _alive(int(pid)):
+            continue
+        shutil.rmtree(stage, ignore_errors=True)
+        removed.append(stage)
+    return removed
+
+
+def _alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # someone else's process: alive
+        return True
+    return True
+
+
 @contextmanager
 def staged_folder(out_dir):
     """Write several result files so that an interrupted run leaves none of them half-written.
@@ -241,6 +276,7 @@ def staged_folder(out_dir):
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    remove_dead_stages(out)
     staged = StagedFolder(out)
     shutil.rmtree(staged.stage, ignore_errors=True)
     staged.stage.mkdir()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import time
 from pathlib import Path
 
@@ -168,12 +169,13 @@ def _run_landmarks(args):
         raise ValueError(f"{args.figure}: --figure must end in .png, .svg or .pdf")
     config = DetectConfig() if args.min_confidence is None else DetectConfig(min_confidence=args.min_confidence)
     mesh, found = with_detected_landmarks(read_mesh(args.mesh), config)
-    write_landmarks(args.output, found.points)
-    if args.figure is not None:
-        from ..viz import plot_mesh, save_figure
+    def draw():
+        from ..viz import plot_mesh
 
         shown = FaceMesh(mesh.V, mesh.F, found.points, mesh.name)
-        save_figure(plot_mesh(shown, title=f"{args.mesh.name}: confidence {found.confidence:.2f}"), args.figure)
+        return plot_mesh(shown, title=f"{args.mesh.name}: confidence {found.confidence:.2f}")
+
+    _write_with_figure(lambda: write_landmarks(args.output, found.points), args.output, draw, args.figure)
     print(f"{args.mesh}: {found.summary()}")
     print(f"wrote {args.output} in {time.perf_counter() - start:.2f} s")
     return 0
@@ -239,15 +241,40 @@ def _run_describe(args):
         print(f"{args.mesh}: landmarks detected, {detected.summary()}")
     stages = describe_stages(mesh, config)
     descriptor = with_detection_record(descriptor_from_stages(stages), detected)
-    if args.figure is not None:
-        from ..viz import plot_description, save_figure
+    def draw():
+        from ..viz import plot_description
 
-        fig = plot_description(stages, descriptor, title=f"{args.mesh.name}: K={config.levels}, M={config.lines}")
-        save_figure(fig, args.figure)
-    descriptor.save(args.output)
+        return plot_description(stages, descriptor, title=f"{args.mesh.name}: K={config.levels}, M={config.lines}")
+
+    _write_with_figure(lambda: descriptor.save(args.output), args.output, draw, args.figure)
     print(f"{args.output}: {descriptor.n_found} points found, {descriptor.n_missing} missing "
           f"(K={config.levels} x M={config.lines}) in {time.perf_counter() - start:.2f} s")
     return 0
+
+
+def _write_with_figure(write, output: Path, draw, figure: Path | None) -> None:
+    """``write()`` the output (atomically) and save ``draw()`` to ``figure``: both files or neither.
+
+    The figure is drawn into a hidden file beside its target first, then the
+    output is written, then the figure moved into place; a failure on the way
+    leaves neither (an output written before the failure is removed).
+    """
+    if figure is None:
+        write()
+        return
+    from ..viz import save_figure
+
+    temp = figure.with_name(f".{figure.stem}.tmp-{os.getpid()}{figure.suffix}")
+    try:
+        save_figure(draw(), temp)
+        write()
+        try:
+            os.replace(temp, figure)
+        except OSError:
+            output.unlink(missing_ok=True)
+            raise
+    finally:
+        temp.unlink(missing_ok=True)
 
 
 def _add_compare(sub):
