@@ -74,6 +74,7 @@ def test_without_preprocessing_the_mesh_is_described_as_it_is(face_files):
     (lambda m, l: tprl.describe_file(m, l, level=8), TypeError, "unknown option 'level'"),
     (lambda m, l: prepare_file(m, l, raw=True, preprocess_config=False), ValueError, "need the pre-processing"),
     (lambda m, l: prepare_file(m, l, preprocess_config="fast"), TypeError, "must be a PreprocessConfig"),
+    (lambda m, l: prepare_file(m, l, raw=True, preprocess_config=PreprocessConfig()), ValueError, "not both"),
 ])
 def test_bad_options_are_named(face_files, call, error, message):
     mesh_path, marks_path, _ = face_files

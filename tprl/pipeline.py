@@ -60,7 +60,7 @@ def prepare_file(path, landmarks=None, *, raw: bool = False, preprocess_config: 
         An unreadable file, a bad landmark file, no face found, a pre-processing
         step that fails; each message names the file.
     ValueError
-        ``raw`` with ``preprocess_config=False``, or an unknown pre-processing option.
+        ``raw`` with a ``preprocess_config`` (or ``False``), or an unknown pre-processing option.
     """
     from .io import read_landmarks, read_mesh
 
@@ -70,12 +70,15 @@ def prepare_file(path, landmarks=None, *, raw: bool = False, preprocess_config: 
     if not skip and preprocess_config is not None and not isinstance(preprocess_config, PreprocessConfig):
         raise TypeError(f"preprocess_config must be a PreprocessConfig, False or None, "
                         f"got {type(preprocess_config).__name__}")
+    if raw and preprocess_config is not None and not skip:
+        raise ValueError("give raw=True or a preprocess_config, not both (PreprocessConfig.for_raw_scans() "
+                         "is the raw-scan config)")
     mesh = read_mesh(path)
     detected = None
     if isinstance(landmarks, str) and landmarks == "auto":
         from .landmarks import with_detected_landmarks
 
-        mesh, detected = with_detected_landmarks(mesh, clean=PreprocessConfig.for_raw_scans())
+        mesh, detected = with_detected_landmarks(mesh)  # on a copy cleaned as a raw scan
     elif isinstance(landmarks, Mapping):
         mesh = mesh.with_landmarks(dict(landmarks))
     elif landmarks is not None:

@@ -447,7 +447,7 @@ def _selected_source(config: StudyConfig):
 
         data = manifest_dataset(config.manifest, skip_bad=config.skip_bad)
     available = (len(data), len(data.subjects))
-    subjects = (min(wanted, len(data.subjects)) if wanted else len(data.subjects) - config.distractors) \
+    subjects = (min(wanted, len(data.subjects)) if wanted else max(len(data.subjects) - config.distractors, 0)) \
         if data.subjects else None
     if config.protocol == "full":
         data = data.select(subjects=subjects)
