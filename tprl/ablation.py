@@ -43,6 +43,7 @@ from .mesh import REFERENCE_LANDMARKS
 from .preprocess import preprocess
 from .retrieval import retrieval_measures
 from .study import StudyConfig, no_progress, load_source
+from .errors import ConfigError
 
 __all__ = ["REFERENCE_SETS", "AblationConfig", "AblationResult", "run_ablation", "write_ablation"]
 
@@ -95,27 +96,27 @@ class AblationConfig:
             value = getattr(self, name)
             value = tuple(value.split(",")) if isinstance(value, str) else tuple(value)
             if not value:
-                raise ValueError(f"{name} must not be empty")
+                raise ConfigError(f"{name} must not be empty")
             object.__setattr__(self, name, value)
         for name in ("levels_grid", "lines_grid"):
             bad = [v for v in getattr(self, name) if isinstance(v, bool) or not isinstance(v, (int, np.integer))
                    or v < 1]
             if bad:
-                raise ValueError(f"{name} must hold positive integers, got {bad[0]!r}")
+                raise ConfigError(f"{name} must hold positive integers, got {bad[0]!r}")
         unknown = [r for r in self.reference_sets if r not in REFERENCE_SETS]
         if unknown:
-            raise ValueError(f"unknown reference set {unknown[0]!r}; choose from {', '.join(REFERENCE_SETS)}")
+            raise ConfigError(f"unknown reference set {unknown[0]!r}; choose from {', '.join(REFERENCE_SETS)}")
         bad = [g for g in self.geodesics if g not in METHODS]
         if bad:
-            raise ValueError(f"unknown geodesic method {bad[0]!r}; choose from {', '.join(METHODS)}")
+            raise ConfigError(f"unknown geodesic method {bad[0]!r}; choose from {', '.join(METHODS)}")
         bad = [e for e in self.extractions if e not in ("exact", "band")]
         if bad:
-            raise ValueError(f"unknown extraction {bad[0]!r}; choose exact or band")
+            raise ConfigError(f"unknown extraction {bad[0]!r}; choose exact or band")
         for a in self.alphas:
             if isinstance(a, str) and a not in _ALPHA_NAMES or not isinstance(a, str) and not float(a) > 0:
-                raise ValueError(f"alphas must be 'boundary', 'max' or positive spans in mm, got {a!r}")
+                raise ConfigError(f"alphas must be 'boundary', 'max' or positive spans in mm, got {a!r}")
         if self.metric not in METRICS:
-            raise ValueError(f"unknown metric {self.metric!r}; choose from {', '.join(METRICS)}")
+            raise ConfigError(f"unknown metric {self.metric!r}; choose from {', '.join(METRICS)}")
 
     def to_dict(self) -> dict:
         return config_to_dict(self)

@@ -43,12 +43,12 @@ import logging
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Mapping
 
 import numpy as np
 
 from . import __version__
-from .errors import TprlError
+from .errors import ConfigError, TprlError
 from .evaluation import paired_differences, pooled_recognition_measures
 from .study import (STUDY_OPTIONS, StudyConfig, flat_study_options, format_interval, recognition_figures,
                     recognition_table, run_study)
@@ -77,10 +77,10 @@ class BenchmarkRun:
 
     def __post_init__(self):
         if not isinstance(self.name, str) or not self.name.strip():
-            raise ValueError(f"a benchmark run needs a non-empty name, got {self.name!r}")
+            raise ConfigError(f"a benchmark run needs a non-empty name, got {self.name!r}")
         if self.study.protocol != "identification":
-            raise ValueError(f"run {self.name!r}: the benchmark runs the identification protocol, "
-                             f"not {self.study.protocol!r}")
+            raise ConfigError(f"run {self.name!r}: the benchmark runs the identification protocol, "
+                              f"not {self.study.protocol!r}")
 
 
 @dataclass(frozen=True)
@@ -106,24 +106,24 @@ class BenchmarkConfig:
     def __post_init__(self):
         runs = tuple(self.runs)
         if not runs:
-            raise ValueError("a benchmark needs at least one run ([[benchmark.runs]])")
+            raise ConfigError("a benchmark needs at least one run ([[benchmark.runs]])")
         names = [r.name for r in runs]
         twice = sorted({n for n in names if names.count(n) > 1})
         if twice:
-            raise ValueError(f"two benchmark runs are named {twice[0]!r}: give each run its own name")
+            raise ConfigError(f"two benchmark runs are named {twice[0]!r}: give each run its own name")
         seeds = tuple(self.seeds)
         if not seeds or any(isinstance(s, bool) or not isinstance(s, int) or s < 0 for s in seeds):
-            raise ValueError(f"seeds must be one or more non-negative integers, got {self.seeds!r}")
+            raise ConfigError(f"seeds must be one or more non-negative integers, got {self.seeds!r}")
         if len(set(seeds)) != len(seeds):
-            raise ValueError(f"seeds {list(seeds)} repeat a seed: it would count the same population twice")
+            raise ConfigError(f"seeds {list(seeds)} repeat a seed: it would count the same population twice")
         for run in runs:
             if run.study.source in _FILE_SOURCES and len(seeds) > 1:
-                raise ValueError(f"run {run.name!r}: source {run.study.source!r} is read from files, so every "
-                                 f"seed gives the same scans; give one seed (got {list(seeds)})")
+                raise ConfigError(f"run {run.name!r}: source {run.study.source!r} is read from files, so every "
+                                  f"seed gives the same scans; give one seed (got {list(seeds)})")
         object.__setattr__(self, "runs", runs)
         object.__setattr__(self, "seeds", seeds)
         if self.reference is not None and not any(self.reference in r.study.metric_names() for r in runs):
-            raise ValueError(f"reference metric {self.reference!r} is computed by no run")
+            raise ConfigError(f"reference metric {self.reference!r} is computed by no run")
 
     def select(self, names) -> "BenchmarkConfig":
         """The same suite with only the runs ``names`` (in the suite's order).
@@ -138,7 +138,7 @@ class BenchmarkConfig:
         known = [r.name for r in self.runs]
         unknown = [n for n in names if n not in known]
         if unknown:
-            raise ValueError(f"no benchmark run named {unknown[0]!r} (runs: {', '.join(map(repr, known))})")
+            raise ConfigError(f"no benchmark run named {unknown[0]!r} (runs: {', '.join(map(repr, known))})")
         runs = tuple(r for r in self.runs if r.name in set(names))
         reference = self.reference if any(self.reference in r.study.metric_names() for r in runs) else None
         return dataclasses.replace(self, runs=runs, reference=reference)
@@ -164,24 +164,30 @@ class BenchmarkConfig:
         data = dict(data)
         unknown = sorted(set(data) - {"seeds", "study", "runs", "reference"})
         if unknown:
-            raise ValueError(f"unknown benchmark option {unknown[0]!r} (known: reference, runs, seeds, study)")
+            raise ConfigError(f"unknown benchmark option {unknown[0]!r} (known: reference, runs, seeds, study)")
         shared = flat_study_options(data.get("study", {}))
+        entries = data.get("runs", [])
+        if not isinstance(entries, list) or not all(isinstance(e, Mapping) for e in entries):
+            raise ConfigError(f"runs must be a list of tables ([[benchmark.runs]]), got {entries!r}")
         runs = []
-        for k, entry in enumerate(data.get("runs", [])):
+        for k, entry in enumerate(entries):
             entry = dict(entry)
             name = entry.pop("name", None)
             if name is None:
-                raise ValueError(f"benchmark run {k + 1} has no name")
+                raise ConfigError(f"benchmark run {k + 1} has no name")
             preset = entry.pop("preset", None)
             method = _preset_options(preset, base_dir, name) if preset is not None else {}
             try:
                 options = {**shared, **method, **flat_study_options(entry), **flat_study_options(overrides or {}),
                            "protocol": "identification"}
                 study = StudyConfig.from_dict(options)
-            except (ValueError, TypeError) as exc:
-                raise ValueError(f"benchmark run {name!r}: {exc}") from None
+            except ConfigError as exc:
+                raise ConfigError(f"benchmark run {name!r}: {exc}") from None
             runs.append(BenchmarkRun(str(name), study))
-        return cls(tuple(runs), tuple(data.get("seeds", (0,))), data.get("reference"))
+        seeds = data.get("seeds", (0,))
+        if not isinstance(seeds, (list, tuple)):
+            raise ConfigError(f"seeds must be a list of integers, got {seeds!r}")
+        return cls(tuple(runs), tuple(seeds), data.get("reference"))
 
 
 def _preset_options(preset, base_dir, name) -> dict:
@@ -193,13 +199,13 @@ def _preset_options(preset, base_dir, name) -> dict:
     try:
         table = tomllib.loads(path.read_text()).get("study", {})
     except FileNotFoundError:
-        raise ValueError(f"benchmark run {name!r}: preset {path} does not exist") from None
+        raise ConfigError(f"benchmark run {name!r}: preset {path} does not exist") from None
     except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"benchmark run {name!r}: preset {path} is not valid TOML ({exc})") from None
+        raise ConfigError(f"benchmark run {name!r}: preset {path} is not valid TOML ({exc})") from None
     try:
         options = flat_study_options(table)
-    except ValueError as exc:
-        raise ValueError(f"benchmark run {name!r}: preset {path}: {exc}") from None
+    except ConfigError as exc:
+        raise ConfigError(f"benchmark run {name!r}: preset {path}: {exc}") from None
     return {k: v for k, v in options.items() if k in METHOD_OPTIONS}
 
 
@@ -211,13 +217,13 @@ def load_benchmark_config(path, *, overrides: dict | None = None) -> BenchmarkCo
     try:
         data = tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"{path}: not valid TOML ({exc})") from None
+        raise ConfigError(f"{path}: not valid TOML ({exc})") from None
     if "benchmark" not in data:
-        raise ValueError(f"{path}: no [benchmark] table")
+        raise ConfigError(f"{path}: no [benchmark] table")
     try:
         return BenchmarkConfig.from_dict(data["benchmark"], base_dir=path.parent, overrides=overrides)
-    except ValueError as exc:
-        raise ValueError(f"{path}: {exc}") from None
+    except ConfigError as exc:
+        raise ConfigError(f"{path}: {exc}") from None
 
 
 @dataclass(frozen=True, eq=False)

@@ -14,6 +14,8 @@ from collections.abc import Mapping
 
 import numpy as np
 
+from .errors import ConfigError, ConfigTypeError
+
 __all__ = ["Option", "check_count", "config_from_dict", "config_options", "config_to_dict", "flatten_options",
            "nested_configs", "option", "with_overrides"]
 
@@ -35,7 +37,7 @@ def with_overrides(cls, config, overrides: dict, *, what: str):
         known = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(overrides) - known)
         if unknown:
-            raise TypeError(f"unknown {what} option {unknown[0]!r} (known: {', '.join(sorted(known))})")
+            raise ConfigTypeError(f"unknown {what} option {unknown[0]!r} (known: {', '.join(sorted(known))})")
         config = dataclasses.replace(config, **overrides)
     return config
 
@@ -43,7 +45,7 @@ def with_overrides(cls, config, overrides: dict, *, what: str):
 def check_count(name: str, value, lo: int, hi: int) -> int:
     """``value`` as an int if it is an integer from ``lo`` to ``hi``; else a ValueError naming ``name``."""
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not lo <= value <= hi:
-        raise ValueError(f"{name} must be an integer from {lo} to {hi}, got {value!r}")
+        raise ConfigError(f"{name} must be an integer from {lo} to {hi}, got {value!r}")
     return int(value)
 
 
@@ -83,7 +85,7 @@ def config_from_dict(cls, data, *, what: str, nested: dict | None = None):
     fields = {f.name: f for f in dataclasses.fields(cls)}
     unknown = sorted(set(data) - set(fields))
     if unknown:
-        raise ValueError(f"unknown {what} option {unknown[0]!r} (known: {', '.join(sorted(fields))})")
+        raise ConfigError(f"unknown {what} option {unknown[0]!r} (known: {', '.join(sorted(fields))})")
     for name, f in fields.items():
         default = f.default if f.default is not dataclasses.MISSING else None
         if hasattr(default, "from_dict"):
@@ -234,22 +236,23 @@ def flatten_options(data, options: dict, *, what: str) -> dict:
 
     def put(key, value, spelled):
         if key in flat:
-            raise ValueError(f"{what} option {key!r} is given twice (as {given[key]!r} and {spelled!r})")
+            raise ConfigError(f"{what} option {key!r} is given twice (as {given[key]!r} and {spelled!r})")
         flat[key], given[key] = value, spelled
 
     for name, value in dict(data).items():
         if name in sections:
             if not (isinstance(value, Mapping) or dataclasses.is_dataclass(value) and not isinstance(value, type)):
-                raise ValueError(f"{what} option {name!r} must be a table of its options, got {value!r}")
+                raise ConfigError(f"{what} option {name!r} must be a table of its options, got {value!r}")
             table = value if isinstance(value, Mapping) else {
                 f.name: getattr(value, f.name) for f in dataclasses.fields(value)}
             for field_name, v in table.items():
                 if (name, field_name) not in by_field:
                     known = sorted(f for s, f in by_field if s == name)
-                    raise ValueError(f"unknown {what} option {name}.{field_name} (known in {name}: {', '.join(known)})")
+                    raise ConfigError(f"unknown {what} option {name}.{field_name} "
+                                      f"(known in {name}: {', '.join(known)})")
                 put(by_field[name, field_name], v, f"{name}.{field_name}")
         elif name in options:
             put(name, value, name)
         else:
-            raise ValueError(f"unknown {what} option {name!r} (known: {', '.join(sorted({*options, *sections}))})")
+            raise ConfigError(f"unknown {what} option {name!r} (known: {', '.join(sorted({*options, *sections}))})")
     return flat

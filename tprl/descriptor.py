@@ -46,7 +46,7 @@ import numpy as np
 
 from . import __version__
 from .config import check_count, option, with_overrides
-from .errors import TprlError
+from .errors import ConfigError, TprlError
 from .geodesics import METHODS, GeodesicSolver
 from .levels import LevelValues, level_band, level_curves, level_values, three_polar_potential
 from .mesh import REFERENCE_LANDMARKS, FaceMesh, boundary_edges, mean_edge_length
@@ -154,26 +154,26 @@ class DescriptorConfig:
         for name, allowed in (("geodesic", METHODS), ("extract", EXTRACTIONS),
                               ("representation", REPRESENTATIONS), ("axis", AXES), ("up", UPS)):
             if getattr(self, name) not in allowed:
-                raise ValueError(f"{name} must be one of {', '.join(allowed)}; got {getattr(self, name)!r}")
+                raise ConfigError(f"{name} must be one of {', '.join(allowed)}; got {getattr(self, name)!r}")
         if isinstance(self.alpha, str) and self.alpha not in ("boundary", "max"):
             try:  # a span written as text (a flag's value): "100"
                 object.__setattr__(self, "alpha", float(self.alpha))
             except ValueError:
-                raise ValueError(f"alpha must be 'boundary', 'max' or a span in mm, got {self.alpha!r}") from None
+                raise ConfigError(f"alpha must be 'boundary', 'max' or a span in mm, got {self.alpha!r}") from None
         if not isinstance(self.alpha, str) and not (
                 isinstance(self.alpha, (int, float)) and np.isfinite(self.alpha) and self.alpha > 0):
-            raise ValueError(f"an alpha span must be a positive number of mm, got {self.alpha!r}")
+            raise ConfigError(f"an alpha span must be a positive number of mm, got {self.alpha!r}")
         reference = tuple(self.reference) if not isinstance(self.reference, str) else tuple(
             name.strip() for name in self.reference.split(","))
         if not reference or len(set(reference)) != len(reference):
-            raise ValueError(f"reference must name one or more distinct landmarks, got {self.reference!r}")
+            raise ConfigError(f"reference must name one or more distinct landmarks, got {self.reference!r}")
         object.__setattr__(self, "reference", reference)
         for name in ("eps", "eps_p", "axis_radius"):
             value = getattr(self, name)
             if value is not None and not (np.isfinite(value) and value > 0):
-                raise ValueError(f"{name} must be a positive number, got {value!r}")
+                raise ConfigError(f"{name} must be a positive number, got {value!r}")
         if not (np.isfinite(self.heat_time_factor) and self.heat_time_factor > 0):
-            raise ValueError(f"heat_time_factor must be positive, got {self.heat_time_factor!r}")
+            raise ConfigError(f"heat_time_factor must be positive, got {self.heat_time_factor!r}")
 
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)

@@ -122,7 +122,7 @@ from fractions import Fraction
 import numpy as np
 
 from .distances import kabsch_rotation
-from .errors import TprlError
+from .errors import ConfigError, ConfigTypeError, TprlError
 
 __all__ = [
     "DEFAULT_NEIGHBOURHOOD",
@@ -186,16 +186,16 @@ def check_options(*, closed, rotation, grid, neighbourhood, rotation_iterations,
     """The options of a public call, checked, as an :class:`_Options`."""
     for key, value in (("closed", closed), ("rotation", rotation), ("refine", refine)):
         if not isinstance(value, (bool, np.bool_)):
-            raise TypeError(f"{key} must be a bool; got {type(value).__name__} {value!r}")
+            raise ConfigTypeError(f"{key} must be a bool; got {type(value).__name__} {value!r}")
     for key, value, low in (("grid", grid, _MIN_SAMPLES), ("neighbourhood", neighbourhood, 1),
                             ("rotation_iterations", rotation_iterations, 1), ("seed_step", seed_step, 1),
                             ("seed_window", seed_window, 0)):
         if value is None and key in ("grid", "seed_step", "seed_window"):
             continue
         if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
-            raise TypeError(f"{key} must be an int; got {type(value).__name__} {value!r}")
+            raise ConfigTypeError(f"{key} must be an int; got {type(value).__name__} {value!r}")
         if value < low:
-            raise ValueError(f"{key} must be >= {low}; got {value}")
+            raise ConfigError(f"{key} must be >= {low}; got {value}")
     return _Options(closed=bool(closed), rotation=bool(rotation), grid=None if grid is None else int(grid),
                     neighbourhood=int(neighbourhood), rotation_iterations=int(rotation_iterations),
                     seed_step=None if seed_step is None else int(seed_step), refine=bool(refine),

@@ -1,16 +1,23 @@
-"""The exceptions tprl raises for bad data.
+"""The exceptions tprl raises for bad input.
 
-Bad *arguments* (a wrong shape, an unknown method name) raise the built-in
-``ValueError`` / ``TypeError``.  Failures that depend on the data (a file that
-cannot be parsed, a landmark off the surface, vertices no source can reach)
-raise a subclass of :class:`TprlError`, which also derives from ``ValueError``
+Everything a user can cause and fix raises a subclass of :class:`TprlError`:
+a file that cannot be parsed, a landmark off the surface, vertices no source
+can reach, and an option or configuration value that is not allowed
+(:class:`ConfigError`).  :class:`TprlError` also derives from ``ValueError``,
 so that ``except ValueError`` keeps working for callers who do not care.
+
+Any other exception is a bug: a wrong array shape passed between the
+library's own functions raises the built-in ``ValueError`` / ``TypeError``,
+and the command line prints its traceback and asks for a report instead of
+passing it off as bad input (``--skip-bad`` skips only a :class:`TprlError`).
 """
 
 from __future__ import annotations
 
 __all__ = [
     "TprlError",
+    "ConfigError",
+    "ConfigTypeError",
     "MeshFormatError",
     "LandmarkError",
     "GeodesicError",
@@ -22,6 +29,19 @@ __all__ = [
 
 class TprlError(ValueError):
     """Base class of every data-dependent error raised by tprl."""
+
+
+class ConfigError(TprlError):
+    """An option or configuration value that is unknown, of the wrong type or out of range.
+
+    Raised by the configuration classes' checks (and the options of the
+    public functions), so that a bad value in a TOML file or on the command
+    line is reported as bad input, not as a bug.
+    """
+
+
+class ConfigTypeError(ConfigError, TypeError):
+    """A configuration value of the wrong type (also a ``TypeError``, as Python's convention has it)."""
 
 
 class MeshFormatError(TprlError):

@@ -100,7 +100,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse as sp
 
-from .errors import TprlError
+from .errors import ConfigError, ConfigTypeError, TprlError
 
 __all__ = [
     "cmc_curve",
@@ -179,9 +179,9 @@ def _weights(weights, n_probes) -> np.ndarray:
 
 def _positive_int(value, name) -> int:
     if not isinstance(value, numbers.Integral) or isinstance(value, (bool, np.bool_)):
-        raise TypeError(f"{name} must be an int, got {type(value).__name__} {value!r}")
+        raise ConfigTypeError(f"{name} must be an int, got {type(value).__name__} {value!r}")
     if value < 1:
-        raise ValueError(f"{name} must be >= 1, got {value}")
+        raise ConfigError(f"{name} must be >= 1, got {value}")
     return int(value)
 
 

@@ -61,7 +61,7 @@ from scipy.spatial import cKDTree
 
 from tprl.config import with_overrides
 from tprl.distances import kabsch
-from tprl.errors import LandmarkError
+from tprl.errors import ConfigError, LandmarkError
 from tprl.mesh import REFERENCE_LANDMARKS, FaceMesh, connected_components
 
 __all__ = [
@@ -169,32 +169,32 @@ class DetectConfig:
         for name in ("samples", "turns", "iterations", "seed"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < (0 if name == "seed" else 1):
-                raise ValueError(f"DetectConfig.{name} must be a positive integer, got {value!r}")
+                raise ConfigError(f"DetectConfig.{name} must be a positive integer, got {value!r}")
             object.__setattr__(self, name, int(value))
         if self.samples < 100:
-            raise ValueError(f"DetectConfig.samples must be at least 100, got {self.samples}")
+            raise ConfigError(f"DetectConfig.samples must be at least 100, got {self.samples}")
         for name in ("trim", "min_scale", "max_scale", "max_residual", "min_coverage", "near", "patch_radius",
                      "max_refinement", "max_asymmetry", "tip_radius", "tip_smoothing", "min_confidence"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-                raise ValueError(f"DetectConfig.{name} must be a number, got {value!r}")
+                raise ConfigError(f"DetectConfig.{name} must be a number, got {value!r}")
             if not math.isfinite(value) or value < 0:
-                raise ValueError(f"DetectConfig.{name} must be a finite number >= 0, got {value!r}")
+                raise ConfigError(f"DetectConfig.{name} must be a finite number >= 0, got {value!r}")
             object.__setattr__(self, name, float(value))
         if self.robust_scale is not None:
             if isinstance(self.robust_scale, bool) or not isinstance(self.robust_scale, (int, float, np.integer,
                                                                                           np.floating)):
-                raise ValueError(f"DetectConfig.robust_scale must be a number or None, got {self.robust_scale!r}")
+                raise ConfigError(f"DetectConfig.robust_scale must be a number or None, got {self.robust_scale!r}")
             if not math.isfinite(self.robust_scale) or self.robust_scale <= 0:
-                raise ValueError(f"DetectConfig.robust_scale must be a finite number > 0, got {self.robust_scale!r}")
+                raise ConfigError(f"DetectConfig.robust_scale must be a finite number > 0, got {self.robust_scale!r}")
             object.__setattr__(self, "robust_scale", float(self.robust_scale))
         for name in ("trim", "min_coverage", "min_confidence"):
             if getattr(self, name) > 1:
-                raise ValueError(f"DetectConfig.{name} is a fraction and must be at most 1, got {getattr(self, name)}")
+                raise ConfigError(f"DetectConfig.{name} is a fraction and must be at most 1, got {getattr(self, name)}")
         if self.trim == 0 or self.min_scale == 0 or self.near == 0 or self.patch_radius == 0 or self.tip_radius == 0:
-            raise ValueError("DetectConfig.trim, min_scale, near, patch_radius and tip_radius must be > 0")
+            raise ConfigError("DetectConfig.trim, min_scale, near, patch_radius and tip_radius must be > 0")
         if self.min_scale > self.max_scale:
-            raise ValueError(f"DetectConfig.min_scale {self.min_scale} is above max_scale {self.max_scale}")
+            raise ConfigError(f"DetectConfig.min_scale {self.min_scale} is above max_scale {self.max_scale}")
 
 
 @dataclass(frozen=True)

@@ -50,7 +50,7 @@ import numpy as np
 from .config import config_from_dict, config_to_dict, option
 from .distances import kabsch
 from .elastic import COMBINE_RULES, DEFAULT_NEIGHBOURHOOD, batch_distances, check_options
-from .errors import TprlError
+from .errors import ConfigError, TprlError
 
 __all__ = [
     "CURVE_METRICS",
@@ -157,25 +157,28 @@ class MatchConfig:
 
     def __post_init__(self):
         if self.combine not in COMBINE_RULES:
-            raise ValueError(f"combine must be one of {', '.join(COMBINE_RULES)}; got {self.combine!r}")
+            raise ConfigError(f"combine must be one of {', '.join(COMBINE_RULES)}; got {self.combine!r}")
         for name in ("trim", "quality"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0.0 <= value < 1.0:
-                raise ValueError(f"{name} must be a number in [0, 1); got {value!r}")
+                raise ConfigError(f"{name} must be a number in [0, 1); got {value!r}")
         check_options(closed=True, rotation=self.rotation, grid=self.grid, neighbourhood=self.neighbourhood,
                        rotation_iterations=1, seed_step=None, refine=True, seed_window=self.seed_window)
         fusion = tuple(m.strip() for m in self.fusion.split(",")) if isinstance(self.fusion, str) \
             else tuple(self.fusion)
         bad = [m for m in fusion if m not in FUSABLE]
         if bad or not fusion or len(set(fusion)) != len(fusion):
-            raise ValueError(f"fusion must name distinct metrics from {', '.join(FUSABLE)}; got {self.fusion!r}")
+            raise ConfigError(f"fusion must name distinct metrics from {', '.join(FUSABLE)}; got {self.fusion!r}")
         object.__setattr__(self, "fusion", fusion)
         if self.fusion_weights is not None:
-            w = tuple(float(v) for v in (self.fusion_weights.split(",") if isinstance(self.fusion_weights, str)
-                                         else self.fusion_weights))
+            given = self.fusion_weights.split(",") if isinstance(self.fusion_weights, str) else self.fusion_weights
+            try:
+                w = tuple(float(v) for v in given)
+            except (TypeError, ValueError):
+                w = ()
             if len(w) != len(fusion) or not all(np.isfinite(v) and v >= 0 for v in w) or sum(w) <= 0:
-                raise ValueError(f"fusion_weights must be {len(fusion)} non-negative numbers, not all zero "
-                                 f"(one per fusion metric); got {self.fusion_weights!r}")
+                raise ConfigError(f"fusion_weights must be {len(fusion)} non-negative numbers, not all zero "
+                                  f"(one per fusion metric); got {self.fusion_weights!r}")
             object.__setattr__(self, "fusion_weights", w)
 
     def to_dict(self) -> dict:

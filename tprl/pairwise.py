@@ -35,7 +35,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from .distances import METRICS, PREPARED_METRICS, kabsch, open3d_threads
-from .errors import TprlError
+from .errors import ConfigError, ConfigTypeError, TprlError
 
 __all__ = [
     "SCHEDULER_TIMEOUT",
@@ -340,9 +340,9 @@ def _metric_name(metric) -> str:
 
 def _check_dask(scheduler, dask_local):
     if scheduler is not None and dask_local is not None:
-        raise ValueError(f"give either scheduler or dask_local, not both (got {scheduler!r} and {dask_local!r})")
+        raise ConfigError(f"give either scheduler or dask_local, not both (got {scheduler!r} and {dask_local!r})")
     if scheduler is not None and not isinstance(scheduler, str):
-        raise TypeError(f"scheduler must be an address string, got {type(scheduler).__name__}")
+        raise ConfigTypeError(f"scheduler must be an address string, got {type(scheduler).__name__}")
     return None if dask_local is None else _check_positive_int("dask_local", dask_local)
 
 
@@ -510,7 +510,7 @@ def _dask_tiles(distributed, client, row_items, col_items, metric, tiles, upper)
 
 def _check_positive_int(name, value):
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-        raise TypeError(f"{name} must be an integer, got {value!r}")
+        raise ConfigTypeError(f"{name} must be an integer, got {value!r}")
     if value < 1:
-        raise ValueError(f"{name} must be at least 1, got {value}")
+        raise ConfigError(f"{name} must be at least 1, got {value}")
     return int(value)

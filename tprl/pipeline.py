@@ -19,6 +19,7 @@ import dataclasses
 from collections.abc import Mapping
 from pathlib import Path
 
+from .errors import ConfigError, ConfigTypeError
 from .descriptor import Descriptor, DescriptorConfig, describe
 from .preprocess import PreprocessConfig, preprocess
 
@@ -66,13 +67,13 @@ def prepare_file(path, landmarks=None, *, raw: bool = False, preprocess_config: 
 
     skip = preprocess_config is False
     if skip and (raw or preprocess_options):
-        raise ValueError("raw and pre-processing options need the pre-processing (preprocess_config=False skips it)")
+        raise ConfigError("raw and pre-processing options need the pre-processing (preprocess_config=False skips it)")
     if not skip and preprocess_config is not None and not isinstance(preprocess_config, PreprocessConfig):
         raise TypeError(f"preprocess_config must be a PreprocessConfig, False or None, "
                         f"got {type(preprocess_config).__name__}")
     if raw and preprocess_config is not None and not skip:
-        raise ValueError("give raw=True or a preprocess_config, not both (PreprocessConfig.for_raw_scans() "
-                         "is the raw-scan config)")
+        raise ConfigError("give raw=True or a preprocess_config, not both (PreprocessConfig.for_raw_scans() "
+                          "is the raw-scan config)")
     mesh = read_mesh(path)
     detected = None
     if isinstance(landmarks, str) and landmarks == "auto":
@@ -138,7 +139,7 @@ def describe_file(path, landmarks=None, *, raw: bool = False, preprocess_config:
     desc_fields = {f.name for f in dataclasses.fields(DescriptorConfig)}
     unknown = sorted(set(options) - pre_fields - desc_fields)
     if unknown:
-        raise TypeError(f"unknown option {unknown[0]!r}: not a field of PreprocessConfig nor of DescriptorConfig")
+        raise ConfigTypeError(f"unknown option {unknown[0]!r}: not a field of PreprocessConfig nor of DescriptorConfig")
     mesh, detected = prepare_file(path, landmarks, raw=raw, preprocess_config=preprocess_config,
                                   **{k: v for k, v in options.items() if k in pre_fields})
     descriptor = describe(mesh, descriptor_config, **{k: v for k, v in options.items() if k in desc_fields})

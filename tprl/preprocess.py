@@ -51,7 +51,7 @@ from scipy.sparse import csgraph
 from scipy.spatial import ConvexHull, QhullError
 
 from tprl.config import Option, config_from_dict, config_to_dict, option, with_overrides
-from tprl.errors import LandmarkError, PreprocessError
+from tprl.errors import ConfigError, LandmarkError, PreprocessError
 from tprl.mesh import (
     REFERENCE_LANDMARKS,
     FaceMesh,
@@ -320,17 +320,17 @@ class PreprocessConfig:
         for name in ("clean", "repair_non_manifold", "remesh", "upsample", "remesh_check_surface"):
             value = getattr(self, name)
             if not isinstance(value, (bool, np.bool_)):
-                raise ValueError(f"{name} must be True or False, got {value!r}")
+                raise ConfigError(f"{name} must be True or False, got {value!r}")
             object.__setattr__(self, name, bool(value))
         if self.target_vertices is _DEFAULT_TARGET:
             object.__setattr__(self, "target_vertices", DEFAULT_TARGET_VERTICES
                                if self.remesh and self.target_edge_length is None else None)
         if self.keep_component not in KEEP_COMPONENT_MODES:
-            raise ValueError(
+            raise ConfigError(
                 f"keep_component must be one of {KEEP_COMPONENT_MODES}, got {self.keep_component!r}"
             )
         if self.crop_metric not in CROP_METRICS:
-            raise ValueError(f"crop_metric must be one of {CROP_METRICS}, got {self.crop_metric!r}")
+            raise ConfigError(f"crop_metric must be one of {CROP_METRICS}, got {self.crop_metric!r}")
         if self.close_holes is not None:
             object.__setattr__(self, "close_holes", _integer("close_holes", self.close_holes, minimum=3))
         if self.target_vertices is not None:
@@ -347,7 +347,7 @@ class PreprocessConfig:
         if self.remove_spikes is not None:
             ratio = _positive("remove_spikes", self.remove_spikes)
             if ratio <= 1.0:
-                raise ValueError(
+                raise ConfigError(
                     f"remove_spikes must be a ratio to the median edge length greater than 1 "
                     f"(such as 6), got {self.remove_spikes!r}"
                 )
@@ -359,14 +359,14 @@ class PreprocessConfig:
                 _positive("landmark_tolerance", self.landmark_tolerance, allow_zero=True),
             )
         if self.target_vertices is not None and self.target_edge_length is not None:
-            raise ValueError(
+            raise ConfigError(
                 "give at most one of target_vertices and target_edge_length, got "
                 f"target_vertices={self.target_vertices!r} and "
                 f"target_edge_length={self.target_edge_length!r}"
             )
         if not self.remesh and (self.target_vertices is not None or self.target_edge_length is not None):
             which = "target_vertices" if self.target_vertices is not None else "target_edge_length"
-            raise ValueError(f"{which}={getattr(self, which)!r} is set but remesh is False")
+            raise ConfigError(f"{which}={getattr(self, which)!r} is set but remesh is False")
 
     @classmethod
     def for_raw_scans(cls, **overrides) -> "PreprocessConfig":
@@ -420,22 +420,22 @@ def _with_overrides(config, overrides: dict) -> PreprocessConfig:
 def _integer(name, value, *, minimum):
     """``value`` as an int >= ``minimum`` (integral floats are accepted)."""
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer, float, np.floating)):
-        raise ValueError(f"{name} must be an integer, got {value!r}")
+        raise ConfigError(f"{name} must be an integer, got {value!r}")
     if not float(value).is_integer():
-        raise ValueError(f"{name} must be an integer, got {value!r}")
+        raise ConfigError(f"{name} must be an integer, got {value!r}")
     if value < minimum:
-        raise ValueError(f"{name} must be at least {minimum}, got {value!r}")
+        raise ConfigError(f"{name} must be at least {minimum}, got {value!r}")
     return int(value)
 
 
 def _positive(name, value, *, allow_zero=False):
     """``value`` as a finite float > 0 (or >= 0)."""
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer, float, np.floating)):
-        raise ValueError(f"{name} must be a number, got {value!r}")
+        raise ConfigError(f"{name} must be a number, got {value!r}")
     value = float(value)
     if not math.isfinite(value) or value < 0 or (value == 0 and not allow_zero):
         kind = "non-negative" if allow_zero else "positive"
-        raise ValueError(f"{name} must be a finite {kind} number, got {value!r}")
+        raise ConfigError(f"{name} must be a finite {kind} number, got {value!r}")
     return value
 
 

@@ -53,7 +53,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .distances import canonical_points, hausdorff_icp
-from .errors import TprlError
+from .errors import ConfigError, ConfigTypeError, TprlError
 from .mesh import validate_points
 
 __all__ = [
@@ -113,7 +113,7 @@ class RegionConfig:
     >>> RegionConfig(forehead_height=-5)
     Traceback (most recent call last):
     ...
-    ValueError: forehead_height must be a finite positive number of mm, got -5
+    tprl.errors.ConfigError: forehead_height must be a finite positive number of mm, got -5
     """
 
     nose_radius: float = 35.0
@@ -133,11 +133,11 @@ class RegionConfig:
             kind = "non-negative" if zero_ok else "positive"
             if (isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating))
                     or not math.isfinite(value) or value < 0 or (value == 0 and not zero_ok)):
-                raise ValueError(f"{name} must be a finite {kind} number{unit}, got {value!r}")
+                raise ConfigError(f"{name} must be a finite {kind} number{unit}, got {value!r}")
             object.__setattr__(self, name, float(value))
         m = self.min_points
         if isinstance(m, (bool, np.bool_)) or not isinstance(m, (int, np.integer)) or m < 3:
-            raise ValueError(f"min_points must be an integer of at least 3 (ICP needs 3 points), got {m!r}")
+            raise ConfigError(f"min_points must be an integer of at least 3 (ICP needs 3 points), got {m!r}")
         object.__setattr__(self, "min_points", int(m))
 
 
@@ -145,7 +145,7 @@ def _check_config(config) -> RegionConfig:
     if config is None:
         return RegionConfig()
     if not isinstance(config, RegionConfig):
-        raise TypeError(f"config must be a RegionConfig, got {type(config).__name__}")
+        raise ConfigTypeError(f"config must be a RegionConfig, got {type(config).__name__}")
     return config
 
 

@@ -67,7 +67,7 @@ from .data.scan import FaceDataset
 from .descriptor import Descriptor, describe
 from .config import config_from_dict, config_to_dict
 from .distances import distance_matrix
-from .errors import TprlError
+from .errors import ConfigError, ConfigTypeError, TprlError
 from .mesh import REFERENCE_LANDMARKS, FaceMesh
 from .preprocess import MIN_TARGET_VERTICES, preprocess
 from .retrieval import retrieval_measures
@@ -176,18 +176,18 @@ def _values(name, value, *, integer=False, minimum=0.0):
             try:
                 item = int(item) if integer else float(item)
             except ValueError:
-                raise ValueError(f"{name} must hold {'integers' if integer else 'numbers'}, got {item!r}") from None
+                raise ConfigError(f"{name} must hold {'integers' if integer else 'numbers'}, got {item!r}") from None
         if isinstance(item, bool) or not isinstance(item, (int, float, np.integer, np.floating)):
-            raise ValueError(f"{name} must hold numbers, got {item!r}")
+            raise ConfigError(f"{name} must hold numbers, got {item!r}")
         if integer and item != int(item):
-            raise ValueError(f"{name} must hold integers, got {item!r}")
+            raise ConfigError(f"{name} must hold integers, got {item!r}")
         if not math.isfinite(item) or item < minimum:
             unit = "vertex counts" if integer else "numbers of mm"
-            raise ValueError(f"{name} must hold finite {unit} >= {minimum:g}, got {item!r}")
+            raise ConfigError(f"{name} must hold finite {unit} >= {minimum:g}, got {item!r}")
         out.append(int(item) if integer else float(item))
     repeated = sorted({v for v in out if out.count(v) > 1})
     if repeated:
-        raise ValueError(f"{name} repeats the value {repeated[0]!r}")
+        raise ConfigError(f"{name} repeats the value {repeated[0]!r}")
     return tuple(sorted(out))
 
 
@@ -235,15 +235,15 @@ class RobustnessConfig:
         object.__setattr__(self, "resolutions", _values("resolutions", self.resolutions, integer=True,
                                                         minimum=MIN_TARGET_VERTICES))
         if not self.sigmas:
-            raise ValueError("sigmas must hold at least one landmark displacement (mm), e.g. 0,1,2,3,5")
+            raise ConfigError("sigmas must hold at least one landmark displacement (mm), e.g. 0,1,2,3,5")
         for name in ("trials", "seed"):
             value = getattr(self, name)
             low = 1 if name == "trials" else 0
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
                 what = "a positive integer" if name == "trials" else "an integer >= 0"
-                raise ValueError(f"{name} must be {what}, got {value!r}")
+                raise ConfigError(f"{name} must be {what}, got {value!r}")
         if not isinstance(self.retrieval, (bool, np.bool_)):
-            raise TypeError(f"retrieval must be True or False, got {self.retrieval!r}")
+            raise ConfigTypeError(f"retrieval must be True or False, got {self.retrieval!r}")
 
     def to_dict(self) -> dict:
         return config_to_dict(self)

@@ -36,6 +36,7 @@ import functools
 import json
 import logging
 import math
+import os
 import time
 from dataclasses import dataclass
 from typing import Callable
@@ -48,7 +49,7 @@ from .descriptor import DescriptorConfig, describe_stages, descriptor_from_stage
 from .distances import DistanceMatrix, canonical_points, hausdorff_icp
 from .evaluation import recognition_measures
 from .pairwise import cross_indexed_matrix, cross_matrix, indexed_matrix, pairwise_matrix
-from .errors import TprlError
+from .errors import ConfigError, TprlError
 from .matching import CURVE_METRICS, MatchConfig, match_matrix, resolve_weights
 from .cache import (CacheStats, curves_key, descriptor_key, file_key, key, mesh_key, open_cache, potentials_key,
                     preprocess_key)
@@ -258,58 +259,61 @@ class StudyConfig:
                 raise TypeError(f"{name} must be a {cls.__name__}, got {type(getattr(self, name)).__name__} "
                                 f"(StudyConfig.from_options takes its options by flat key)")
         if self.source not in SOURCES:
-            raise ValueError(f"source must be one of {', '.join(SOURCES)}; got {self.source!r}")
+            raise ConfigError(f"source must be one of {', '.join(SOURCES)}; got {self.source!r}")
         if self.source == "manifest" and not self.manifest:
-            raise ValueError("source 'manifest' needs a manifest CSV (--manifest FILE.csv)")
+            raise ConfigError("source 'manifest' needs a manifest CSV (--manifest FILE.csv)")
         if self.source in ("bu3dfe", "bosphorus", "frgc") and not self.data_dir:
-            raise ValueError(f"source {self.source!r} needs the database folder (--data-dir DIR)")
+            raise ConfigError(f"source {self.source!r} needs the database folder (--data-dir DIR)")
         if self.landmarks not in LANDMARK_SOURCES:
-            raise ValueError(f"landmarks must be one of {', '.join(LANDMARK_SOURCES)}; got {self.landmarks!r}")
+            raise ConfigError(f"landmarks must be one of {', '.join(LANDMARK_SOURCES)}; got {self.landmarks!r}")
         if self.artifacts is not None:
             if self.artifacts not in ARTIFACT_PRESETS:
-                raise ValueError(f"artifacts must be one of {', '.join(ARTIFACT_PRESETS)} (or none); "
-                                 f"got {self.artifacts!r}")
+                raise ConfigError(f"artifacts must be one of {', '.join(ARTIFACT_PRESETS)} (or none); "
+                                  f"got {self.artifacts!r}")
             if self.source not in ("synthetic", "sfm"):
-                raise ValueError(f"artifacts are added to generated faces (synthetic, sfm), not to {self.source!r}")
+                raise ConfigError(f"artifacts are added to generated faces (synthetic, sfm), not to {self.source!r}")
         if self.subjects is not None and (isinstance(self.subjects, bool) or
                                           not isinstance(self.subjects, (int, np.integer)) or self.subjects < 1):
-            raise ValueError(f"subjects must be a positive integer (or none: the source's default), "
-                             f"got {self.subjects!r}")
-        expressions = tuple(e.strip().upper() for e in (self.expressions.split(",") if isinstance(self.expressions, str)
-                                                        else self.expressions))
+            raise ConfigError(f"subjects must be a positive integer (or none: the source's default), "
+                              f"got {self.subjects!r}")
+        expressions = tuple(e.strip().upper() for e in _names("expressions", self.expressions))
         bad = [e for e in expressions if e not in EXPRESSIONS]
         if bad or not expressions:
-            raise ValueError(f"expressions must be BU-3DFE codes from {', '.join(EXPRESSIONS)}, got {self.expressions!r}")
+            raise ConfigError(f"expressions must be BU-3DFE codes from {', '.join(EXPRESSIONS)}, "
+                              f"got {self.expressions!r}")
         object.__setattr__(self, "expressions", expressions)
         object.__setattr__(self, "intensity", _intensity(self.intensity))
         for name in ("distractors", "bootstrap_resamples"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < (name != "distractors"):
-                raise ValueError(f"{name} must be a {'non-negative' if name == 'distractors' else 'positive'} "
-                                 f"integer, got {value!r}")
+                raise ConfigError(f"{name} must be a {'non-negative' if name == 'distractors' else 'positive'} "
+                                  f"integer, got {value!r}")
         if self.gallery_fallback not in GALLERY_FALLBACKS:
-            raise ValueError(f"gallery_fallback must be one of {', '.join(GALLERY_FALLBACKS)}; "
-                             f"got {self.gallery_fallback!r}")
+            raise ConfigError(f"gallery_fallback must be one of {', '.join(GALLERY_FALLBACKS)}; "
+                              f"got {self.gallery_fallback!r}")
         if self.distractors and self.protocol != "identification":
-            raise ValueError(f"distractors are for the identification protocol, not {self.protocol!r}")
+            raise ConfigError(f"distractors are for the identification protocol, not {self.protocol!r}")
         if self.metrics is not None:
-            names = (self.metrics.split(",") if isinstance(self.metrics, str) else list(self.metrics))
-            names = tuple(dict.fromkeys(str(m).strip() for m in names))
+            names = tuple(dict.fromkeys(m.strip() for m in _names("metrics", self.metrics)))
             bad = [m for m in names if m not in METRIC_NAMES]
             if bad or not names:
-                raise ValueError(f"metrics must be names from {', '.join(METRIC_NAMES)}, got {self.metrics!r}")
+                raise ConfigError(f"metrics must be names from {', '.join(METRIC_NAMES)}, got {self.metrics!r}")
             object.__setattr__(self, "metrics", names)
         if self.protocol not in PROTOCOLS:
-            raise ValueError(f"protocol must be one of {', '.join(PROTOCOLS)}; got {self.protocol!r}")
+            raise ConfigError(f"protocol must be one of {', '.join(PROTOCOLS)}; got {self.protocol!r}")
         if isinstance(self.jobs, bool) or not isinstance(self.jobs, (int, np.integer)) or self.jobs < 1:
-            raise ValueError(f"jobs must be a positive integer, got {self.jobs!r}")
+            raise ConfigError(f"jobs must be a positive integer, got {self.jobs!r}")
         if self.scheduler is not None and self.dask_local is not None:
-            raise ValueError("give at most one of scheduler and dask_local")
+            raise ConfigError("give at most one of scheduler and dask_local")
         if self.dask_local is not None and (isinstance(self.dask_local, bool) or self.dask_local < 1):
-            raise ValueError(f"dask_local must be a positive number of workers, got {self.dask_local!r}")
+            raise ConfigError(f"dask_local must be a positive number of workers, got {self.dask_local!r}")
         target = self.preprocess.target_vertices
         if target is not None and target < MIN_TARGET_VERTICES:
-            raise ValueError(f"target_vertices must be at least {MIN_TARGET_VERTICES}, got {target!r}")
+            raise ConfigError(f"target_vertices must be at least {MIN_TARGET_VERTICES}, got {target!r}")
+        for name in ("data_dir", "manifest", "scheduler", "cache_dir", "weights"):
+            value = getattr(self, name)
+            if value is not None and not isinstance(value, (str, os.PathLike)):
+                raise ConfigError(f"{name} must be a path (a string), got {value!r}")
         if self.weights is not None and not isinstance(self.weights, str):
             object.__setattr__(self, "weights", str(self.weights))
 
@@ -336,7 +340,7 @@ class StudyConfig:
         flat = flat_study_options(options)
         raw = flat.pop("raw", False)
         if not isinstance(raw, (bool, np.bool_)):
-            raise ValueError(f"raw must be true or false, got {raw!r}")
+            raise ConfigError(f"raw must be true or false, got {raw!r}")
         own, nested = {}, {name: {} for name in _NESTED}
         for name, value in flat.items():
             o = STUDY_OPTIONS[name]
@@ -389,17 +393,26 @@ _NESTED = nested_configs(StudyConfig)
 STUDY_OPTIONS = config_options(StudyConfig, RAW_OPTION)
 
 
+def _names(name, value) -> list:
+    """A list of names given as a sequence of strings or as one comma-separated string."""
+    if isinstance(value, str):
+        return value.split(",")
+    if not isinstance(value, (list, tuple)) or not all(isinstance(v, str) for v in value):
+        raise ConfigError(f"{name} must be names separated by commas, or a list of names; got {value!r}")
+    return list(value)
+
+
 def _intensity(value):
     """An intensity (1-4), or several (a sequence or ``"2,4"``) as a sorted tuple; one is kept as an int."""
     if isinstance(value, str):
         try:
             value = [int(v) for v in value.split(",") if v.strip()]
         except ValueError:
-            raise ValueError(f"intensity must be 1-4 or a comma-separated list of them, got {value!r}") from None
+            raise ConfigError(f"intensity must be 1-4 or a comma-separated list of them, got {value!r}") from None
     values = [value] if isinstance(value, (int, np.integer)) and not isinstance(value, bool) else list(
         value if isinstance(value, (list, tuple)) else [value])
     if not values or any(isinstance(v, bool) or v not in (1, 2, 3, 4) for v in values):
-        raise ValueError(f"intensity must be 1, 2, 3 or 4 (or several of them), got {value!r}")
+        raise ConfigError(f"intensity must be 1, 2, 3 or 4 (or several of them), got {value!r}")
     values = tuple(sorted({int(v) for v in values}))
     return values[0] if len(values) == 1 else values
 
@@ -521,7 +534,7 @@ def identification_split(infos, *, probe_subjects=None, fallback: str = "first")
     ('subject b has no neutral scan: its first scan b_SU02 is its gallery scan',)
     """
     if fallback not in GALLERY_FALLBACKS:
-        raise ValueError(f"fallback must be one of {', '.join(GALLERY_FALLBACKS)}; got {fallback!r}")
+        raise ConfigError(f"fallback must be one of {', '.join(GALLERY_FALLBACKS)}; got {fallback!r}")
     by_subject = {}
     for k, info in enumerate(infos):
         by_subject.setdefault(info.subject, []).append(k)
@@ -725,12 +738,15 @@ def _describe_scan(data: FaceDataset, index: int, config: StudyConfig):
 
 
 def _attempt(data, indices, work, load):
-    """``work`` on each scan of ``indices``; a user-fixable failure is returned rather than raised (for workers)."""
+    """``work`` on each scan of ``indices``; bad input (a TprlError) is returned rather than raised (for workers).
+
+    Any other exception is a bug and propagates, so ``skip_bad`` never hides one.
+    """
     outcomes = []
     for i in indices:
         try:
             outcomes.append((True, work(data[i] if load else data, i)))
-        except (TprlError, OSError, ValueError) as exc:
+        except TprlError as exc:
             outcomes.append((False, exc))
     return outcomes
 
@@ -762,7 +778,7 @@ def each_scan(data: FaceDataset, work: Callable, *, skip_bad: bool, progress: Ca
         The dataset's own skipped files, then the scans that failed, with the reason.
     """
     if isinstance(jobs, bool) or not isinstance(jobs, (int, np.integer)) or jobs < 1:
-        raise ValueError(f"jobs must be a positive integer, got {jobs!r}")
+        raise ConfigError(f"jobs must be a positive integer, got {jobs!r}")
     skipped = [(str(path), reason) for path, reason in data.skipped]
     infos, results = [], []
     n = len(data)

@@ -10,8 +10,11 @@ arguments, and nothing in the library imports it:
 - :mod:`tprl.cli.cache`: ``cache info``, ``cache clear``;
 - :mod:`tprl.cli.options`: the options several commands share.
 
-Every command turns bad input into one line on stderr, ``tprl: error: ...``,
-and exit status 2; it never leaves a half-written output file.
+Every command turns bad input (a :class:`~tprl.errors.TprlError`, or a file
+the system cannot open or write) into one line on stderr, ``tprl: error: ...``,
+and exit status 2; it never leaves a half-written output file.  Any other
+exception is a bug: its traceback is printed with a line asking for a report,
+and the exit status is 1.  Ctrl-C prints ``tprl: interrupted`` (status 130).
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ from __future__ import annotations
 import argparse
 import logging
 import sys
+import traceback
 
 from .. import __version__
 from ..errors import TprlError
@@ -42,12 +46,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 #: Errors a user can act on: reported as one line. Anything else is a bug and keeps its traceback.
-_USER_ERRORS = (TprlError, ValueError, TypeError, KeyError, OSError)
+_USER_ERRORS = (TprlError, OSError)
 
 
 def _message(exc) -> str:
-    if isinstance(exc, KeyError) and exc.args:
-        return str(exc.args[0])
     if isinstance(exc, OSError) and exc.filename and exc.strerror:
         return f"{exc.filename}: {exc.strerror}"
     return str(exc)
@@ -68,6 +70,11 @@ def main(argv=None) -> int:
             raise
         print(f"tprl: error: {_message(exc)}", file=sys.stderr)
         return 2
+    except Exception:  # a bug, not bad input: keep the traceback
+        traceback.print_exc()
+        print(f"tprl: this is a bug in tprl {__version__}, not a problem with your input: please report it "
+              "with the command and the traceback above", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":  # pragma: no cover

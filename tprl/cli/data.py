@@ -19,7 +19,7 @@ import logging
 import sys
 from pathlib import Path
 
-from ..errors import MeshFormatError, TprlError
+from ..errors import ConfigError, MeshFormatError, TprlError
 from ..data.scan import EXPRESSIONS, FaceScan
 
 __all__ = ["add_commands"]
@@ -102,17 +102,17 @@ def _run_synth(args) -> int:
         expressions = [w.upper() for w in _words(args.expressions)]
         unknown = [e for e in expressions if e not in EXPRESSIONS]
         if unknown:
-            raise ValueError(f"--expressions: unknown code {unknown[0]!r}; choose from {', '.join(EXPRESSIONS)}")
+            raise ConfigError(f"--expressions: unknown code {unknown[0]!r}; choose from {', '.join(EXPRESSIONS)}")
     if args.intensities:
         try:
             intensities = [int(w) for w in _words(args.intensities)]
         except ValueError:
-            raise ValueError(f"--intensities: expected levels 1 to 4, got {' '.join(args.intensities)!r}") from None
+            raise ConfigError(f"--intensities: expected levels 1 to 4, got {' '.join(args.intensities)!r}") from None
         bad = [i for i in intensities if not 1 <= i <= 4]
         if bad:
-            raise ValueError(f"--intensities: levels are 1 to 4, got {bad[0]}")
+            raise ConfigError(f"--intensities: levels are 1 to 4, got {bad[0]}")
     if args.sfm_dir is not None and args.source != "sfm":
-        raise ValueError("--sfm-dir applies to --source sfm only")
+        raise ConfigError("--sfm-dir applies to --source sfm only")
 
     if args.source == "synthetic":
         synthetic = _import("tprl.data.synthetic", "the built-in synthetic population")
@@ -122,7 +122,7 @@ def _run_synth(args) -> int:
         population = sfm.sfm_population(args.subjects, sfm_dir=args.sfm_dir, seed=args.seed)
     population = population.select(expressions=expressions, intensities=intensities)
     if len(population) == 0:
-        raise ValueError("the selection holds no scan: check --expressions and --intensities")
+        raise ConfigError("the selection holds no scan: check --expressions and --intensities")
     written = write_bu3dfe(population, args.out_dir)
     subjects = {p.parent.name for p in written}
     print(f"wrote {len(written)} scans of {len(subjects)} subjects to {args.out_dir} "

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import TprlError
+from ..errors import ConfigError, TprlError
 from ..mesh import FaceMesh
 from .options import add_option_flags, given_options, int_list, landmarks_argument
 
@@ -72,7 +72,7 @@ def _run_geodesics_check(args):
         V, F, sources, truth, truth_name = builtin_case(args.builtin)
         name = f"built-in {args.builtin}"
         if args.sources or args.landmarks:
-            raise ValueError("--sources and --landmarks apply to a mesh file, not to --builtin")
+            raise ConfigError("--sources and --landmarks apply to a mesh file, not to --builtin")
     else:
         from ..io import read_landmarks, read_mesh
 
@@ -166,7 +166,7 @@ def _run_landmarks(args):
 
     start = time.perf_counter()
     if args.figure is not None and args.figure.suffix.lower() not in (".png", ".svg", ".pdf"):
-        raise ValueError(f"{args.figure}: --figure must end in .png, .svg or .pdf")
+        raise ConfigError(f"{args.figure}: --figure must end in .png, .svg or .pdf")
     config = DetectConfig() if args.min_confidence is None else DetectConfig(min_confidence=args.min_confidence)
     mesh, found = with_detected_landmarks(read_mesh(args.mesh), config)
     def draw():
@@ -227,12 +227,12 @@ def _run_describe(args):
         options["reference"] = ("nose_tip",)
     config = DescriptorConfig(**options)
     if args.figure is not None and args.figure.suffix.lower() not in (".png", ".svg", ".pdf"):
-        raise ValueError(f"{args.figure}: --figure must end in .png, .svg or .pdf")
+        raise ConfigError(f"{args.figure}: --figure must end in .png, .svg or .pdf")
     raw = bool(args.raw)
     remeshing = given_options(args, ("target_vertices",))
     if args.no_preprocess and (raw or remeshing):
-        raise ValueError("--raw and --target-vertices are pre-processing options: they cannot go with "
-                         "--no-preprocess")
+        raise ConfigError("--raw and --target-vertices are pre-processing options: they cannot go with "
+                          "--no-preprocess")
     if args.no_preprocess:
         mesh, detected = prepare_file(args.mesh, args.landmarks, preprocess_config=False)
     else:

@@ -15,6 +15,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from ..errors import ConfigError
+
 __all__ = ["FACE_FLAGS", "add_match_options", "add_option_flags", "add_study_options", "given_options", "int_list",
            "landmarks_argument", "match_flags", "progress_bars", "read_toml", "study_options"]
 
@@ -24,10 +26,11 @@ FACE_FLAGS = ("source", "data_dir", "manifest", "subjects", "expressions", "inte
 
 
 def int_list(text: str):
+    """An argparse type: integers separated by commas or spaces."""
     try:
         return [int(t) for t in text.replace(",", " ").split()]
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected comma-separated vertex indices, got {text!r}") from None
+        raise argparse.ArgumentTypeError(f"expected comma-separated integers, got {text!r}") from None
 
 
 def landmarks_argument(value: str):
@@ -127,7 +130,7 @@ def read_toml(path, table: str) -> dict:
     try:
         data = tomllib.loads(Path(path).read_text())
     except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"{path}: not valid TOML ({exc})") from None
+        raise ConfigError(f"{path}: not valid TOML ({exc})") from None
     return dict(data.get(table, {}))
 
 

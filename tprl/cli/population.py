@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import ConfigError
 from .options import (add_match_options, add_option_flags, add_study_options, int_list, progress_bars, read_toml,
                       study_options)
 
@@ -48,9 +49,13 @@ def _study_config(args):
 
 
 def _run_study(args):
+    from ..matching import CURVE_METRICS
     from ..study import format_interval, run_study, write_study
 
     config = _study_config(args)
+    if config.weights is not None and not any(m in CURVE_METRICS for m in config.metric_names()):
+        raise ConfigError(f"--weights applies to the curve matchers ({', '.join(CURVE_METRICS)}), and none of "
+                          "them is among the metrics (--metrics)")
     start = time.perf_counter()
     result = run_study(config, progress=progress_bars)
     written = write_study(result, args.out)
@@ -90,7 +95,7 @@ def _add_benchmark(sub):
                     "writes report.json, report.md, cmc.png, roc.png and rank1_breakdown.png.",
     )
     p.add_argument("--config", type=Path, required=True, help="the suite (a TOML file with a [benchmark] table)")
-    p.add_argument("--seeds", help="comma-separated seeds, instead of the file's (e.g. 0,1,2)")
+    p.add_argument("--seeds", type=int_list, help="comma-separated seeds, instead of the file's (e.g. 0,1,2)")
     p.add_argument("--run", dest="runs", action="append", metavar="NAME",
                    help="run only this run of the suite (repeat for several; names may hold commas)")
     instead = {"subjects": "probe subjects in every run, instead of the file's",
@@ -111,7 +116,7 @@ def _run_benchmark(args):
     overrides = study_options(args)
     config = load_benchmark_config(args.config, overrides=overrides)
     if args.seeds:
-        config = dataclasses.replace(config, seeds=tuple(int_list(args.seeds)))
+        config = dataclasses.replace(config, seeds=tuple(args.seeds))
     if args.runs:
         config = config.select(args.runs)
     result = run_benchmark(config, progress=progress_bars, announce=lambda line: print(line, file=sys.stderr))
@@ -154,13 +159,13 @@ def _run_fit_weights(args):
     options.setdefault("protocol", "identification")
     options.pop("weights", None)
     if args.impostors < 1:
-        raise ValueError(f"--impostors must be a positive integer, got {args.impostors}")
+        raise ConfigError(f"--impostors must be a positive integer, got {args.impostors}")
     config = StudyConfig.from_options(**options)
     out = Path(args.out)
     if out.suffix != ".npz":
-        raise ValueError(f"--out must name a .npz file, got {out}")
+        raise ConfigError(f"--out must name a .npz file, got {out}")
     if args.figure is not None and args.figure.suffix.lower().lstrip(".") not in ("png", "svg", "pdf"):
-        raise ValueError(f"--figure must end in .png, .svg or .pdf, got {args.figure}")
+        raise ConfigError(f"--figure must end in .png, .svg or .pdf, got {args.figure}")
     start = time.perf_counter()
     weights = fit_population_weights(config, impostors=args.impostors, progress=progress_bars)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -192,8 +197,8 @@ def _add_ablate(sub):
                     "Writes a heatmap of retrieval accuracy over K x M and a table for the rest.",
     )
     add_study_options(p)
-    p.add_argument("--levels-grid", help="comma-separated K values (default 5,10,20,30,40)")
-    p.add_argument("--lines-grid", help="comma-separated M values (default 8,18,36,54,72)")
+    p.add_argument("--levels-grid", type=int_list, help="comma-separated K values (default 5,10,20,30,40)")
+    p.add_argument("--lines-grid", type=int_list, help="comma-separated M values (default 8,18,36,54,72)")
     p.add_argument("--reference-sets", help="comma-separated from nose,eyes,three,five (default all)")
     p.add_argument("--geodesics", help="comma-separated geodesic methods to compare (default heat,dijkstra)")
     p.add_argument("--metric", help="distance for retrieval (default hausdorff; or a curve matcher, e.g. "
@@ -209,7 +214,7 @@ def _run_ablate(args):
     options["study"] = study_options(args, read_toml(args.config, "study"), options.get("study", {}))
     for name in ("levels_grid", "lines_grid"):
         if getattr(args, name):
-            options[name] = tuple(int_list(getattr(args, name)))
+            options[name] = tuple(getattr(args, name))
     for name in ("reference_sets", "geodesics"):
         if getattr(args, name):
             options[name] = tuple(v.strip() for v in getattr(args, name).split(",") if v.strip())

@@ -101,7 +101,7 @@ def list_folder(
         Candidate scan files.
     describe : callable Path -> ScanInfo
         Reads the labels (and checks the cheap companion files); raises a
-        TprlError / OSError for a bad file and :class:`Excluded` for a file to
+        TprlError for a bad file (the only error ``skip_bad`` skips) and :class:`Excluded` for a file to
         leave out.
     loader : callable ScanInfo -> FaceScan
     name : str
@@ -124,7 +124,7 @@ def list_folder(
             logger.info("not listing %s: %s", path, why)
             excluded.append(SkippedFile(path, str(why)))
             continue
-        except (TprlError, OSError) as exc:
+        except TprlError as exc:
             if not skip_bad:
                 raise
             logger.warning("skipping bad file: %s", exc)

@@ -56,7 +56,7 @@ import scipy.sparse as sp
 from scipy.sparse import csgraph
 from scipy.spatial import cKDTree
 
-from ..errors import MissingLandmarkError, TprlError
+from ..errors import ConfigError, ConfigTypeError, MissingLandmarkError, TprlError
 from ..geodesics import locate_on_surface
 from ..mesh import (FaceMesh, barycentric_coordinates, boundary_edges, compact, connected_components, mean_edge_length,
                     mesh_edges)
@@ -159,29 +159,29 @@ class Artifacts:
         for name in ("noise", "hole_radius", "ragged", "rotation", "translation", "depth_noise"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-                raise TypeError(f"Artifacts.{name} must be a number, got {value!r}")
+                raise ConfigTypeError(f"Artifacts.{name} must be a number, got {value!r}")
             if not math.isfinite(value) or value < 0:
-                raise ValueError(f"Artifacts.{name} must be a finite number >= 0, got {value!r}")
+                raise ConfigError(f"Artifacts.{name} must be a finite number >= 0, got {value!r}")
             object.__setattr__(self, name, float(value))
         if self.hole_radius == 0:
-            raise ValueError("Artifacts.hole_radius must be > 0, got 0")
+            raise ConfigError("Artifacts.hole_radius must be > 0, got 0")
         if self.rotation > 180:
-            raise ValueError(f"Artifacts.rotation is in degrees and must be at most 180, got {self.rotation!r}")
+            raise ConfigError(f"Artifacts.rotation is in degrees and must be at most 180, got {self.rotation!r}")
         for name in ("holes", "spikes", "resample"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-                raise TypeError(f"Artifacts.{name} must be an integer count, got {value!r}")
+                raise ConfigTypeError(f"Artifacts.{name} must be an integer count, got {value!r}")
             if value < 0:
-                raise ValueError(f"Artifacts.{name} must be >= 0, got {value}")
+                raise ConfigError(f"Artifacts.{name} must be >= 0, got {value}")
             object.__setattr__(self, name, int(value))
         if 0 < self.resample < MIN_RESAMPLE:
-            raise ValueError(
+            raise ConfigError(
                 f"Artifacts.resample must be 0 (off) or a vertex count >= {MIN_RESAMPLE}, got {self.resample}"
             )
         for name in ("fragment", "eye_holes", "brow_holes"):
             value = getattr(self, name)
             if not isinstance(value, (bool, np.bool_)):
-                raise TypeError(f"Artifacts.{name} must be True or False, got {value!r}")
+                raise ConfigTypeError(f"Artifacts.{name} must be True or False, got {value!r}")
             object.__setattr__(self, name, bool(value))
 
     @property
@@ -213,11 +213,11 @@ class Artifacts:
     def from_mapping(cls, values: Mapping[str, object]) -> "Artifacts":
         """Build from a mapping (a TOML table, CLI options); unknown keys are an error."""
         if not isinstance(values, Mapping):
-            raise TypeError(f"artifacts must be a mapping of option to value, got {type(values).__name__}")
+            raise ConfigTypeError(f"artifacts must be a mapping of option to value, got {type(values).__name__}")
         known = [f.name for f in dataclasses.fields(cls)]
         unknown = sorted(set(values) - set(known))
         if unknown:
-            raise ValueError(f"unknown artifact option {unknown[0]!r}; known options: {', '.join(known)}")
+            raise ConfigError(f"unknown artifact option {unknown[0]!r}; known options: {', '.join(known)}")
         return cls(**values)
 
     @classmethod
@@ -229,7 +229,7 @@ class Artifacts:
             return value
         if isinstance(value, Mapping):
             return cls.from_mapping(value)
-        raise TypeError(f"artifacts must be None, an Artifacts or a mapping, got {type(value).__name__}")
+        raise ConfigTypeError(f"artifacts must be None, an Artifacts or a mapping, got {type(value).__name__}")
 
 
 def apply_artifacts(mesh: FaceMesh, artifacts: Artifacts, rng: np.random.Generator, *, annotation=None):
@@ -456,9 +456,9 @@ def displace_on_surface(mesh: FaceMesh, point, sigma: float, rng: np.random.Gene
 def check_sigma(name, value) -> float:
     """``value`` as a float number of mm >= 0 (``name`` says which option it is in the errors)."""
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise TypeError(f"{name} must be a number of mm, got {value!r}")
+        raise ConfigTypeError(f"{name} must be a number of mm, got {value!r}")
     if not math.isfinite(value) or value < 0:
-        raise ValueError(f"{name} must be a finite number of mm >= 0, got {value!r}")
+        raise ConfigError(f"{name} must be a finite number of mm >= 0, got {value!r}")
     return float(value)
 
 

@@ -26,6 +26,7 @@ from typing import Mapping
 
 import numpy as np
 
+from ..errors import ConfigError, ConfigTypeError
 from ..mesh import FaceMesh
 from .artifacts import Artifacts, apply_artifacts
 from .scan import EXPRESSIONS, FaceDataset, FaceScan, ScanInfo
@@ -88,7 +89,7 @@ def subject_ids(subjects: int, seed: int) -> tuple[str, ...]:
     """
     count = _subject_count(subjects)
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
-        raise TypeError(f"seed must be an integer, got {seed!r}")
+        raise ConfigTypeError(f"seed must be an integer, got {seed!r}")
     return tuple(f"{'F' if population_rng(seed, i, 'sex').random() < 0.5 else 'M'}{i + 1:04d}" for i in range(count))
 
 
@@ -142,9 +143,9 @@ def generated_scan(info: ScanInfo, mesh: FaceMesh, annotation, artifacts: Artifa
 
 def _subject_count(subjects) -> int:
     if isinstance(subjects, bool) or not isinstance(subjects, (int, np.integer)):
-        raise TypeError(f"subjects must be an integer, got {subjects!r}")
+        raise ConfigTypeError(f"subjects must be an integer, got {subjects!r}")
     if subjects < 1:
-        raise ValueError(f"subjects must be at least 1, got {subjects}")
+        raise ConfigError(f"subjects must be at least 1, got {subjects}")
     return int(subjects)
 
 

@@ -14,6 +14,7 @@ from typing import Callable, Iterable, Iterator, Mapping, Sequence
 
 import numpy as np
 
+from ..errors import ConfigError
 from ..mesh import FaceMesh
 
 __all__ = ["EXPRESSIONS", "EXPRESSION_NAMES", "ScanInfo", "FaceScan", "FaceDataset"]
@@ -207,19 +208,20 @@ class FaceDataset(Sequence[FaceScan]):
         if subjects is not None:
             if isinstance(subjects, (int, np.integer)):
                 if subjects < 1:
-                    raise ValueError(f"subjects must be at least 1, got {subjects}")
+                    raise ConfigError(f"subjects must be at least 1, got {subjects}")
                 keep = set(self.subjects[: int(subjects)])
             else:
                 keep = set(subjects)
                 unknown = keep - set(self.subjects)
                 if unknown:
-                    raise ValueError(f"{self.name}: no subject {sorted(unknown)[0]!r} (has {len(self.subjects)} subjects)")
+                    raise ConfigError(f"{self.name}: no subject {sorted(unknown)[0]!r} "
+                                      f"(has {len(self.subjects)} subjects)")
             infos = [i for i in infos if i.subject in keep]
         if expressions is not None:
             wanted = set(expressions)
             bad = wanted - set(EXPRESSIONS)
             if bad:
-                raise ValueError(f"unknown expression {sorted(bad)[0]!r}; choose from {', '.join(EXPRESSIONS)}")
+                raise ConfigError(f"unknown expression {sorted(bad)[0]!r}; choose from {', '.join(EXPRESSIONS)}")
             infos = [i for i in infos if i.expression in wanted]
         if intensities is not None:
             levels = {int(x) for x in np.atleast_1d(intensities)}

@@ -74,6 +74,7 @@ import numpy as np
 from scipy.interpolate import PchipInterpolator
 from scipy.spatial import Delaunay, cKDTree
 
+from ..errors import ConfigError, ConfigTypeError
 from ..mesh import FaceMesh, compact
 from .artifacts import Artifacts
 from .population import (
@@ -432,22 +433,22 @@ class SyntheticSubject:
 
     def __post_init__(self):
         if self.sex not in ("F", "M"):
-            raise ValueError(f"sex must be 'F' or 'M', got {self.sex!r}")
+            raise ConfigError(f"sex must be 'F' or 'M', got {self.sex!r}")
         for f in dataclasses.fields(self):
             if f.name in ("sex", "action_gains"):
                 continue
             value = getattr(self, f.name)
             if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) \
                     or not math.isfinite(value):
-                raise ValueError(f"SyntheticSubject.{f.name} must be a finite number, got {value!r}")
+                raise ConfigError(f"SyntheticSubject.{f.name} must be a finite number, got {value!r}")
             object.__setattr__(self, f.name, float(value))
         for name, (lo, hi) in _FACTOR_RANGES.items():
             if not lo <= getattr(self, name) <= hi:
-                raise ValueError(f"SyntheticSubject.{name} must lie in [{lo}, {hi}], got {getattr(self, name)}")
+                raise ConfigError(f"SyntheticSubject.{name} must lie in [{lo}, {hi}], got {getattr(self, name)}")
         gains = dict(self.action_gains)
         unknown = sorted(set(gains) - set(ACTION_UNITS))
         if unknown:
-            raise ValueError(f"unknown action unit {unknown[0]!r}; known: {', '.join(ACTION_UNITS)}")
+            raise ConfigError(f"unknown action unit {unknown[0]!r}; known: {', '.join(ACTION_UNITS)}")
         object.__setattr__(self, "action_gains", {k: float(v) for k, v in gains.items()})
 
     @classmethod
@@ -463,7 +464,7 @@ class SyntheticSubject:
         if sex is None:
             sex = "F" if rng.random() < 0.5 else "M"
         if sex not in _SEX_OFFSET:
-            raise ValueError(f"sex must be 'F' or 'M', got {sex!r}")
+            raise ConfigError(f"sex must be 'F' or 'M', got {sex!r}")
         values = {}
         for name, (mean, std) in _IDENTITY_PRIOR.items():
             mean += _SEX_OFFSET[sex].get(name, 0.0)
@@ -668,26 +669,26 @@ def _expression_displacement(template: _Template, p: SyntheticSubject, V, expres
 
 def _check_resolution(resolution) -> float:
     if isinstance(resolution, bool) or not isinstance(resolution, (int, float, np.integer, np.floating)):
-        raise TypeError(f"resolution must be a number of millimetres, got {resolution!r}")
+        raise ConfigTypeError(f"resolution must be a number of millimetres, got {resolution!r}")
     lo, hi = _RESOLUTION_RANGE
     if not (lo <= resolution <= hi):
-        raise ValueError(f"resolution must lie in [{lo}, {hi}] mm, got {resolution!r}")
+        raise ConfigError(f"resolution must lie in [{lo}, {hi}] mm, got {resolution!r}")
     return float(resolution)
 
 
 def _check_seed(seed) -> int:
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
-        raise TypeError(f"seed must be an integer, got {seed!r}")
+        raise ConfigTypeError(f"seed must be an integer, got {seed!r}")
     return int(seed)
 
 
 def _check_labels(expression, intensity):
     if expression not in EXPRESSIONS:
-        raise ValueError(f"expression must be one of {', '.join(EXPRESSIONS)}, got {expression!r}")
+        raise ConfigError(f"expression must be one of {', '.join(EXPRESSIONS)}, got {expression!r}")
     if isinstance(intensity, bool) or not isinstance(intensity, (int, np.integer)) or not 0 <= intensity <= 4:
-        raise ValueError(f"intensity must be an integer from 0 to 4, got {intensity!r}")
+        raise ConfigError(f"intensity must be an integer from 0 to 4, got {intensity!r}")
     if (expression == "NE") != (intensity == 0):
-        raise ValueError(f"intensity 0 is for the neutral expression only, got {expression} at {intensity}")
+        raise ConfigError(f"intensity 0 is for the neutral expression only, got {expression} at {intensity}")
 
 
 def _make_scan(template, subject: SyntheticSubject, info: ScanInfo, artifacts: Artifacts, seed: int):
