@@ -9,6 +9,9 @@ import io
 import json
 import logging
 import os
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -22,6 +25,7 @@ from tprl.cache import (
     Cache,
     CacheStats,
     NullCache,
+    code_fingerprint,
     default_cache_dir,
     descriptor_key,
     file_key,
@@ -104,6 +108,60 @@ def test_keys_include_the_version_and_cache_format(monkeypatch):
     monkeypatch.undo()
     monkeypatch.setattr(cache_module, "CACHE_FORMAT", CACHE_FORMAT + 1)
     assert key("x") != before
+
+
+def test_a_changed_code_fingerprint_is_a_miss_and_the_same_one_a_hit(cache, face, monkeypatch):
+    pconfig = PreprocessConfig()
+    monkeypatch.setattr(cache_module, "code_fingerprint", lambda: "a" * 64)
+    pre = preprocess_key(mesh_key(face), pconfig)
+    cache.put_mesh(pre, face)
+    monkeypatch.setattr(cache_module, "code_fingerprint", lambda: "b" * 64)  # an edited algorithm, a new libigl
+    changed = preprocess_key(mesh_key(face), pconfig)
+    assert changed != pre
+    calls = []
+    assert cache.get_or_compute("preprocess", changed, lambda: calls.append(1) or face) is face
+    assert calls == [1] and cache.stats.hits == 0 and cache.stats.misses == 1
+    monkeypatch.setattr(cache_module, "code_fingerprint", lambda: "a" * 64)  # back to the code that wrote it
+    assert preprocess_key(mesh_key(face), pconfig) == pre
+    assert cache.get_mesh(pre).V.tobytes() == face.V.tobytes() and cache.stats.hits == 1
+
+
+def test_the_fingerprint_follows_the_package_source_and_the_library_versions(tmp_path):
+    package = tmp_path / "tprl"
+    (package / "cli").mkdir(parents=True)
+    (package / "data").mkdir()
+    (package / "geodesics.py").write_text("STEP = 1\n")
+    (package / "data" / "synthetic.py").write_text("SEED = 0\n")
+    (package / "cli" / "face.py").write_text("HELP = 'a'\n")
+    (package / "notes.txt").write_text("not code")
+    versions = {"python": "3.12", "numpy": "numpy 2.0.0", "igl": "libigl 2.6.1", "open3d": "absent"}
+    fingerprint = cache_module._fingerprint(package, versions)
+    assert len(fingerprint) == 64
+    (package / "cli" / "face.py").write_text("HELP = 'b'\n")
+    (package / "notes.txt").write_text("changed")
+    assert cache_module._fingerprint(package, versions) == fingerprint  # the command line and other files: no
+    (package / "data" / "synthetic.py").write_text("SEED = 1\n")
+    assert cache_module._fingerprint(package, versions) != fingerprint
+    (package / "data" / "synthetic.py").write_text("SEED = 0\n")
+    assert cache_module._fingerprint(package, versions) == fingerprint
+    (package / "data" / "synthetic.py").rename(package / "data" / "generated.py")  # same bytes, other module
+    assert cache_module._fingerprint(package, versions) != fingerprint
+    (package / "data" / "generated.py").rename(package / "data" / "synthetic.py")
+    for change in ({"igl": "libigl 2.6.2"}, {"open3d": "open3d-cpu 0.19.0"}, {"python": "3.13"}):
+        assert cache_module._fingerprint(package, {**versions, **change}) != fingerprint, change
+
+
+def test_the_fingerprint_reads_library_versions_without_importing_them():
+    program = ("import json, sys; import tprl.cache as c; fp = c.code_fingerprint(); "
+               "print(json.dumps([fp, c._dependency_versions(), 'pymeshlab' in sys.modules, 'open3d' in sys.modules]))")
+    out = subprocess.run([sys.executable, "-c", program], capture_output=True, text=True, check=True).stdout
+    fingerprint, versions, pymeshlab_imported, open3d_imported = json.loads(out)
+    assert fingerprint == code_fingerprint()  # the same code in another process: the same fingerprint
+    assert versions["numpy"] == f"numpy {np.__version__}"
+    assert versions["scipy"].startswith("scipy ") and versions["igl"].startswith("libigl ")
+    assert versions["python"] == f"{sys.version_info.major}.{sys.version_info.minor}"
+    assert set(versions) == {"python", "numpy", "scipy", "igl", "pymeshlab", "open3d"}
+    assert not pymeshlab_imported and not open3d_imported
 
 
 def test_description_options_change_the_descriptor_key_but_not_the_potentials_key(face):
@@ -399,6 +457,86 @@ def test_info_and_clear(cache, face, described):
         cache.clear("meshes")
 
 
+# ------------------------------------------------------------------ verify
+
+
+def _age(path: Path, hours: float):
+    then = time.time() - hours * 3600
+    os.utime(path, (then, then))
+
+
+def test_verify_removes_exactly_the_damaged_files_and_keeps_the_good_ones(cache, face, described, monkeypatch):
+    U, descriptor = described
+    names = DescriptorConfig().reference
+    meshes = [key("mesh", i) for i in range(8)]
+    for k in meshes:
+        cache.put_mesh(k, face)
+    cache.put_potentials(key("p"), U, names)
+    cache.put_descriptor(key("d"), descriptor)
+    cache.put_curve_distances(key("c"), np.ones((3, 4)))
+    undecodable = key("two rows, one name")  # its checksum holds, but it makes no potentials
+    cache.put_arrays("potentials", undecodable, {"U": np.zeros((2, 3)), "names": np.array(["nose_tip"])})
+    monkeypatch.setattr(cache_module, "code_fingerprint", lambda: "0" * 64)
+    stale = key("made by other code")
+    cache.put_mesh(stale, face)
+    monkeypatch.undo()
+    damages = {meshes[0]: (_flip_bytes, ""), meshes[1]: (_truncate, ""), meshes[2]: (_empty, "the file is empty"),
+               meshes[3]: (_not_an_archive, "not an npz archive"), meshes[4]: (_other_payload, "checksum mismatch"),
+               meshes[5]: (_wrong_header, "header key is")}
+    for k, (damage, _) in damages.items():
+        damage(cache.path("preprocess", k))
+    folder = cache.path("potentials", key("p")).parent
+    old_temp, new_temp = folder / ".a.npz.00000000.tmp", folder / ".b.npz.11111111.tmp"
+    old_temp.write_bytes(b"half an entry")
+    new_temp.write_bytes(b"being written")
+    _age(old_temp, 2.0)
+    stray = cache.root / "notes.txt"
+    stray.write_text("not the cache's")
+
+    report = cache.verify()
+    reasons = {b.path: b.reason for b in report.bad}
+    damaged = {cache.path("preprocess", k) for k in damages} | {cache.path("potentials", undecodable)}
+    assert set(reasons) == damaged | {old_temp}
+    for k, (_, reason) in damages.items():
+        assert reason in reasons[cache.path("preprocess", k)]
+    assert "potentials of shape (2, 3) (float64) for 1 names" in reasons[cache.path("potentials", undecodable)]
+    assert "writer that stopped" in reasons[old_temp]
+    assert all(b.removed for b in report.bad) and not report.healthy and report.not_removed == ()
+    assert report.good == {"preprocess": 2, "potentials": 1, "descriptor": 1, "curves": 1}
+    assert report.stale == {"preprocess": 1, "potentials": 0, "descriptor": 0, "curves": 0}
+    assert report.removed("preprocess") == 6 and report.removed("potentials") == 1 and report.temp_in_progress == 1
+    assert not any(path.exists() for path in damaged | {old_temp})
+    assert new_temp.exists() and stray.exists() and cache.path("preprocess", stale).exists()
+    # the good ones still read, and a second verification finds nothing wrong
+    assert all(cache.get_mesh(k) is not None for k in meshes[6:]) and cache.get_descriptor(key("d")) is not None
+    again = cache.verify()
+    assert again.healthy and again.good == report.good and again.stale == report.stale
+
+
+def test_verify_records_its_result_and_info_reports_it(cache, face):
+    assert cache.info().last_verified is None
+    cache.put_mesh(key("a"), face)
+    cache.put_mesh(key("b"), face)
+    _truncate(cache.path("preprocess", key("b")))
+    report = cache.verify()
+    record = cache.info().last_verified
+    assert record == json.loads((cache.root / "verified.json").read_text())
+    assert record["time"] == report.time and record["good"]["preprocess"] == 1
+    assert record["removed"]["preprocess"] == 1 and record["fingerprint"] == code_fingerprint()
+    assert not list(cache.root.glob(".*.tmp"))  # written atomically
+    (cache.root / "verified.json").write_text("{not json")
+    assert cache.info().last_verified is None  # an unreadable record: never verified, as far as we know
+    cache.verify()
+    assert cache.clear() == 1 and cache.info().last_verified is None  # nothing left that it described
+
+
+def test_verify_of_a_folder_not_yet_made_creates_nothing(tmp_path):
+    report = Cache(tmp_path / "new").verify()
+    assert report.healthy and sum(report.good.values()) == 0 and not (tmp_path / "new").exists()
+    with pytest.raises(cache_module.TprlError, match="disabled"):
+        NullCache().verify()
+
+
 def test_cache_folder_is_the_argument_else_the_environment_else_the_user_cache(monkeypatch, tmp_path):
     import platformdirs
 
@@ -461,6 +599,41 @@ def test_cache_info_and_clear_commands(tmp_path, face, capsys, monkeypatch):
     assert run(["cache", "clear", "--cache-dir", str(root)]) == 0
     assert "removed 2 entries" in capsys.readouterr().out
     assert Cache(root).info().total_entries == 0
+
+
+def test_cache_verify_command_exit_status_and_info_afterwards(tmp_path, face, capsys):
+    root = tmp_path / "c"
+    cache = Cache(root)
+    for name in "abc":
+        cache.put_mesh(key(name), face)
+    assert run(["cache", "info", "--cache-dir", str(root)]) == 0
+    assert "never verified" in capsys.readouterr().out
+
+    assert run(["cache", "verify", "--cache-dir", str(root)]) == 0
+    out = capsys.readouterr().out
+    assert "the cache is healthy" in out and "removed:" not in out
+
+    bad = cache.path("preprocess", key("b"))
+    _flip_bytes(bad)
+    from tprl.cli import main
+
+    assert main(["cache", "verify", "--cache-dir", str(root)]) == 1  # found and removed: healthy now
+    out = capsys.readouterr().out
+    assert f"removed: {bad}: " in out and "1 bad files were found and removed" in out and not bad.exists()
+    time_line = next(line for line in out.splitlines() if line.startswith("verified "))
+    assert run(["cache", "info", "--cache-dir", str(root)]) == 0
+    out = capsys.readouterr().out
+    assert f"not verified since {time_line.split(' at ')[1]} (then 2 good, 0 stale, 1 bad removed)" in out
+    assert "2 entries" in out
+
+    blocked = cache.path("descriptor", key("d"))  # a folder where an entry should be: unreadable, undeletable
+    blocked.mkdir(parents=True)
+    assert run(["cache", "verify", "--cache-dir", str(root), "--json"]) == 2
+    report = json.loads(capsys.readouterr().out)
+    assert report["status"] == 2 and report["not_removed"] == 1 and report["good"]["preprocess"] == 2
+    assert [b["path"] for b in report["bad"]] == [str(blocked)] and "cannot delete it" in report["bad"][0]["reason"]
+    assert run(["cache", "info", "--cache-dir", str(root), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["last_verified"]["not_removed"] == 1
 
 
 def test_cache_commands_reject_an_unknown_stage(tmp_path, capsys):

@@ -17,8 +17,19 @@ stage              key made from
 
 so changing ``lines``, ``levels``, ``extract`` or ``alpha`` reuses the
 potentials (the expensive geodesics), and changing an input file changes every
-key.  Every key also holds the tprl version and :data:`CACHE_FORMAT`, so a new
-version never reads an old entry.
+key.  Every key also holds the tprl version, :data:`CACHE_FORMAT` and the
+:func:`code_fingerprint`: a SHA-256 of the source of the installed tprl package
+(every ``tprl/**/*.py`` but the command line, ``tprl/cli``) and of the versions
+of Python (major.minor), numpy, scipy, libigl, pymeshlab and open3d.  So an
+edited algorithm (in an editable install the version stays the same) or an
+upgraded library is a miss, never a stale result.  The fingerprint covers the
+whole package rather than the modules of each stage: a stage calls into many
+modules, a hand-kept list of them would miss one sooner or later, and a miss
+only costs a recomputation.  It is computed once per process (about 3 ms; the
+versions are read from the installed distributions' metadata, without
+importing the libraries).  Tests replace it with
+``monkeypatch.setattr(tprl.cache, "code_fingerprint", lambda: "other")``
+(that reaches this process only, not joblib workers).
 
 An entry is an ``.npz`` file (no pickle) at ``root/<stage>/<key[:2]>/<key>.npz``,
 written atomically (temporary file, ``fsync``, :func:`os.replace`), with a
@@ -27,6 +38,11 @@ or unreadable entry is logged, deleted, counted in :attr:`Cache.stats` and
 treated as a miss, so the caller recomputes it and writes it again.  A write
 that fails (a full disk, a read-only folder) leaves no entry and no temporary
 file behind, is logged and counted, and the computation goes on.
+
+:meth:`Cache.verify` (``tprl cache verify``) reads and checks every entry of
+every stage, removes the bad ones and the temporary files of writers that
+stopped, and records when it ran and what it found in ``root/verified.json``,
+which :meth:`Cache.info` reports.
 
 The cache folder is chosen by :func:`default_cache_dir`: the argument (the
 CLI's ``--cache-dir``), else the environment variable ``TPRL_CACHE_DIR``, else
@@ -53,14 +69,19 @@ CacheStats(hits=1, misses=1, corrupt=0, writes=1, write_errors=0)
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
+import importlib.metadata
 import json
 import logging
 import os
 import re
+import sys
+import time
 import zipfile
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from datetime import datetime, timezone
 from pathlib import Path
 from typing import Callable
 
@@ -68,19 +89,24 @@ import numpy as np
 
 from . import __version__
 from .errors import TprlError
-from .files import atomic_write
+from .files import atomic_write, write_text_atomic
 from .mesh import FaceMesh
 
 __all__ = [
     "CACHE_FORMAT",
     "STAGES",
     "ENV_VAR",
+    "VERIFIED_FILE",
+    "STALE_TEMP_SECONDS",
     "CacheStats",
     "CacheInfo",
+    "BadFile",
+    "VerifyReport",
     "Cache",
     "NullCache",
     "default_cache_dir",
     "open_cache",
+    "code_fingerprint",
     "key",
     "file_key",
     "mesh_key",
@@ -104,6 +130,16 @@ STAGES = ("preprocess", "potentials", "descriptor", "curves")
 #: The environment variable that names the cache folder.
 ENV_VAR = "TPRL_CACHE_DIR"
 
+#: What :meth:`Cache.verify` records in the cache folder: when it ran and what it found.
+VERIFIED_FILE = "verified.json"
+#: A temporary file untouched for this long (seconds) was left by a writer that stopped; younger ones may
+#: belong to a writer at work in another process (a write takes well under a minute).
+STALE_TEMP_SECONDS = 3600
+
+#: The libraries whose version enters :func:`code_fingerprint`: import name -> distribution names (the first
+#: one installed counts; open3d is ``open3d-cpu`` on x86-64 Linux).
+_DEPENDENCIES = {"numpy": ("numpy",), "scipy": ("scipy",), "igl": ("libigl",), "pymeshlab": ("pymeshlab",),
+                 "open3d": ("open3d", "open3d-cpu")}
 _HEADER = "__tprl_cache__"
 _META = "__meta__"
 _KEY_RE = re.compile(r"^[0-9a-f]{64}$")
@@ -119,8 +155,62 @@ class _CorruptEntry(Exception):
 # ------------------------------------------------------------------ keys
 
 
+def code_fingerprint() -> str:
+    """A SHA-256 hex digest of the code that makes the cached results; part of every key.
+
+    It covers the source of the installed tprl package (every ``*.py`` file
+    below it, by relative path and bytes, except the command line
+    ``tprl/cli``) and the versions of Python (major.minor), numpy, scipy,
+    libigl, pymeshlab and open3d, read from the installed distributions'
+    metadata (the libraries are not imported).  Computed once per process.
+
+    Tests may replace it: ``monkeypatch.setattr(tprl.cache, "code_fingerprint",
+    lambda: "other")`` changes every key made in this process afterwards.
+
+    Examples
+    --------
+    >>> fp = code_fingerprint()
+    >>> len(fp), fp == code_fingerprint()
+    (64, True)
+    """
+    return _installed_fingerprint()
+
+
+@functools.lru_cache(maxsize=None)
+def _installed_fingerprint() -> str:
+    return _fingerprint(Path(__file__).resolve().parent, _dependency_versions())
+
+
+def _fingerprint(package: Path, versions: Mapping) -> str:
+    """The digest of the ``*.py`` files below ``package`` (but ``cli/``) and of ``versions``."""
+    h = hashlib.sha256()
+    sources = sorted(p.relative_to(package).as_posix() for p in package.rglob("*.py"))
+    for name in sources:
+        if name.startswith("cli/"):  # argument parsing: no cached result depends on it
+            continue
+        _encode(name, h)
+        _encode((package / name).read_bytes(), h)
+    _encode(dict(versions), h)
+    return h.hexdigest()
+
+
+def _dependency_versions() -> dict:
+    """``{"python": "3.12", "numpy": "numpy 2.4.6", ..., "open3d": "open3d-cpu 0.20.0"}``; "absent" if not installed."""
+    versions = {"python": f"{sys.version_info.major}.{sys.version_info.minor}"}
+    for module, distributions in _DEPENDENCIES.items():
+        versions[module] = "absent"
+        for name in distributions:
+            try:
+                versions[module] = f"{name} {importlib.metadata.version(name)}"
+                break
+            except importlib.metadata.PackageNotFoundError:
+                continue
+    return versions
+
+
 def key(*parts) -> str:
-    """A SHA-256 hex digest of a canonical encoding of ``parts``, tprl version and cache format included.
+    """A SHA-256 hex digest of a canonical encoding of ``parts``, with the tprl version, the cache format
+    and the :func:`code_fingerprint`.
 
     Parameters
     ----------
@@ -150,7 +240,7 @@ def key(*parts) -> str:
     False
     """
     h = hashlib.sha256()
-    _encode(("tprl-cache", CACHE_FORMAT, __version__), h)
+    _encode(("tprl-cache", CACHE_FORMAT, __version__, code_fingerprint()), h)
     _encode(parts, h)
     return h.hexdigest()
 
@@ -400,7 +490,13 @@ class CacheInfo:
         Size per stage.
     total_bytes : int
     temp_files : int
-        Temporary files left by writers that were killed (removed by ``clear``).
+        Temporary files: of writers at work, or left by writers that were
+        killed (``clear`` removes them all, ``verify`` those of stopped writers).
+    last_verified : dict or None
+        What the last :meth:`Cache.verify` recorded (:meth:`VerifyReport.record`:
+        its ``time`` and counts), or None if the cache was never verified.
+        ``entries`` counts files found, not checked: entries written or damaged
+        since then are counted as they are.
     """
 
     root: Path | None
@@ -408,6 +504,7 @@ class CacheInfo:
     bytes: dict = field(default_factory=dict)
     total_bytes: int = 0
     temp_files: int = 0
+    last_verified: dict | None = None
 
     @property
     def total_entries(self) -> int:
@@ -416,7 +513,91 @@ class CacheInfo:
     def to_dict(self) -> dict:
         return {"root": None if self.root is None else str(self.root), "entries": dict(self.entries),
                 "bytes": dict(self.bytes), "total_entries": self.total_entries,
-                "total_bytes": self.total_bytes, "temp_files": self.temp_files}
+                "total_bytes": self.total_bytes, "temp_files": self.temp_files,
+                "last_verified": self.last_verified}
+
+
+@dataclass(frozen=True)
+class BadFile:
+    """A file :meth:`Cache.verify` found bad: a damaged entry, or a temporary file of a stopped writer.
+
+    Attributes
+    ----------
+    stage : str
+    path : Path
+    reason : str
+        What was wrong, e.g. ``"checksum mismatch"``.
+    removed : bool
+        False if it could not be deleted (the reason then says why).
+    temporary : bool
+        A temporary file rather than an entry.
+    """
+
+    stage: str
+    path: Path
+    reason: str
+    removed: bool
+    temporary: bool = False
+
+    def to_dict(self) -> dict:
+        return {"stage": self.stage, "path": str(self.path), "reason": self.reason, "removed": self.removed,
+                "temporary": self.temporary}
+
+
+@dataclass(frozen=True)
+class VerifyReport:
+    """What :meth:`Cache.verify` found.
+
+    Attributes
+    ----------
+    root : Path
+    time : str
+        When the verification started (ISO 8601, UTC).
+    good : dict of str to int
+        Per stage, the entries read, checked and decoded: this code reads them.
+    stale : dict of str to int
+        Per stage, sound entries made by another tprl version, code or
+        library version (another :func:`code_fingerprint`) or another entry
+        format: this code never asks for them, so they are kept (a shared
+        cache may serve another installation) but not decoded (their checksum
+        is checked when their format is this one).  ``clear`` removes them.
+    bad : tuple of BadFile
+        The damaged entries and the temporary files of stopped writers, removed.
+    temp_in_progress : int
+        Temporary files younger than :data:`STALE_TEMP_SECONDS`, left alone.
+    """
+
+    root: Path
+    time: str
+    good: dict
+    stale: dict
+    bad: tuple = ()
+    temp_in_progress: int = 0
+
+    @property
+    def healthy(self) -> bool:
+        """True if nothing bad was found."""
+        return not self.bad
+
+    @property
+    def not_removed(self) -> tuple:
+        """The bad files that could not be deleted: the cache is still damaged."""
+        return tuple(b for b in self.bad if not b.removed)
+
+    def removed(self, stage: str) -> int:
+        """How many bad entries (not temporary files) of ``stage`` were removed."""
+        return sum(1 for b in self.bad if b.stage == stage and b.removed and not b.temporary)
+
+    def record(self) -> dict:
+        """The summary :meth:`Cache.verify` stores in :data:`VERIFIED_FILE`: time and counts, no paths."""
+        return {"time": self.time, "tprl": __version__, "fingerprint": code_fingerprint(),
+                "good": dict(self.good), "stale": dict(self.stale),
+                "removed": {s: self.removed(s) for s in STAGES},
+                "temp_removed": sum(1 for b in self.bad if b.temporary and b.removed),
+                "not_removed": len(self.not_removed), "temp_in_progress": self.temp_in_progress}
+
+    def to_dict(self) -> dict:
+        return {"root": str(self.root), **self.record(), "bad": [b.to_dict() for b in self.bad]}
 
 
 # ------------------------------------------------------------------ the cache
@@ -525,8 +706,7 @@ class Cache:
                 raise TypeError(f"array {name!r} has dtype object; the cache stores no pickles")
             payload[name] = value
         payload[_META] = np.array(json.dumps(dict(meta or {}), sort_keys=True))
-        header = {"format": CACHE_FORMAT, "tprl": __version__, "stage": stage, "key": key,
-                  "checksum": _checksum(payload)}
+        header = {**_expected_header(stage, key), "checksum": _checksum(payload)}
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
             with atomic_write(path) as handle:
@@ -562,21 +742,7 @@ class Cache:
         ``name`` replaces the stored name (two files with the same content
         share an entry, and the entry keeps the first one's name).
         """
-        found = self.get_arrays("preprocess", key)
-        if found is None:
-            return None
-        arrays, meta = found
-        try:
-            names = [str(n) for n in arrays["landmark_names"]]
-            points = arrays["landmark_points"]
-            if points.shape != (len(names), 3):
-                raise _CorruptEntry(f"{len(names)} landmark names but points of shape {points.shape}")
-            mesh = FaceMesh(arrays["V"], arrays["F"], dict(zip(names, points)),
-                            name if name is not None else str(meta.get("name", "mesh")))
-        except (_CorruptEntry, KeyError, ValueError, TypeError) as exc:
-            self._undo_hit(self.path("preprocess", key), exc)
-            return None
-        return mesh
+        return self._get("preprocess", key, functools.partial(_decode_mesh, name=name))
 
     def put_mesh(self, key: str, mesh: FaceMesh) -> bool:
         """Store a pre-processed mesh (V, F, landmark names and points, name)."""
@@ -593,18 +759,7 @@ class Cache:
 
         ``U`` is (r, n) float64, one row per landmark of ``names`` (a tuple of str).
         """
-        found = self.get_arrays("potentials", key)
-        if found is None:
-            return None
-        arrays, _ = found
-        try:
-            U, names = arrays["U"], tuple(str(n) for n in arrays["names"])
-            if U.dtype != np.float64 or U.ndim != 2 or U.shape[0] != len(names):
-                raise _CorruptEntry(f"potentials of shape {U.shape} ({U.dtype}) for {len(names)} names")
-        except (_CorruptEntry, KeyError) as exc:
-            self._undo_hit(self.path("potentials", key), exc)
-            return None
-        return U, names
+        return self._get("potentials", key, _decode_potentials)
 
     def put_potentials(self, key: str, U, names) -> bool:
         """Store potentials ``U`` (r, n) with the names of their r landmarks."""
@@ -616,27 +771,7 @@ class Cache:
 
     def get_descriptor(self, key: str):
         """A :class:`~tprl.descriptor.Descriptor` (stage ``"descriptor"``), or None."""
-        from .descriptor import CURVE_ARRAYS, Descriptor, DescriptorConfig, check_curve_arrays
-
-        found = self.get_arrays("descriptor", key)
-        if found is None:
-            return None
-        arrays, meta = found
-        try:
-            parts = {k: arrays[k] for k in _DESCRIPTOR_ARRAYS}
-            parts.update({k: arrays[k] for k in CURVE_ARRAYS if k in arrays})
-            K, M = parts["mask"].shape
-            if parts["points"].shape != (K, M, 3):
-                raise _CorruptEntry(f"points of shape {parts['points'].shape} for a mask of {(K, M)}")
-            problem = check_curve_arrays(parts, (K, M))
-            if problem:
-                raise _CorruptEntry(problem)
-            descriptor = Descriptor(config=DescriptorConfig.from_dict(meta["config"]), version=meta["version"],
-                                    meta=meta.get("meta", {}), **parts)
-        except (_CorruptEntry, KeyError, ValueError, TypeError) as exc:
-            self._undo_hit(self.path("descriptor", key), exc)
-            return None
-        return descriptor
+        return self._get("descriptor", key, _decode_descriptor)
 
     def put_descriptor(self, key: str, descriptor) -> bool:
         """Store a descriptor (the arrays and metadata of :meth:`Descriptor.save`)."""
@@ -651,15 +786,7 @@ class Cache:
 
     def get_curve_distances(self, key: str):
         """Per-curve distances (stage ``"curves"``): a (pairs, curves) float64 array, or None."""
-        found = self.get_arrays("curves", key)
-        if found is None:
-            return None
-        arrays, _ = found
-        D = arrays.get("D")
-        if D is None or D.dtype != np.float64 or D.ndim != 2:
-            self._undo_hit(self.path("curves", key), _CorruptEntry("no (pairs, curves) float64 array 'D'"))
-            return None
-        return D
+        return self._get("curves", key, _decode_curves)
 
     def put_curve_distances(self, key: str, D) -> bool:
         """Store per-curve distances, a (pairs, curves) float64 array (NaN where not compared)."""
@@ -668,10 +795,21 @@ class Cache:
             raise ValueError(f"per-curve distances must be a 2-D float64 array, got {D.dtype} {D.shape}")
         return self.put_arrays("curves", key, {"D": D})
 
-    def _undo_hit(self, path, exc) -> None:
-        """A verified entry whose payload still does not make a valid object: corrupt after all."""
-        self.stats.hits -= 1
-        self._corrupt(path, exc)
+    def _get(self, stage: str, key: str, decode: Callable):
+        """``decode(arrays, meta)`` of the entry, or None on a miss.
+
+        An entry whose checksum holds but whose payload does not make a valid
+        object is corrupt after all: its hit becomes a miss.
+        """
+        found = self.get_arrays(stage, key)
+        if found is None:
+            return None
+        try:
+            return decode(*found)
+        except _DECODE_ERRORS as exc:
+            self.stats.hits -= 1
+            self._corrupt(self.path(stage, key), exc)
+            return None
 
     _GETTERS = {"preprocess": "get_mesh", "potentials": "get_potentials", "descriptor": "get_descriptor",
                 "curves": "get_curve_distances"}
@@ -752,7 +890,75 @@ class Cache:
                 sizes[stage] += size
             else:
                 temps += 1
-        return CacheInfo(self.root, entries, sizes, sum(sizes.values()), temps)
+        return CacheInfo(self.root, entries, sizes, sum(sizes.values()), temps, self.last_verified())
+
+    def last_verified(self) -> dict | None:
+        """What the last :meth:`verify` recorded (:meth:`VerifyReport.record`), or None if none did."""
+        try:
+            record = json.loads((self.root / VERIFIED_FILE).read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            return None
+        except (OSError, ValueError) as exc:  # ValueError: bad JSON or bad UTF-8
+            logger.warning("cannot read %s (%s); taking the cache as never verified",
+                           self.root / VERIFIED_FILE, _describe(exc))
+            return None
+        return record if isinstance(record, dict) and isinstance(record.get("time"), str) else None
+
+    def verify(self, *, temp_age: float = STALE_TEMP_SECONDS) -> VerifyReport:
+        """Read and check every entry of every stage; remove the bad ones; record the result.
+
+        Each entry is read whole and checked as a read would (archive, header,
+        checksum), then decoded into its object (mesh, potentials, descriptor,
+        per-curve distances).  An entry that fails (truncated, flipped bytes,
+        empty, unreadable, a wrong header, a payload that makes no valid
+        object) is deleted; so is a temporary file untouched for ``temp_age``
+        seconds (its writer stopped).  Entries of another tprl version, code
+        fingerprint or entry format are counted as stale and kept.  The
+        summary (:meth:`VerifyReport.record`) is written atomically to
+        ``root/verified.json``; if that fails, a warning is logged.
+
+        Another process may use the cache meanwhile: an entry it replaces just
+        as a bad one is deleted is lost, which costs a recomputation, nothing else.
+
+        Parameters
+        ----------
+        temp_age : float
+            Seconds after which a temporary file counts as a stopped writer's.
+
+        Returns
+        -------
+        VerifyReport
+        """
+        started = _utc_now()
+        good = {s: 0 for s in STAGES}
+        stale = {s: 0 for s in STAGES}
+        bad, in_progress = [], 0
+        now = time.time()
+        for stage, path, is_entry in list(self._files(None)):
+            try:
+                if not is_entry:
+                    idle = now - path.stat().st_mtime
+                    if idle < temp_age:
+                        in_progress += 1
+                        continue
+                    bad.append(_remove(stage, path, f"temporary file of a writer that stopped "
+                                                    f"(untouched for {idle / 3600:.1f} h)", temporary=True))
+                elif _check_file(stage, path):
+                    good[stage] += 1
+                else:
+                    stale[stage] += 1
+            except FileNotFoundError:  # removed meanwhile (a clear, or its writer finished)
+                continue
+            except (*_DECODE_ERRORS, *_READ_ERRORS) as exc:
+                bad.append(_remove(stage, path, _describe(exc)))
+        report = VerifyReport(self.root, started, good, stale, tuple(bad), in_progress)
+        if self.root.is_dir():
+            try:
+                write_text_atomic(self.root / VERIFIED_FILE, json.dumps(report.record(), indent=2) + "\n")
+            except OSError as exc:
+                logger.warning("cannot record the verification in %s (%s)", self.root / VERIFIED_FILE,
+                               _describe(exc))
+        return report
 
     def clear(self, stage: str | None = None) -> int:
         """Delete the entries of ``stage`` (all stages if None), and leftover temporary files.
@@ -777,6 +983,8 @@ class Cache:
             except FileNotFoundError:
                 continue
             removed += is_entry
+        if stage is None:  # the record would describe entries no longer there
+            (self.root / VERIFIED_FILE).unlink(missing_ok=True)
         for s in STAGES if stage is None else (stage,):
             folder = self.root / s
             if folder.is_dir():
@@ -819,6 +1027,12 @@ class NullCache(Cache):
     def info(self) -> CacheInfo:
         return CacheInfo(None, {s: 0 for s in STAGES}, {s: 0 for s in STAGES}, 0, 0)
 
+    def last_verified(self) -> None:
+        return None
+
+    def verify(self, *, temp_age: float = STALE_TEMP_SECONDS) -> VerifyReport:
+        raise TprlError("the cache is disabled: there is nothing to verify")
+
     def clear(self, stage: str | None = None) -> int:
         if stage is not None:
             _check_stage(stage)
@@ -838,9 +1052,17 @@ def _checksum(payload: Mapping) -> str:
     return h.hexdigest()
 
 
-def _read_entry(path: Path, stage: str, key: str):
-    """Load ``path`` and check its header and checksum; raise _CorruptEntry (or a read error) if bad."""
+def _expected_header(stage: str, key: str) -> dict:
+    """The header fields of an entry this code writes and reads (the checksum aside)."""
+    return {"format": CACHE_FORMAT, "tprl": __version__, "fingerprint": code_fingerprint(), "stage": stage,
+            "key": key}
+
+
+def _load_entry(path: Path):
+    """The header and arrays (metadata included) of the archive at ``path``; raise _CorruptEntry or a read error."""
     with open(path, "rb") as file:  # our own handle: np.load leaks its own when the zip is bad
+        if os.fstat(file.fileno()).st_size == 0:
+            raise _CorruptEntry("the file is empty")
         data = np.load(file, allow_pickle=False)
         if not hasattr(data, "files"):  # a bare .npy array, not an npz archive
             raise _CorruptEntry("not an npz archive")
@@ -849,10 +1071,19 @@ def _read_entry(path: Path, stage: str, key: str):
                 raise _CorruptEntry("no cache header")
             arrays = {name: data[name] for name in data.files}
     header = json.loads(str(arrays.pop(_HEADER)))
-    expected = {"format": CACHE_FORMAT, "tprl": __version__, "stage": stage, "key": key}
+    if not isinstance(header, dict):
+        raise _CorruptEntry("the cache header is not a JSON object")
+    return header, arrays
+
+
+def _mismatch(header: dict, expected: dict) -> str | None:
+    """What in ``header`` differs from ``expected`` (the first field), or None."""
     wrong = [k for k, v in expected.items() if header.get(k) != v]
-    if wrong:
-        raise _CorruptEntry(f"header {wrong[0]} is {header.get(wrong[0])!r}, expected {expected[wrong[0]]!r}")
+    return f"header {wrong[0]} is {header.get(wrong[0])!r}, expected {expected[wrong[0]]!r}" if wrong else None
+
+
+def _checked_payload(header: dict, arrays: dict) -> dict:
+    """Check ``arrays`` against the header's checksum, take the metadata out of them and return it."""
     if _META not in arrays:
         raise _CorruptEntry("no metadata")
     if header.get("checksum") != _checksum(arrays):
@@ -860,7 +1091,99 @@ def _read_entry(path: Path, stage: str, key: str):
     meta = json.loads(str(arrays.pop(_META)))
     if not isinstance(meta, dict):
         raise _CorruptEntry("metadata is not a JSON object")
-    return arrays, meta
+    return meta
+
+
+def _read_entry(path: Path, stage: str, key: str):
+    """Load ``path`` and check its header and checksum; raise _CorruptEntry (or a read error) if bad."""
+    header, arrays = _load_entry(path)
+    problem = _mismatch(header, _expected_header(stage, key))
+    if problem:
+        raise _CorruptEntry(problem)
+    return arrays, _checked_payload(header, arrays)
+
+
+# Each stage's payload to its object; they raise one of _DECODE_ERRORS if the arrays do not make one.
+_DECODE_ERRORS = (_CorruptEntry, KeyError, ValueError, TypeError)
+
+
+def _decode_mesh(arrays, meta, *, name=None) -> FaceMesh:
+    names = [str(n) for n in arrays["landmark_names"]]
+    points = arrays["landmark_points"]
+    if points.shape != (len(names), 3):
+        raise _CorruptEntry(f"{len(names)} landmark names but points of shape {points.shape}")
+    return FaceMesh(arrays["V"], arrays["F"], dict(zip(names, points)),
+                    name if name is not None else str(meta.get("name", "mesh")))
+
+
+def _decode_potentials(arrays, meta):
+    U, names = arrays["U"], tuple(str(n) for n in arrays["names"])
+    if U.dtype != np.float64 or U.ndim != 2 or U.shape[0] != len(names):
+        raise _CorruptEntry(f"potentials of shape {U.shape} ({U.dtype}) for {len(names)} names")
+    return U, names
+
+
+def _decode_descriptor(arrays, meta):
+    from .descriptor import CURVE_ARRAYS, Descriptor, DescriptorConfig, check_curve_arrays
+
+    parts = {k: arrays[k] for k in _DESCRIPTOR_ARRAYS}
+    parts.update({k: arrays[k] for k in CURVE_ARRAYS if k in arrays})
+    K, M = parts["mask"].shape
+    if parts["points"].shape != (K, M, 3):
+        raise _CorruptEntry(f"points of shape {parts['points'].shape} for a mask of {(K, M)}")
+    problem = check_curve_arrays(parts, (K, M))
+    if problem:
+        raise _CorruptEntry(problem)
+    return Descriptor(config=DescriptorConfig.from_dict(meta["config"]), version=meta["version"],
+                      meta=meta.get("meta", {}), **parts)
+
+
+def _decode_curves(arrays, meta):
+    D = arrays.get("D")
+    if D is None or D.dtype != np.float64 or D.ndim != 2:
+        raise _CorruptEntry("no (pairs, curves) float64 array 'D'")
+    return D
+
+
+_DECODERS = {"preprocess": _decode_mesh, "potentials": _decode_potentials, "descriptor": _decode_descriptor,
+             "curves": _decode_curves}
+
+
+def _check_file(stage: str, path: Path) -> bool:
+    """Whether the entry at ``path`` is current (True) or stale (False); raise as :func:`_read_entry` if bad.
+
+    Stale: sound, but of another entry format (not checksummed: this code
+    may not know how) or made by another tprl version or code fingerprint
+    (checksummed, not decoded: this code would decode it its own way).
+    """
+    key = path.stem
+    if path.parent.name != key[:2]:
+        raise _CorruptEntry(f"not in the folder of its key ({key[:2]})")
+    header, arrays = _load_entry(path)
+    if header.get("format") != CACHE_FORMAT:
+        return False
+    problem = _mismatch(header, {"stage": stage, "key": key})
+    if problem:
+        raise _CorruptEntry(problem)
+    meta = _checked_payload(header, arrays)
+    if _mismatch(header, _expected_header(stage, key)):
+        return False
+    _DECODERS[stage](arrays, meta)
+    return True
+
+
+def _utc_now() -> str:
+    return datetime.now(timezone.utc).isoformat(timespec="seconds").replace("+00:00", "Z")
+
+
+def _remove(stage: str, path: Path, reason: str, *, temporary: bool = False) -> BadFile:
+    """Delete a bad file of the cache and say what became of it."""
+    try:
+        path.unlink(missing_ok=True)
+    except OSError as exc:
+        logger.warning("cannot delete bad cache file %s (%s)", path, _describe(exc))
+        return BadFile(stage, path, f"{reason}; cannot delete it: {_describe(exc)}", False, temporary)
+    return BadFile(stage, path, reason, True, temporary)
 
 
 def _describe(exc) -> str:
