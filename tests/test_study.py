@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
+import time
 
 import numpy as np
 import pytest
@@ -13,7 +15,7 @@ from tprl.cli import main
 from tprl.errors import TprlError
 from tprl.io import write_landmarks, write_mesh
 from tprl.preprocess import PreprocessConfig
-from tprl.study import StudyConfig, load_source, run_study, write_study
+from tprl.study import StudyConfig, each_scan, load_source, run_study, write_study
 
 SMALL = dict(subjects=2, expressions=("NE", "HA", "SU"), target_vertices=3000, levels=8, lines=12)
 
@@ -53,8 +55,10 @@ def test_write_study_files(small_result, tmp_path):
         assert min(image.shape) > 300 and image.std() > 10
 
 
-def test_same_config_same_numbers(small_result):
-    again = run_study(StudyConfig.from_options(**SMALL, baselines=False))
+def test_same_config_same_numbers(small_result, tmp_path):
+    # a fresh cache: the faces are described again, not read back from the first run's entries
+    again = run_study(StudyConfig.from_options(**SMALL, baselines=False, cache_dir=str(tmp_path / "fresh")))
+    assert again.cache["hits"] == 0 and again.cache["misses"] == 3 * len(again.infos)  # mesh, potentials, descriptor
     np.testing.assert_array_equal(again.matrices["indexed"].values, small_result.matrices["indexed"].values)
 
 
@@ -252,10 +256,33 @@ def test_cli_study_with_toml_config(tmp_path, capsys):
     assert main(["study", "--config", str(cfg), "--intensity", "9", "--out", str(out)]) == 2
 
 
-def test_two_jobs_give_the_same_numbers(small_result):
-    parallel = run_study(StudyConfig.from_options(**SMALL, baselines=False, jobs=2))
+def test_two_jobs_give_the_same_numbers(small_result, tmp_path):
+    # a fresh cache: the workers describe every face (their cache counts come back to the parent)
+    parallel = run_study(StudyConfig.from_options(**SMALL, baselines=False, jobs=2, cache_dir=str(tmp_path / "fresh")))
+    assert parallel.cache["hits"] == 0 and parallel.cache["misses"] == 3 * len(parallel.infos)
     np.testing.assert_array_equal(parallel.matrices["hausdorff"].values, small_result.matrices["hausdorff"].values)
     assert [i.key for i in parallel.infos] == [i.key for i in small_result.infos]
+
+
+def test_two_jobs_run_in_two_worker_processes(tmp_path):
+    data = load_source(StudyConfig.from_options(subjects=2, expressions=("NE", "HA")))
+    arrived = tmp_path / "pids"
+    arrived.mkdir()
+
+    def work(data, index):
+        # wait for a second process to arrive, so that one worker alone cannot take every scan;
+        # if none comes within 30 s (one process only), give up once for all and let the test fail
+        (arrived / f"pid-{os.getpid()}").touch()
+        deadline = time.monotonic() + 30
+        while len(list(arrived.glob("pid-*"))) < 2 and not (arrived / "gave-up").exists():
+            if time.monotonic() > deadline:
+                (arrived / "gave-up").touch()
+            time.sleep(0.02)
+        return os.getpid()
+
+    infos, pids, skipped = each_scan(data, work, skip_bad=False, jobs=2, load=False)
+    assert len(pids) == len(infos) == len(data) == 4 and skipped == []
+    assert len(set(pids)) == 2 and os.getpid() not in pids
 
 
 def test_full_protocol_uses_every_scan_of_the_subjects():
