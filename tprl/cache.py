@@ -25,7 +25,7 @@ edited algorithm (in an editable install the version stays the same) or an
 upgraded library is a miss, never a stale result.  The fingerprint covers the
 whole package rather than the modules of each stage: a stage calls into many
 modules, a hand-kept list of them would miss one sooner or later, and a miss
-only costs a recomputation.  It is computed once per process (about 3 ms; the
+only costs a recomputation.  It is computed once per process (5 to 10 ms; the
 versions are read from the installed distributions' metadata, without
 importing the libraries).  Tests replace it with
 ``monkeypatch.setattr(tprl.cache, "code_fingerprint", lambda: "other")``
