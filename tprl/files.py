@@ -2,18 +2,26 @@
 
 Reading: :func:`read_bytes` and :func:`to_floats` turn every failure into a
 :class:`~tprl.errors.MeshFormatError` naming the file (a missing file stays a
-``FileNotFoundError``).  Writing: a writer fills a temporary file in the
-target's folder, flushes it to disk and moves it onto the target with
-:func:`os.replace`, atomic on POSIX and Windows when both names are on the
-same file system; if anything fails on the way, the target is left as it was.
+``FileNotFoundError``); a gzip-compressed input is decompressed in steps and
+refused once it grows past :data:`MAX_DECOMPRESSED_BYTES`, so a small archive
+cannot fill the memory.  Messages quote file content only through
+:func:`show`: a short excerpt, non-printable bytes escaped.
+
+Writing: a writer fills a temporary file in the target's folder, flushes it to
+disk and moves it onto the target with :func:`os.replace`, atomic on POSIX and
+Windows when both names are on the same file system; if anything fails on the
+way, the target is left as it was.
 """
 
 from __future__ import annotations
 
 import errno
+import gzip
+import io
 import os
 import secrets
 import shutil
+import zlib
 from contextlib import contextmanager
 from pathlib import Path
 from typing import BinaryIO, Callable, Iterator, Optional
@@ -24,6 +32,7 @@ from .errors import MeshFormatError
 
 __all__ = [
     "Locator",
+    "MAX_DECOMPRESSED_BYTES",
     "read_bytes",
     "to_floats",
     "to_ints",
@@ -43,8 +52,41 @@ _TEMP_SUFFIX = ".tmp"
 Locator = Optional[Callable[[int], Optional[int]]]
 
 
-def read_bytes(path) -> bytes:
-    """The whole content of ``path``; an empty or unreadable file is a MeshFormatError."""
+#: The most bytes a gzip-compressed input may decompress to (128 MiB).
+#:
+#: The largest real inputs are far below it: an FRGC ``.abs`` range image
+#: (640 x 480 points, four numbers each, invalid points written as
+#: ``-999999.000000``) is at most about 15 MB of text, so the limit leaves
+#: more than 8 times that.  It is also what bounds the memory a compressed
+#: input can take: decompression stops, with a MeshFormatError, as soon as the
+#: output passes the limit, so a gzip bomb (a few MB that decompress to GB)
+#: costs at most this much on top of the interpreter (tprl imported: about
+#: 90 MB), below 300 MB in all.
+MAX_DECOMPRESSED_BYTES = 128 * 2**20
+
+_GZIP_MAGIC = b"\x1f\x8b"
+_STEP = 2**20  # decompressed bytes produced per step
+
+
+def read_bytes(path, *, gunzip: bool = False) -> bytes:
+    """The whole content of ``path``; an empty or unreadable file is a MeshFormatError.
+
+    Parameters
+    ----------
+    path : str or path-like
+    gunzip : bool
+        If the content begins with the gzip signature, return it decompressed;
+        more than :data:`MAX_DECOMPRESSED_BYTES` of output, or a damaged
+        archive, is a MeshFormatError.
+
+    Examples
+    --------
+    >>> import gzip, tempfile, pathlib
+    >>> path = pathlib.Path(tempfile.mkdtemp()) / "a.gz"
+    >>> _ = path.write_bytes(gzip.compress(b"480 rows"))
+    >>> read_bytes(path, gunzip=True)
+    b'480 rows'
+    """
     try:
         data = Path(path).read_bytes()
     except FileNotFoundError:
@@ -55,17 +97,62 @@ def read_bytes(path) -> bytes:
         raise MeshFormatError(path, "cannot be read: permission denied") from exc
     except OSError as exc:
         raise MeshFormatError(path, f"cannot be read: {exc.strerror or exc}") from exc
+    unpacked = ""
+    if gunzip and data.startswith(_GZIP_MAGIC):
+        data, unpacked = _gunzip(path, data), " once decompressed"
     if not data:
-        raise MeshFormatError(path, "the file is empty")
+        raise MeshFormatError(path, f"the file is empty{unpacked}")
     if data.isspace():
-        raise MeshFormatError(path, "the file holds only white space")
+        raise MeshFormatError(path, f"the file holds only white space{unpacked}")
     return data
 
 
-def show(token: bytes, limit: int = 40) -> str:
-    """A token as it may appear in a message: printable and not too long."""
-    text = token[:limit].decode("ascii", "backslashreplace")
-    return repr(text + ("..." if len(token) > limit else ""))
+def _gunzip(path, data: bytes) -> bytes:
+    """``data`` decompressed step by step, refused once past MAX_DECOMPRESSED_BYTES.
+
+    The output goes into a BytesIO, whose buffer grows in place and is handed
+    over without a copy, so a valid file costs its decompressed size once.
+    """
+    limit = MAX_DECOMPRESSED_BYTES
+    out = io.BytesIO()
+    try:
+        with gzip.GzipFile(fileobj=io.BytesIO(data)) as stream:
+            while step := stream.read(_STEP):
+                if out.tell() + len(step) > limit:
+                    raise MeshFormatError(
+                        path, f"decompresses to more than {limit / 2**20:g} MiB, the limit for a compressed "
+                              "input (tprl.files.MAX_DECOMPRESSED_BYTES); a real scan is a few MB")
+                out.write(step)
+    except (OSError, EOFError, zlib.error) as exc:
+        raise MeshFormatError(path, f"cannot be decompressed: {exc}") from exc
+    return out.getvalue()
+
+
+_SHOWN = [chr(b) if 32 <= b < 127 and b not in (39, 92) else f"\\x{b:02x}" for b in range(256)]
+_SHOWN[39], _SHOWN[92] = "\\'", "\\\\"
+
+
+def show(token, limit: int = 40) -> str:
+    """A token (bytes or str) as it may appear in a message: quoted, at most ``limit`` characters.
+
+    Bytes that are not printable ASCII are shown as ``\\xNN`` escapes, so no
+    control character reaches a terminal; a longer token is cut and ends in ``...``.
+
+    Examples
+    --------
+    >>> print(show(b"1.5"), show(b"\\x00ab\\n"), show(b"x" * 100, 8))
+    '1.5' '\\x00ab\\x0a' 'xxxxxxxx...'
+    """
+    if isinstance(token, str):
+        token = token.encode("utf-8", "backslashreplace")
+    pieces, size = [], 0
+    for byte in token[:limit]:
+        piece = _SHOWN[byte]
+        if size + len(piece) > limit:
+            break
+        pieces.append(piece)
+        size += len(piece)
+    return "'" + "".join(pieces) + ("..." if len(pieces) < len(token) else "") + "'"
 
 
 def to_floats(path, tokens, what: str, *, locate: Locator = None) -> np.ndarray:
