@@ -85,7 +85,7 @@ def _read_plain_triangles(path, data: bytes) -> FaceMesh | None:
     """The common case in one pass of numpy (``OFF``, ``nv nf ne``, ``x y z`` rows, ``3 a b c`` rows),
     or None for anything else, errors included: the line by line reader then gives the line."""
     tokens = data.split() if b"#" not in data else []
-    if len(tokens) < 4 or tokens[0] != b"OFF" or not (tokens[1].isdigit() and tokens[2].isdigit()):
+    if len(tokens) < 4 or tokens[0] != b"OFF" or not all(t.isdigit() and len(t) < 19 for t in tokens[1:3]):
         return None
     n_vertices, n_faces = int(tokens[1]), int(tokens[2])
     if n_vertices <= 0 or n_faces <= 0 or len(tokens) != 4 + 3 * n_vertices + 4 * n_faces:
@@ -104,6 +104,9 @@ def _read_plain_triangles(path, data: bytes) -> FaceMesh | None:
 def _counts(path, tokens, lineno):
     if len(tokens) < 2:
         raise MeshFormatError(path, "the counts line needs n_vertices n_faces [n_edges]", line=lineno)
+    if any(t.lstrip(b"+").isdigit() and len(t) > 18 for t in tokens[:2]):
+        raise MeshFormatError(path, "the counts line announces more vertices or faces than any file holds: "
+                                    f"{show(b' '.join(tokens[:2]))}", line=lineno)
     if not (parses(int, tokens[0]) and parses(int, tokens[1])):
         raise MeshFormatError(path, f"the counts line must hold integers, got {show(b' '.join(tokens))}", line=lineno)
     n_vertices, n_faces = int(tokens[0]), int(tokens[1])

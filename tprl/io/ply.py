@@ -57,13 +57,13 @@ def read_ply(path) -> FaceMesh:
     missing = [c for c in "xyz" if vertex.props.get(c, (None, True))[1] is not None]
     if missing:
         raise MeshFormatError(path, f"the vertex element has no scalar property {missing[0]!r} (it has: "
-                                    f"{', '.join(vertex.props) or 'none'})", line=vertex.line)
+                                    f"{_names(vertex.props)})", line=vertex.line)
     if face is None:
         raise MeshFormatError(path, f"the file has no faces (no 'face' element, only {vertex.count} vertices)")
     face_list = next((n for n in _FACE_LISTS if face.props.get(n, (None, None))[1] is not None), None)
     if face_list is None:
         raise MeshFormatError(path, "the face element has no list property 'vertex_indices' (it has: "
-                                    f"{', '.join(face.props) or 'none'})", line=face.line)
+                                    f"{_names(face.props)})", line=face.line)
     body, columns = _Body(path, data, start, fmt), {}
     for element in elements:
         names = {"vertex": "xyz", "face": (face_list,)}.get(element.name, ())
@@ -104,25 +104,33 @@ def _parse_header(path, data: bytes):
         if key == "format" and len(words) == 3 and words[1] in _FORMATS:
             fmt = words[1]
         elif key == "format":
-            raise MeshFormatError(path, f"unknown format line {raw!r}; expected 'format ascii|"
+            raise MeshFormatError(path, f"unknown format line {show(raw)}; expected 'format ascii|"
                                         "binary_little_endian|binary_big_endian 1.0'", line=lineno)
+        elif key == "element" and len(words) == 3 and words[2].isdigit() and len(words[2]) > 18:
+            raise MeshFormatError(path, f"element {show(words[1])} announces {show(words[2], 20)} records, more "
+                                        "than any file holds", line=lineno)
         elif key == "element" and len(words) == 3 and words[2].isdigit():
             elements.append(_Element(words[1], int(words[2]), lineno, {}))
         elif key == "element":
-            raise MeshFormatError(path, f"expected 'element <name> <count>', got {raw!r}", line=lineno)
+            raise MeshFormatError(path, f"expected 'element <name> <count>', got {show(raw)}", line=lineno)
         elif key == "property" and not elements:
             raise MeshFormatError(path, "a property comes before any element", line=lineno)
         elif key == "property":
             name, types = words[-1], _property_types(path, words, lineno)
             if name in elements[-1].props:
-                raise MeshFormatError(path, f"element {elements[-1].name!r} declares property {name!r} twice",
+                raise MeshFormatError(path, f"element {show(elements[-1].name)} declares property {show(name)} twice",
                                       line=lineno)
             elements[-1].props[name] = types
         else:
-            raise MeshFormatError(path, f"unknown header keyword {key!r}", line=lineno)
+            raise MeshFormatError(path, f"unknown header keyword {show(key)}", line=lineno)
     if fmt is None:
         raise MeshFormatError(path, "the header has no 'format' line")
     return fmt, elements, pos
+
+
+def _names(props) -> str:
+    """The property names of an element, for messages (a short excerpt if there are many)."""
+    return show(", ".join(props), 60) if props else "none"
 
 
 def _property_types(path, words, lineno):
@@ -134,7 +142,7 @@ def _property_types(path, words, lineno):
             raise MeshFormatError(path, f"a list length cannot be of type {words[2]}", line=lineno)
         return np.dtype(_TYPES[words[3]]), np.dtype(_TYPES[words[2]])
     raise MeshFormatError(path, "expected 'property <type> <name>' or 'property list <type> <type> <name>', "
-                                f"got {' '.join(words)!r}", line=lineno)
+                                f"got {show(' '.join(words))}", line=lineno)
 
 
 class _Body:
@@ -168,6 +176,9 @@ class _Body:
         if not element.props:
             return {}
         n, start = element.count, self.offset
+        least = sum(self._dtype(d if c is None else c).itemsize for d, c in element.props.values())  # lists empty
+        if n * least > len(self.buffer) - start:  # refused before anything is allocated for the records
+            raise self._truncated(element, (len(self.buffer) - start) // least)
         found, end = self._walk(element, min(n, 1))
         size = end - start
         if n > 1 and start + n * size > len(self.buffer):
@@ -202,8 +213,8 @@ class _Body:
                 if count_dtype is not None:
                     k = self._count(offset, count_dtype)
                     if k is None and offset + count_size <= size:
-                        raise MeshFormatError(self.path, f"{element.name} {record}: list {name!r} has a length "
-                                                         "that is not a whole number, 0 or more")
+                        raise MeshFormatError(self.path, f"{show(element.name)} {record}: list {show(name)} has "
+                                                         "a length that is not a whole number, 0 or more")
                     if k is None:
                         raise self._truncated(element, record)
                     offset += count_size
@@ -234,9 +245,9 @@ class _Body:
 
     def _truncated(self, element, record):
         if self.bad_token is not None:
-            return MeshFormatError(self.path, f"element {element.name!r}: {show(self.bad_token)} is not a number")
+            return MeshFormatError(self.path, f"element {show(element.name)}: {show(self.bad_token)} is not a number")
         return MeshFormatError(self.path, f"truncated: the file{self.size_note} ends inside record {record} of "
-                                          f"element {element.name!r} ({element.count} announced)")
+                                          f"element {show(element.name)} ({element.count} announced)")
 
 
 def write_ply(path, mesh: FaceMesh) -> None:

@@ -31,6 +31,7 @@ _HEADER_SIZE = 84
 _RECORD = np.dtype([("normal", "<f4", (3,)), ("corners", "<f4", (3, 3)), ("attribute", "<u2")])
 _VERTEX = re.compile(rb"\bvertex\s+(\S+)\s+(\S+)\s+(\S+)", re.IGNORECASE)
 _LOOP = re.compile(rb"\bouter\s+loop\b", re.IGNORECASE)
+_SOLID = re.compile(rb"\s*solid", re.IGNORECASE)
 
 
 def read_stl(path) -> FaceMesh:
@@ -44,7 +45,7 @@ def read_stl(path) -> FaceMesh:
         expected = _HEADER_SIZE + _RECORD.itemsize * n
         if len(data) == expected:
             return _read_binary(path, data, n)
-    if data.lstrip()[:5].lower() == b"solid":
+    if _SOLID.match(data):
         return _read_ascii(path, data)
     if len(data) < _HEADER_SIZE:
         raise MeshFormatError(path, f"too short for a binary STL ({len(data)} bytes, at least {_HEADER_SIZE} "
