@@ -543,7 +543,7 @@ def test_bad_landmark_files(tmp_path, text, pattern):
 
 def test_requested_names_must_be_in_a_named_file(tmp_path):
     path = write_text(tmp_path / "marks.txt", "nose_tip 1 2 3\n")
-    with pytest.raises(LandmarkError, match="no landmark 'right_eye_outer' \\(the file has: nose_tip\\)"):
+    with pytest.raises(LandmarkError, match="no landmark 'right_eye_outer' \\(the file has: 'nose_tip'\\)"):
         read_landmarks(path, names=REFERENCE_LANDMARKS)
     with pytest.raises(TypeError, match="sequence of strings"):
         read_landmarks(path, names="nose_tip")

@@ -46,7 +46,7 @@ import numpy as np
 
 from . import __version__
 from .config import check_count, option, with_overrides
-from .errors import TprlError
+from .errors import LandmarkError, TprlError
 from .geodesics import METHODS, GeodesicSolver
 from .levels import LevelValues, level_band, level_curves, level_values, three_polar_potential
 from .mesh import REFERENCE_LANDMARKS, FaceMesh, boundary_edges, mean_edge_length
@@ -62,13 +62,17 @@ __all__ = [
     "describe",
     "describe_stages",
     "descriptor_from_stages",
+    "check_reference_points_apart",
     "load_descriptor",
     "CURVE_ARRAYS",
 ]
 
 REPRESENTATIONS = ("3prl", "levels", "radial")
-#: Reference points closer than this many mean edge lengths coincide (one vertex given twice, say).
-COINCIDE_EDGES = 1e-3
+#: Reference points closer than this many mean edge lengths coincide: the mesh cannot tell them apart
+#: (one vertex given twice, the same coordinates twice, or two points a rounding error apart).  Half an
+#: edge, so that the points given and those the pre-processing moved to their nearest vertices obey one
+#: rule; a face's reference points are tens of edges apart.
+COINCIDE_EDGES = 0.5
 EXTRACTIONS = ("exact", "band")
 AXES = ("reference", "surface")
 UPS = ("center", "nose")
@@ -391,6 +395,45 @@ class DescriptionStages:
         return level_curves(self.mesh.V, self.mesh.F, self.potential, self.levels.values)
 
 
+def check_reference_points_apart(points, edge_length: float, *, source: str) -> None:
+    """Refuse reference points that coincide: closer than :data:`COINCIDE_EDGES` mean edge lengths.
+
+    Parameters
+    ----------
+    points : mapping of str to (3,) float64
+        The reference points by name.
+    edge_length : float
+        The mean edge length of their mesh.
+    source : str
+        Where the points come from (a landmark file, a mesh), the start of the message.
+
+    Raises
+    ------
+    LandmarkError
+        Naming the two points, where they are and how far apart.
+
+    Examples
+    --------
+    >>> marks = {"right_eye_outer": [0.0, 0, 0], "left_eye_outer": [0.0, 0, 0.1], "nose_tip": [40.0, 0, 0]}
+    >>> try:
+    ...     check_reference_points_apart(marks, 2.0, source="face.txt")
+    ... except LandmarkError as error:
+    ...     print(error)  # doctest: +ELLIPSIS
+    face.txt: the reference points right_eye_outer and left_eye_outer coincide (0.1 apart, at [0.0, 0.0, 0.0] ...
+    """
+    names = list(points)
+    P = np.array([np.asarray(points[n], dtype=np.float64).reshape(3) for n in names])
+    for i in range(len(names)):
+        for j in range(i + 1, len(names)):
+            gap = float(np.linalg.norm(P[i] - P[j]))
+            if gap <= COINCIDE_EDGES * edge_length:
+                where = (f"both at {np.round(P[i], 3).tolist()}" if gap == 0.0 else
+                         f"{gap:.3g} apart, at {np.round(P[i], 3).tolist()} and {np.round(P[j], 3).tolist()}")
+                raise LandmarkError(f"{source}: the reference points {names[i]} and {names[j]} coincide ({where}; "
+                                    f"closer than {COINCIDE_EDGES:g} x the mean edge length {edge_length:.3g}): check "
+                                    "the landmark file")
+
+
 def describe_stages(mesh: FaceMesh, config: DescriptorConfig | None = None, *, potentials=None,
                     **overrides) -> DescriptionStages:
     """Run the representation stages up to the radial curves (see :func:`describe`).
@@ -410,19 +453,14 @@ def describe_stages(mesh: FaceMesh, config: DescriptorConfig | None = None, *, p
         raise TprlError(f"{mesh.name}: no landmark {missing[0]!r} (has: {have}); describe needs {', '.join(needed)}")
     V, F = mesh.V, mesh.F
     h = mean_edge_length(V, F)
-    points = mesh.landmark_points(needed)
-    for i in range(len(needed)):
-        for j in range(i + 1, len(needed)):
-            if np.linalg.norm(points[i] - points[j]) <= COINCIDE_EDGES * h:
-                raise TprlError(f"{mesh.name}: the reference points {needed[i]} and {needed[j]} coincide "
-                                f"(both at {np.round(points[i], 3).tolist()}): check the landmark file")
+    check_reference_points_apart({n: mesh.landmarks[n] for n in needed}, h, source=mesh.name)
     eps = config.eps if config.eps is not None else EPS_LEVEL_EDGES * h
     eps_p = config.eps_p if config.eps_p is not None else EPS_PLANE_EDGES * h
     seconds = {}
 
     start = time.perf_counter()
     if potentials is None:
-        solver = GeodesicSolver(V, F, method=config.geodesic, heat_time_factor=config.heat_time_factor)
+        solver = GeodesicSolver(V, F, method=config.geodesic, heat_time_factor=config.heat_time_factor, name=mesh.name)
         U = solver.distances(mesh.landmark_points(config.reference))
     else:
         U = np.asarray(potentials, dtype=np.float64)

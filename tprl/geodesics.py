@@ -198,6 +198,8 @@ class GeodesicSolver:
         See the module documentation.
     heat_time_factor : float
         Heat method time step, in units of the squared mean edge length.
+    name : str, optional
+        The mesh's name (its file), which error messages begin with.
 
     Examples
     --------
@@ -211,13 +213,14 @@ class GeodesicSolver:
     True
     """
 
-    def __init__(self, V, F, *, method: str = "heat", heat_time_factor: float = 1.0):
+    def __init__(self, V, F, *, method: str = "heat", heat_time_factor: float = 1.0, name: str | None = None):
         if method not in METHODS:
             raise ValueError(f"method must be one of {', '.join(METHODS)}; got {method!r}")
         if not (np.isfinite(heat_time_factor) and heat_time_factor > 0):
             raise ValueError(f"heat_time_factor must be a positive number, got {heat_time_factor!r}")
-        V, F = validate_mesh(V, F, allow_unreferenced=False)
+        V, F = validate_mesh(V, F, name=name or "mesh", allow_unreferenced=False)
         self.V, self.F = V, F
+        self.name = name
         self.method = method
         self.heat_time_factor = float(heat_time_factor)
         self.n_components, self.labels = connected_components(F, len(V))
@@ -258,13 +261,14 @@ class GeodesicSolver:
             if len(V2) == self.n_vertices:  # every point is a vertex already
                 D = self._vertex_distances(index)
             else:
-                refined = GeodesicSolver(V2, F2, method=self.method, heat_time_factor=self.heat_time_factor)
+                refined = GeodesicSolver(V2, F2, method=self.method, heat_time_factor=self.heat_time_factor,
+                                         name=self.name)
                 D = refined._vertex_distances(index)[:, : self.n_vertices]
         else:
             D = self._vertex_distances(src)
             index = src
         if on_unreachable == "raise":
-            _raise_if_unreachable(D, src if kind == "vertices" else None)
+            _raise_if_unreachable(D, src if kind == "vertices" else None, self.name)
         return D
 
     # -- per-method kernels ------------------------------------------------
@@ -308,7 +312,7 @@ class GeodesicSolver:
             if self.method == "heat":
                 Vc = np.ascontiguousarray(self.V[ids])
                 h = float(edge_lengths(Vc, mesh_edges(Fc)).mean())
-                data = _HeatFactorization.of(Vc, Fc, self.heat_time_factor * h * h)
+                data = _HeatFactorization.of(Vc, Fc, self.heat_time_factor * h * h, self.name)
             self._parts[label] = (ids, Fc, data)
         return self._parts[label]
 
@@ -346,7 +350,7 @@ class _HeatFactorization:
     rank: np.ndarray | None
 
     @classmethod
-    def of(cls, V, F, t: float) -> "_HeatFactorization":
+    def of(cls, V, F, t: float, name: str | None = None) -> "_HeatFactorization":
         rng = np.random.default_rng(0)  # the renumberings are seeded: the same mesh gives the same distances
         error = None
         for attempt in range(1 + HEAT_RENUMBERINGS):
@@ -369,7 +373,7 @@ class _HeatFactorization:
                          "used renumbering %d of the same mesh", attempt)
             return cls(data, rank)
         raise GeodesicError(
-            f"heat geodesics: libigl could not factorize the operators of this mesh ({len(V)} vertices, "
+            f"{name + ': ' if name else ''}heat geodesics: libigl could not factorize the operators of this mesh ({len(V)} vertices, "
             f"{len(F)} faces; {_degeneracy(V, F)}), with its own vertex numbering or {HEAT_RENUMBERINGS} "
             f"others: {error}; try the dijkstra or exact method")
 
@@ -417,7 +421,7 @@ def parse_sources(sources, n_vertices):
     raise TypeError(f"sources must be integer vertex indices or float points, got dtype {arr.dtype}")
 
 
-def _raise_if_unreachable(D, vertices=None):
+def _raise_if_unreachable(D, vertices=None, name=None):
     unreached = ~np.isfinite(D)
     if not unreached.any():
         return
@@ -425,7 +429,7 @@ def _raise_if_unreachable(D, vertices=None):
     missing = np.flatnonzero(unreached[i])
     which = f"source {i}" + (f" (vertex {int(vertices[i])})" if vertices is not None else "")
     raise UnreachableVerticesError(
-        f"{missing.size} of {D.shape[1]} vertices lie in a connected component without "
+        f"{name + ': ' if name else ''}{missing.size} of {D.shape[1]} vertices lie in a connected component without "
         f"{which}, e.g. vertex {int(missing[0])}; keep only the face's "
         "component first (tprl.preprocess with keep_component='landmarks'), or pass "
         "on_unreachable='inf' to get np.inf there explicitly",

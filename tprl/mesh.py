@@ -12,13 +12,19 @@ from typing import Mapping
 import igl
 import numpy as np
 
-from .errors import MissingLandmarkError
+from .errors import LandmarkError, MeshFormatError, MissingLandmarkError
+from .files import show
 
 __all__ = [
     "FaceMesh",
     "REFERENCE_LANDMARKS",
+    "LANDMARK_TOLERANCE",
+    "MAX_SPREAD",
     "validate_mesh",
     "validate_points",
+    "check_surface",
+    "landmark_tolerance",
+    "check_landmarks_on_surface",
     "mesh_edges",
     "edge_lengths",
     "mean_edge_length",
@@ -32,6 +38,19 @@ __all__ = [
 #: Names of the paper's three reference points, in the order the CLI and the
 #: landmark files use: right eye outer corner, left eye outer corner, nose tip.
 REFERENCE_LANDMARKS = ("right_eye_outer", "left_eye_outer", "nose_tip")
+
+#: How far from the surface of its mesh a landmark may lie, as a fraction of the bounding-box diagonal
+#: of the vertices the faces use (about 5 mm on a face), or one mean edge length where that is more (a
+#: mesh so coarse that its triangles cut under the annotated surface).  A landmark farther away is in
+#: other units or another pose, or belongs to another scan: every landmark reader refuses it.
+LANDMARK_TOLERANCE = 0.02
+#: Most bounding-box diagonals, in median edge lengths, of a mesh :func:`check_surface` accepts.  A
+#: scan spans a few hundred to a few thousand; a million means vertices strewn far beyond the mesh's
+#: own resolution (the bytes of a binary file read in the wrong order, say), which no step can use.
+MAX_SPREAD = 1e6
+#: A triangle whose area is below this fraction of the squared mean edge length has no area (the
+#: threshold of the pre-processing's ``DEGENERATE_AREA``, which removes such triangles).
+_ZERO_AREA = 1e-8
 
 
 def validate_mesh(V, F, *, name: str = "mesh", allow_unreferenced: bool = True):
@@ -114,6 +133,120 @@ def validate_points(P, *, name: str = "points"):
     if not np.isfinite(P).all():
         raise ValueError(f"{name} holds NaN or infinite coordinates")
     return np.ascontiguousarray(P)
+
+
+def check_surface(V, F, *, name: str = "mesh") -> None:
+    """Refuse a mesh that no step of the pipeline can work on, before a solver meets it.
+
+    The rule: the vertices span at most :data:`MAX_SPREAD` median edge lengths, some triangle
+    has an area (not every vertex on one line or one point), and some vertex lies inside the
+    surface rather than on its border (one to three triangles, a strip or a fan are not a
+    surface).  The coordinates are finite already (:func:`validate_mesh`).
+
+    Parameters
+    ----------
+    V : (n, 3) float64
+    F : (m, 3) int64
+        As :func:`validate_mesh` returns them.
+    name : str
+        The mesh's file, for the message.
+
+    Raises
+    ------
+    MeshFormatError
+        Naming ``name`` and what is wrong.
+
+    Examples
+    --------
+    >>> V = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0]])
+    >>> try:
+    ...     check_surface(V, np.array([[0, 1, 2]]), name="one.obj")
+    ... except MeshFormatError as error:
+    ...     print(error)  # doctest: +ELLIPSIS
+    one.obj: every vertex of its 1 triangle lies on the border: ...
+    """
+    triangles = f"{len(F)} triangle" + ("s" if len(F) > 1 else "")
+    lengths = edge_lengths(V, mesh_edges(F))
+    used = V[np.unique(F)]
+    diagonal = float(np.linalg.norm(used.max(axis=0) - used.min(axis=0)))
+    median = float(np.median(lengths))
+    if diagonal > MAX_SPREAD * median:  # first: a few huge edges would make every triangle look flat
+        raise MeshFormatError(name, f"its vertices span {diagonal:.3g} (bounding-box diagonal) with a median edge "
+                                    f"of {median:.3g}: more than {MAX_SPREAD:.0e} edges across (largest coordinate "
+                                    f"{np.abs(used).max():.3g}); were its bytes read in the wrong order?")
+    h = float(lengths.mean())
+    if h == 0.0 or not (igl.doublearea(V, F) / 2.0 >= _ZERO_AREA * h * h).any():
+        raise MeshFormatError(name, f"none of its {triangles} has an area (its vertices lie on one line "
+                                    "or coincide): not a surface")
+    border = np.zeros(len(V), dtype=bool)
+    border[boundary_edges(F).ravel()] = True
+    if border[np.unique(F)].all():
+        raise MeshFormatError(name, f"every vertex of its {triangles} lies on the border: a few "
+                                    "triangles, a strip or a fan, not a surface to describe")
+
+
+def landmark_tolerance(V, F) -> float:
+    """How far from the surface of ``(V, F)`` a landmark may lie (see :data:`LANDMARK_TOLERANCE`).
+
+    Examples
+    --------
+    >>> V = np.array([[0.0, 0, 0], [100, 0, 0], [0, 100, 0], [100, 100, 0]])
+    >>> round(landmark_tolerance(V, np.array([[0, 1, 2], [1, 3, 2]])), 3)  # a mean edge of 108 mm
+    108.284
+    """
+    used = V[np.unique(F)]
+    diagonal = float(np.linalg.norm(used.max(axis=0) - used.min(axis=0)))
+    return max(LANDMARK_TOLERANCE * diagonal, mean_edge_length(V, F))
+
+
+def check_landmarks_on_surface(V, F, points, names, *, source: str, mesh_name: str | None = None, lines=None,
+                               tolerance: float | None = None) -> np.ndarray:
+    """Refuse landmarks farther from the surface of ``(V, F)`` than the tolerance.
+
+    Parameters
+    ----------
+    V : (n, 3) float64
+    F : (m, 3) int64
+    points : (k, 3) array_like of float
+        The landmarks.
+    names : sequence of str
+        Their names, for the message.
+    source : str
+        Where they come from (their file), the start of the message.
+    mesh_name : str, optional
+        The mesh they are checked against, named in the message when it is not ``source``.
+    lines : sequence of int, optional
+        The line of each landmark in ``source``.
+    tolerance : float, optional
+        Largest accepted distance; by default :func:`landmark_tolerance`.
+
+    Returns
+    -------
+    distances : (k,) float64
+        Of each landmark from the surface.
+
+    Raises
+    ------
+    LandmarkError
+        Naming ``source`` (and line), the first landmark too far, its distance and the tolerance.
+    """
+    P = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    if len(P) == 0:
+        return np.zeros(0)
+    default = tolerance is None
+    tolerance = landmark_tolerance(V, F) if default else float(tolerance)
+    distances = np.sqrt(igl.point_mesh_squared_distance(P, V, F)[0])
+    far = np.flatnonzero(~(distances <= tolerance))
+    if far.size:
+        i = int(far[0])
+        where = f"{source}, line {lines[i]}" if lines is not None else source
+        surface = f"the surface of {mesh_name}" if mesh_name else "the surface"
+        rule = f"{LANDMARK_TOLERANCE:.0%} of the bounding-box diagonal or one mean edge length; " if default else ""
+        others = f"; {far.size - 1} more landmarks are too far" if far.size > 1 else ""
+        raise LandmarkError(f"{where}: landmark {show(str(names[i]).encode())} is {distances[i]:.3g} from {surface}, "
+                            f"more than the tolerance {tolerance:.3g} ({rule}mesh units, mm for a face){others}; are "
+                            "the landmarks in the mesh's units and pose?")
+    return distances
 
 
 def mesh_edges(F):

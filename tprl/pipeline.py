@@ -19,7 +19,9 @@ import dataclasses
 from collections.abc import Mapping
 from pathlib import Path
 
-from .descriptor import Descriptor, DescriptorConfig, describe
+from .descriptor import Descriptor, DescriptorConfig, check_reference_points_apart, describe
+from .errors import MissingLandmarkError
+from .mesh import REFERENCE_LANDMARKS, check_landmarks_on_surface, check_surface, mean_edge_length
 from .preprocess import PreprocessConfig, preprocess
 
 __all__ = ["describe_file", "prepare_file", "with_detection_record"]
@@ -38,6 +40,10 @@ def prepare_file(path, landmarks=None, *, raw: bool = False, preprocess_config: 
         left eye outer corner, nose tip), ``"auto"`` to detect the points from
         the geometry (:func:`tprl.landmarks.with_detected_landmarks`), a
         mapping of landmark name to point, or None when the file carries them.
+        A file or mapping must hold the three, on the surface (within
+        ``landmark_tolerance`` of the pre-processing, by default
+        :func:`tprl.mesh.landmark_tolerance`) and apart
+        (:func:`tprl.descriptor.check_reference_points_apart`).
     raw : bool
         Pre-process as a raw scan (:meth:`PreprocessConfig.for_raw_scans`).
     preprocess_config : PreprocessConfig, optional
@@ -57,8 +63,9 @@ def prepare_file(path, landmarks=None, *, raw: bool = False, preprocess_config: 
     Raises
     ------
     TprlError
-        An unreadable file, a bad landmark file, no face found, a pre-processing
-        step that fails; each message names the file.
+        An unreadable file, a mesh no step can use (:func:`tprl.mesh.check_surface`),
+        a bad landmark file, no face found, a pre-processing step that fails; each
+        message names the file (the landmark file for an error in it).
     ValueError
         ``raw`` with a ``preprocess_config`` (or ``False``), or an unknown pre-processing option.
     """
@@ -74,19 +81,38 @@ def prepare_file(path, landmarks=None, *, raw: bool = False, preprocess_config: 
         raise ValueError("give raw=True or a preprocess_config, not both (PreprocessConfig.for_raw_scans() "
                          "is the raw-scan config)")
     mesh = read_mesh(path)
+    check_surface(mesh.V, mesh.F, name=mesh.name)
+    tolerance = None if skip else preprocess_options.get(
+        "landmark_tolerance", preprocess_config.landmark_tolerance if preprocess_config else None)
     detected = None
     if isinstance(landmarks, str) and landmarks == "auto":
         from .landmarks import with_detected_landmarks
 
         mesh, detected = with_detected_landmarks(mesh)  # on a copy cleaned as a raw scan
     elif isinstance(landmarks, Mapping):
-        mesh = mesh.with_landmarks(dict(landmarks))
+        source = f"the landmarks given for {mesh.name}"
+        given = [str(n) for n in landmarks]
+        missing = [n for n in REFERENCE_LANDMARKS if n not in given]
+        if missing:
+            raise MissingLandmarkError(f"{source}: no landmark {missing[0]!r} (given: {', '.join(given) or 'none'})")
+        mesh = mesh.with_landmarks(dict(landmarks))  # each a finite (3,) point
+        check_landmarks_on_surface(mesh.V, mesh.F, [mesh.landmarks[n] for n in given], given, source=source,
+                                   tolerance=tolerance)
+        _check_apart(mesh, source)
     elif landmarks is not None:
-        mesh = mesh.with_landmarks(read_landmarks(Path(landmarks), mesh=mesh))
+        mesh = mesh.with_landmarks(read_landmarks(Path(landmarks), mesh=mesh, names=REFERENCE_LANDMARKS,
+                                                  tolerance=tolerance))
+        _check_apart(mesh, str(landmarks))
     if not skip:
         base = preprocess_config or (PreprocessConfig.for_raw_scans() if raw else PreprocessConfig())
         mesh = preprocess(mesh, base, **preprocess_options).mesh
     return mesh, detected
+
+
+def _check_apart(mesh, source: str) -> None:
+    """The reference points as given, before the pre-processing moves them to vertices, must not coincide."""
+    check_reference_points_apart({n: mesh.landmarks[n] for n in REFERENCE_LANDMARKS}, mean_edge_length(mesh.V, mesh.F),
+                                 source=source)
 
 
 def with_detection_record(descriptor: Descriptor, detected) -> Descriptor:

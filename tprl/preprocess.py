@@ -56,9 +56,12 @@ from tprl.mesh import (
     REFERENCE_LANDMARKS,
     FaceMesh,
     boundary_edges,
+    check_landmarks_on_surface,
+    check_surface,
     compact,
     connected_components,
     edge_lengths,
+    landmark_tolerance,
     mean_edge_length,
     mesh_edges,
 )
@@ -89,8 +92,6 @@ VERTEX_COUNT_AIM = 0.03
 VERTEX_COUNT_TOLERANCE = 0.05
 #: Most remeshing rounds spent correcting the edge length towards a vertex count.
 MAX_REMESH_ROUNDS = 6
-#: Default landmark tolerance, as a fraction of the bounding-box diagonal.
-DEFAULT_LANDMARK_TOLERANCE = 0.02
 #: ``remove_outliers`` never removes a vertex that stands less than this many ring radii off the
 #: plane of its neighbours, whatever the statistics say.  A smooth surface sampled by its mesh stays
 #: far below it (at most 0.42 measured on the built-in faces, 0.36 on their range-grid resamplings);
@@ -258,8 +259,9 @@ class PreprocessConfig:
         or straight-line distance from the nose tip.
     landmark_tolerance : float or None
         Largest distance allowed between a landmark and the surface, in mesh
-        units (mm for faces).  None means 2 % of the bounding-box diagonal of
-        the input mesh.
+        units (mm for faces).  None means :func:`tprl.mesh.landmark_tolerance`
+        of the input mesh (2 % of its bounding-box diagonal, or one mean edge
+        length), the rule of every landmark reader.
 
     Each field's ``help`` (:func:`tprl.config.option`) is its flag's help
     and its TOML key's documentation.
@@ -314,7 +316,7 @@ class PreprocessConfig:
                                                   "(default: no crop)")
     crop_metric: str = option("geodesic", choices=CROP_METRICS, help="how the crop distance is measured")
     landmark_tolerance: float | None = option(None, help="largest landmark distance from the surface, in mm "
-                                                         "(default: 2% of the bounding-box diagonal)")
+                                                         "(default: 2% of the bounding-box diagonal, or one mean edge)")
 
     def __post_init__(self):
         for name in ("clean", "repair_non_manifold", "remesh", "upsample", "remesh_check_surface"):
@@ -528,6 +530,10 @@ def preprocess(mesh: FaceMesh, config: PreprocessConfig | None = None, **overrid
         override is not a configuration field.
     ValueError
         If an override has a bad value.
+    MeshFormatError
+        If no step can work on the mesh (:func:`tprl.mesh.check_surface`: no
+        triangle with an area, no vertex inside the surface, vertices strewn far
+        beyond its resolution); the message names the mesh.
     LandmarkError
         If a landmark is farther from the surface than the tolerance (before
         processing, or after a step removed the surface around it), if the
@@ -568,14 +574,12 @@ class _Run:
             np.stack([mesh.landmarks[n] for n in self.names]) if self.names else np.zeros((0, 3))
         )
         self.log: list[PreprocessStep] = []
-        if config.landmark_tolerance is None:
-            used = np.unique(mesh.F)
-            self.tolerance = DEFAULT_LANDMARK_TOLERANCE * _diagonal(mesh.V[used])
-        else:
-            self.tolerance = config.landmark_tolerance
+        self.tolerance = (landmark_tolerance(mesh.V, mesh.F) if config.landmark_tolerance is None
+                          else config.landmark_tolerance)
 
     def run(self) -> PreprocessResult:
         c = self.config
+        check_surface(self.V, self.F, name=self.mesh.name)
         self._check_landmarks_on_surface()
         if c.clean:
             self._step("clean", _clean)
@@ -660,15 +664,8 @@ class _Run:
     # -- landmarks ---------------------------------------------------------
 
     def _check_landmarks_on_surface(self):
-        if not self.names:
-            return
-        distances = np.sqrt(igl.point_mesh_squared_distance(self.points, self.V, self.F)[0])
-        for name, d in zip(self.names, distances):
-            if d > self.tolerance:
-                raise LandmarkError(
-                    f"{self.mesh.name}: landmark {name!r} is {d:.3g} from the surface, more than "
-                    f"the tolerance {self.tolerance:.3g} (mesh units, mm for a face)"
-                )
+        check_landmarks_on_surface(self.V, self.F, self.points, self.names, source=self.mesh.name,
+                                   tolerance=self.config.landmark_tolerance)
 
     def _check_landmarks_kept(self, step, edge_before):
         """After ``step``, every landmark must still be near the surface.

@@ -39,7 +39,9 @@ with the BU-3DFE rule of :mod:`tprl.data.faceframe` (``lateral`` between the
 outer eye corners, ``up`` from the nose tip to the eye corners' mean,
 ``forward`` = ``+z``, the sensor, which the listed frontal scans face), and
 swaps the two ``right_/left_eye_*`` pairs (logging it) if the file's names
-disagree.
+disagree.  It also refuses (naming the ``.lm3`` file) a file without the
+three reference points or with a landmark off the mesh's surface
+(:func:`tprl.mesh.check_landmarks_on_surface`, the rule of every landmark reader).
 
 File names and expressions
 --------------------------
@@ -63,9 +65,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import MeshFormatError
-from ..files import read_bytes
-from ..mesh import FaceMesh
+from ..errors import MeshFormatError, MissingLandmarkError
+from ..files import read_bytes, show
+from ..mesh import REFERENCE_LANDMARKS, FaceMesh, check_landmarks_on_surface
 from ._folders import Excluded, FolderDataset, database_files, list_folder
 from .faceframe import face_frame, is_subject_right
 from .rangegrid import grid_mesh
@@ -205,12 +207,11 @@ def read_lm3(path) -> dict[str, np.ndarray]:
         except ValueError:
             point = None
         if point is None or point.shape != (3,) or not np.isfinite(point).all():
-            raise MeshFormatError(
-                path, f"landmark {label!r}: expected 'x y z' (three finite numbers), got {coords!r}", line=lineno
-            )
+            raise MeshFormatError(path, f"landmark {show(label.encode())}: expected 'x y z' (three finite numbers), "
+                                        f"got {show(coords.encode())}", line=lineno)
         key = BOSPHORUS_LANDMARKS.get(label, re.sub(r"\W+", "_", label).strip("_").lower())
         if key in marks:
-            raise MeshFormatError(path, f"landmark {label!r} appears twice", line=lineno - 1)
+            raise MeshFormatError(path, f"landmark {show(label.encode())} appears twice", line=lineno - 1)
         marks[key] = point
     if len(marks) != expected:
         raise MeshFormatError(path, f"the file announces {expected} landmarks but holds {len(marks)}")
@@ -296,6 +297,9 @@ def read_bosphorus_scan(path, *, lm3=None, max_edge_ratio: float | None = 5.0) -
     MeshFormatError
         On a bad name (including an action-unit, pose or occlusion scan,
         which has no BU-3DFE expression code), ``.bnt`` or ``.lm3``.
+    LandmarkError
+        If the ``.lm3`` file lacks a reference point (a MissingLandmarkError)
+        or a landmark lies off the surface; the message names the ``.lm3`` file.
     FileNotFoundError
         If a file does not exist.
     """
@@ -306,16 +310,19 @@ def read_bosphorus_scan(path, *, lm3=None, max_edge_ratio: float | None = 5.0) -
         raise MeshFormatError(path, f"cannot be a FaceScan: it is {why}") from None
     lm3 = Path(lm3) if lm3 is not None else path.with_suffix(".lm3")
     mesh = read_bnt(path, max_edge_ratio=max_edge_ratio)
-    marks = _checked_sides(read_lm3(lm3), str(lm3))
-    return FaceScan(info, mesh.with_landmarks(marks))
+    marks = read_lm3(lm3)
+    missing = [n for n in REFERENCE_LANDMARKS if n not in marks]
+    if missing:
+        raise MissingLandmarkError(f"{lm3}: no landmark {missing[0]!r} among its {len(marks)} (occluded?); a scan "
+                                   f"needs {', '.join(REFERENCE_LANDMARKS)}")
+    check_landmarks_on_surface(mesh.V, mesh.F, list(marks.values()), list(marks), source=str(lm3),
+                               mesh_name=str(path))
+    return FaceScan(info, mesh.with_landmarks(_checked_sides(marks, str(lm3))))
 
 
 def _checked_sides(marks: dict, name: str) -> dict:
     """Swap the eye corners' sides when their positions contradict the file's names."""
-    need = ("right_eye_outer", "left_eye_outer", "nose_tip")
-    if not all(k in marks for k in need):
-        return marks
-    right, left, nose = (marks[k] for k in need)
+    right, left, nose = (marks[k] for k in REFERENCE_LANDMARKS)
     eyes = [marks[k] for k in ("right_eye_outer", "left_eye_outer", "right_eye_inner", "left_eye_inner") if k in marks]
     frame = face_frame(lateral=left - right, up=np.mean(eyes, axis=0) - nose, forward=[0.0, 0.0, 1.0], name=name)
     if is_subject_right(right, left, frame):

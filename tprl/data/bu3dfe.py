@@ -24,7 +24,9 @@ The ``.bnd`` file
 83 rows ``index x y z``, separated by one or more tabs or spaces (blank
 lines and CRLF line ends are fine).  ``index`` is the 0-based index of the
 mesh vertex the point sits on; it is checked against the mesh but the
-point's own ``x y z`` are used.  The rows follow BU-3DFE's order: 0-7 and
+point's own ``x y z`` are used, and must lie on the mesh's surface
+(:func:`tprl.mesh.check_landmarks_on_surface`, the rule of every landmark
+reader; errors name the ``.bnd`` file).  The rows follow BU-3DFE's order: 0-7 and
 8-15 the two eyes (rows 0 and 8 their inner corners, 4 and 12 their outer
 corners), 16-25 and 26-35 the brows, 36-47 the nose, 48-67 the mouth, 68-82
 the face contour.
@@ -72,7 +74,8 @@ from scipy.spatial import cKDTree
 
 from ..errors import LandmarkError, MeshFormatError
 from ..io import read_mesh, write_mesh, write_text_atomic
-from ..files import read_bytes
+from ..files import read_bytes, show
+from ..mesh import check_landmarks_on_surface
 from ._folders import Excluded, FolderDataset, database_files, list_folder
 from .faceframe import FaceFrame, face_frame, is_subject_right, most_prominent_vertex
 from .scan import EXPRESSIONS, FaceScan, ScanInfo
@@ -211,13 +214,13 @@ def read_bnd(path, *, n_vertices: int | None = None, mesh_name: str = "the mesh"
             index = int(tokens[0])
         except ValueError:
             raise MeshFormatError(
-                path, f"{tokens[0]!r} is not an integer vertex index", line=lineno
+                path, f"{show(tokens[0].encode())} is not an integer vertex index", line=lineno
             ) from None
         try:
             point = [float(t) for t in tokens[1:]]
         except ValueError:
             bad = next(t for t in tokens[1:] if not _is_float(t))
-            raise MeshFormatError(path, f"{bad!r} is not a number", line=lineno) from None
+            raise MeshFormatError(path, f"{show(bad.encode())} is not a number", line=lineno) from None
         if not np.isfinite(point).all():
             raise MeshFormatError(path, f"the point {point} has a NaN or infinite coordinate", line=lineno)
         indices.append(index)
@@ -366,7 +369,9 @@ def read_bu3dfe_scan(path, *, bnd=None) -> FaceScan:
     MeshFormatError
         On a bad name, mesh or ``.bnd`` file (the message names the file).
     LandmarkError
-        On a ``.bnd`` index beyond the mesh, or landmarks far from it.
+        On a ``.bnd`` index beyond the mesh, a row farther from its surface than
+        :func:`tprl.mesh.landmark_tolerance`, or rows that give no face frame;
+        the message names the ``.bnd`` file.
     FileNotFoundError
         If the mesh or the ``.bnd`` file does not exist.
     """
@@ -375,7 +380,9 @@ def read_bu3dfe_scan(path, *, bnd=None) -> FaceScan:
     bnd = Path(bnd) if bnd is not None else path.with_suffix(".bnd")
     mesh = read_mesh(path)
     _, points = read_bnd(bnd, n_vertices=mesh.n_vertices, mesh_name=str(path))
-    marks = bu3dfe_landmarks(points, mesh.V, name=str(path))
+    check_landmarks_on_surface(mesh.V, mesh.F, points, [f"row {k}" for k in range(BND_ROWS)], source=str(bnd),
+                               mesh_name=str(path))
+    marks = bu3dfe_landmarks(points, mesh.V, name=str(bnd))
     return FaceScan(info, mesh.with_landmarks(marks), points)
 
 

@@ -7,7 +7,9 @@ Columns (a header row is required; extra columns are kept in ``meta``)::
 ``mesh`` and ``landmarks`` are file paths, relative to the CSV's folder
 unless absolute; the landmark file holds three rows ``x y z`` (optionally
 named) in the order right eye outer corner, left eye outer corner, nose tip,
-or vertex indices.  An empty ``landmarks`` cell means "find them": the three
+or vertex indices, on the mesh's surface (the rule of every landmark reader,
+:func:`tprl.mesh.landmark_tolerance`; errors name the landmark file).  An
+empty ``landmarks`` cell means "find them": the three
 points are detected from the geometry when the scan is loaded
 (:func:`tprl.landmarks.with_detected_landmarks`) and marked as detected in
 the scan's ``meta["landmarks"]`` (the detection's record, as JSON); a scan
@@ -24,7 +26,9 @@ import json
 from pathlib import Path
 
 from ..errors import MeshFormatError
+from ..files import show
 from ..io import read_landmarks, read_mesh
+from ..mesh import REFERENCE_LANDMARKS
 from ..landmarks import DETECTOR_REVISION
 from ._folders import FolderDataset, list_folder
 from .scan import EXPRESSIONS, FaceScan, ScanInfo
@@ -117,8 +121,8 @@ def manifest_dataset(path, *, skip_bad: bool = False, check: bool = False) -> Fo
             raise MeshFormatError(path, "the subject column is empty", line=number)
         expression = row["expression"].upper()
         if expression not in EXPRESSIONS:
-            raise MeshFormatError(path, f"expression {row['expression']!r} is not one of {', '.join(EXPRESSIONS)}",
-                                  line=number)
+            raise MeshFormatError(path, f"expression {show(row['expression'].encode())} is not one of "
+                                        f"{', '.join(EXPRESSIONS)}", line=number)
         intensity = row.get("intensity") or ("0" if expression == "NE" else "4")
         try:
             intensity = int(intensity)
@@ -127,12 +131,14 @@ def manifest_dataset(path, *, skip_bad: bool = False, check: bool = False) -> Fo
             meta["manifest_line"] = where
             return ScanInfo(row["subject"], expression, intensity, str(resolve(row["mesh"])), meta)
         except ValueError as exc:
-            raise MeshFormatError(path, f"bad intensity {row.get('intensity')!r}: {exc}", line=number) from None
+            raise MeshFormatError(path, f"bad intensity {show(str(row.get('intensity')).encode())}: an integer from "
+                                        "0 to 4 (0 for NE only)", line=number) from None
 
     def load(info: ScanInfo) -> FaceScan:
         mesh = read_mesh(info.source)
         if info.meta["landmarks"] != _DETECT:
-            return FaceScan(info, mesh.with_landmarks(read_landmarks(info.meta["landmarks"], mesh=mesh)))
+            marks = read_landmarks(info.meta["landmarks"], mesh=mesh, names=REFERENCE_LANDMARKS)
+            return FaceScan(info, mesh.with_landmarks(marks))
         from ..landmarks import with_detected_landmarks
 
         mesh, found = with_detected_landmarks(mesh)

@@ -11,6 +11,12 @@ either optionally preceded by a name (a first token that is not a number)::
 Values may be separated by spaces, tabs or commas; ``#`` starts a comment and
 blank lines are skipped.  Rows without names get the names passed by the
 caller, in order (by default :data:`tprl.mesh.REFERENCE_LANDMARKS`).
+
+Read with their mesh, the landmarks must lie on its surface: farther than
+:func:`tprl.mesh.landmark_tolerance` (2 % of the bounding-box diagonal, or
+one mean edge length) is a :class:`~tprl.errors.LandmarkError` naming the
+file, the line, the landmark and its distance.  Messages quote at most a
+short, escaped excerpt of what the file holds.
 """
 
 from __future__ import annotations
@@ -22,8 +28,8 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 from ..errors import LandmarkError, MeshFormatError
-from ..files import atomic_write, parses, read_bytes
-from ..mesh import REFERENCE_LANDMARKS, FaceMesh
+from ..files import atomic_write, parses, read_bytes, show
+from ..mesh import REFERENCE_LANDMARKS, FaceMesh, check_landmarks_on_surface
 
 __all__ = ["read_landmarks", "write_landmarks"]
 
@@ -31,7 +37,8 @@ _TOKEN = re.compile(r"[^\s,]+")
 _GOOD_NAME = re.compile(r"[^\s,#]+")
 
 
-def read_landmarks(path, *, mesh=None, names: Sequence[str] | None = None) -> dict[str, np.ndarray]:
+def read_landmarks(path, *, mesh=None, names: Sequence[str] | None = None,
+                   tolerance: float | None = None) -> dict[str, np.ndarray]:
     """Read named landmark points from a text file.
 
     Parameters
@@ -40,11 +47,16 @@ def read_landmarks(path, *, mesh=None, names: Sequence[str] | None = None) -> di
         The landmark file (format in the module docstring).
     mesh : FaceMesh or (n, 3) array_like of float, optional
         Needed when rows hold vertex indices: index ``i`` becomes ``mesh.V[i]``.
+        A FaceMesh also has every landmark checked against its surface.
     names : sequence of str, optional
         Names of rows that carry none, in order; the file must then have
         exactly ``len(names)`` rows.  Defaults to ``REFERENCE_LANDMARKS``
         (right_eye_outer, left_eye_outer, nose_tip).  When the rows are named
         and ``names`` is given, every one of ``names`` must be in the file.
+    tolerance : float, optional
+        With ``mesh`` a FaceMesh: the largest distance of a landmark from its
+        surface, in mesh units; by default :func:`tprl.mesh.landmark_tolerance`.
+        ``np.inf`` accepts any distance.
 
     Returns
     -------
@@ -58,7 +70,8 @@ def read_landmarks(path, *, mesh=None, names: Sequence[str] | None = None) -> di
         value, a duplicate name, only some rows named, or unnamed rows that do not
         match ``names`` in number.
     LandmarkError
-        On a vertex index without ``mesh`` or outside it, or a requested name missing.
+        On a vertex index without ``mesh`` or outside it, a requested name missing, or
+        (``mesh`` a FaceMesh) a landmark farther from its surface than ``tolerance``.
     FileNotFoundError
         If ``path`` does not exist.
 
@@ -72,6 +85,8 @@ def read_landmarks(path, *, mesh=None, names: Sequence[str] | None = None) -> di
     (['right_eye_outer', 'left_eye_outer', 'nose_tip'], [7.0, 8.0, 9.0])
     """
     requested = _check_names(names)
+    if tolerance is not None and not (isinstance(tolerance, (int, float, np.number)) and tolerance >= 0):
+        raise ValueError(f"tolerance must be a non-negative number of mesh units, got {tolerance!r}")
     rows = _parse_rows(path, _text(path))
     if not rows:
         raise MeshFormatError(path, "the file holds no landmark rows (only comments or blank lines)")
@@ -84,16 +99,22 @@ def read_landmarks(path, *, mesh=None, names: Sequence[str] | None = None) -> di
     seen = {}
     for lineno, name, _ in named:
         if name in seen:
-            raise MeshFormatError(path, f"landmark {name!r} appears twice (first on line {seen[name]})", line=lineno)
+            raise MeshFormatError(path, f"landmark {show(name.encode())} appears twice (first on line {seen[name]})",
+                                  line=lineno)
         seen[name] = lineno
     absent = [n for n in requested if n not in seen] if named and names is not None else []
     if absent:
-        raise LandmarkError(f"{path}: no landmark {absent[0]!r} (the file has: {', '.join(keys)})")
+        has = ", ".join(show(k.encode()) for k in keys[:5]) + (f" and {len(keys) - 5} more" if len(keys) > 5 else "")
+        raise LandmarkError(f"{path}: no landmark {absent[0]!r} (the file has: {has})")
     if not named and len(rows) != len(requested):
         raise MeshFormatError(path, f"found {len(rows)} landmark rows without names, expected {len(requested)} "
                                     f"(one per name: {', '.join(requested)})")
     V = _mesh_vertices(mesh)
-    return {key: _resolve(path, lineno, value, V) for key, (lineno, _, value) in zip(keys, rows)}
+    marks = {key: _resolve(path, lineno, value, V) for key, (lineno, _, value) in zip(keys, rows)}
+    if isinstance(mesh, FaceMesh):
+        check_landmarks_on_surface(mesh.V, mesh.F, list(marks.values()), keys, source=str(path), mesh_name=mesh.name,
+                                   lines=[lineno for lineno, _, _ in rows], tolerance=tolerance)
+    return marks
 
 
 def _check_names(names):
@@ -132,13 +153,13 @@ def _parse_rows(path, text: str):
 
 
 def _row_value(path, lineno, name, tokens):
-    who = f"landmark {name!r}" if name else "the row"
+    who = f"landmark {show(name.encode())}" if name else "the row"
     if len(tokens) == 1:
         try:
             return int(tokens[0])
         except ValueError:
-            raise MeshFormatError(path, f"{who} holds one value, {tokens[0]!r}; a single value must be an integer "
-                                        "vertex index", line=lineno) from None
+            raise MeshFormatError(path, f"{who} holds one value, {show(tokens[0].encode())}; a single value must be "
+                                        "an integer vertex index", line=lineno) from None
     if len(tokens) != 3:
         raise MeshFormatError(path, f"{who} holds {len(tokens)} values; expected x y z (3 numbers) or one vertex "
                                     "index", line=lineno)
@@ -146,7 +167,7 @@ def _row_value(path, lineno, name, tokens):
         point = np.array([float(t) for t in tokens], dtype=np.float64)
     except ValueError:
         bad = next(t for t in tokens if not parses(float, t))
-        raise MeshFormatError(path, f"{who}: {bad!r} is not a number", line=lineno) from None
+        raise MeshFormatError(path, f"{who}: {show(bad.encode())} is not a number", line=lineno) from None
     if not np.isfinite(point).all():
         raise MeshFormatError(path, f"{who} has a NaN or infinite coordinate {point.tolist()}", line=lineno)
     return point
