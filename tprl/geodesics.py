@@ -373,9 +373,9 @@ class _HeatFactorization:
                          "used renumbering %d of the same mesh", attempt)
             return cls(data, rank)
         raise GeodesicError(
-            f"{name + ': ' if name else ''}heat geodesics: libigl could not factorize the operators of this mesh ({len(V)} vertices, "
-            f"{len(F)} faces; {_degeneracy(V, F)}), with its own vertex numbering or {HEAT_RENUMBERINGS} "
-            f"others: {error}; try the dijkstra or exact method")
+            f"{name + ': ' if name else ''}heat geodesics: libigl could not factorize the operators of this mesh "
+            f"({len(V)} vertices, {len(F)} faces; {_degeneracy(V, F)}), with its own vertex numbering or "
+            f"{HEAT_RENUMBERINGS} others: {error}; try the dijkstra or exact method")
 
     def solve(self, source: int) -> np.ndarray:
         """Distances from local vertex ``source`` to every vertex, in the mesh's own numbering."""

@@ -8,8 +8,9 @@ Columns (a header row is required; extra columns are kept in ``meta``)::
 unless absolute; the landmark file holds three rows ``x y z`` (optionally
 named) in the order right eye outer corner, left eye outer corner, nose tip,
 or vertex indices, on the mesh's surface (the rule of every landmark reader,
-:func:`tprl.mesh.landmark_tolerance`; errors name the landmark file).  An
-empty ``landmarks`` cell means "find them": the three
+:func:`tprl.mesh.landmark_tolerance`) and apart
+(:func:`tprl.descriptor.check_reference_points_apart`); errors name the
+landmark file.  An empty ``landmarks`` cell means "find them": the three
 points are detected from the geometry when the scan is loaded
 (:func:`tprl.landmarks.with_detected_landmarks`) and marked as detected in
 the scan's ``meta["landmarks"]`` (the detection's record, as JSON); a scan
@@ -25,10 +26,11 @@ import dataclasses
 import json
 from pathlib import Path
 
+from ..descriptor import check_reference_points_apart
 from ..errors import MeshFormatError
 from ..files import show
 from ..io import read_landmarks, read_mesh
-from ..mesh import REFERENCE_LANDMARKS
+from ..mesh import REFERENCE_LANDMARKS, mean_edge_length
 from ..landmarks import DETECTOR_REVISION
 from ._folders import FolderDataset, list_folder
 from .scan import EXPRESSIONS, FaceScan, ScanInfo
@@ -130,7 +132,7 @@ def manifest_dataset(path, *, skip_bad: bool = False, check: bool = False) -> Fo
             meta["landmarks"] = str(resolve(row["landmarks"])) if row["landmarks"] else _DETECT
             meta["manifest_line"] = where
             return ScanInfo(row["subject"], expression, intensity, str(resolve(row["mesh"])), meta)
-        except ValueError as exc:
+        except ValueError:
             raise MeshFormatError(path, f"bad intensity {show(str(row.get('intensity')).encode())}: an integer from "
                                         "0 to 4 (0 for NE only)", line=number) from None
 
@@ -138,6 +140,9 @@ def manifest_dataset(path, *, skip_bad: bool = False, check: bool = False) -> Fo
         mesh = read_mesh(info.source)
         if info.meta["landmarks"] != _DETECT:
             marks = read_landmarks(info.meta["landmarks"], mesh=mesh, names=REFERENCE_LANDMARKS)
+            # as given, before the pre-processing moves them onto vertices
+            check_reference_points_apart({n: marks[n] for n in REFERENCE_LANDMARKS}, mean_edge_length(mesh.V, mesh.F),
+                                         source=info.meta["landmarks"])
             return FaceScan(info, mesh.with_landmarks(marks))
         from ..landmarks import with_detected_landmarks
 
