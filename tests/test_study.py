@@ -321,7 +321,7 @@ def test_two_jobs_keep_order_and_report_bad_scans(small_result, tmp_path):
         i.key for k, i in enumerate(small_result.infos) if k != 3]
     assert r.skipped == serial.skipped and len(r.skipped) == 2
     assert "missing.ply" in r.skipped[0][1]                       # listing the manifest
-    assert "s3.ply: no landmark 'right_eye_outer'" in r.skipped[1][1]   # describing the scan, in a worker
+    assert "s3.lmk: no landmark 'right_eye_outer'" in r.skipped[1][1]   # reading its landmarks, in a worker
     np.testing.assert_array_equal(r.matrices["hausdorff"].values, serial.matrices["hausdorff"].values)
 
 

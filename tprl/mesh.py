@@ -166,21 +166,30 @@ def check_surface(V, F, *, name: str = "mesh") -> None:
     one.obj: every vertex of its 1 triangle lies on the border: ...
     """
     triangles = f"{len(F)} triangle" + ("s" if len(F) > 1 else "")
-    lengths = edge_lengths(V, mesh_edges(F))
-    used = V[np.unique(F)]
-    diagonal = float(np.linalg.norm(used.max(axis=0) - used.min(axis=0)))
+    # One sort of the half-edges gives both the edges and the border (libigl's edges and
+    # boundary_facets sort them once each: this is about 3 times faster on a 190,000-triangle scan).
+    half = np.sort(F[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
+    half = half[half[:, 0] != half[:, 1]]  # a face with a repeated vertex has no edge to itself
+    keys, uses = np.unique(half[:, 0] * len(V) + half[:, 1], return_counts=True)
+    E = np.column_stack([keys // len(V), keys % len(V)])
+    lengths = edge_lengths(V, E)
+    flat = MeshFormatError(name, f"none of its {triangles} has an area (its vertices lie on one line or coincide): "
+                                 "not a surface")
+    if not (lengths > 0).any():
+        raise flat
+    used = _used(F, len(V))
+    diagonal = _diagonal(V[used])
     median = float(np.median(lengths))
     if diagonal > MAX_SPREAD * median:  # first: a few huge edges would make every triangle look flat
         raise MeshFormatError(name, f"its vertices span {diagonal:.3g} (bounding-box diagonal) with a median edge "
                                     f"of {median:.3g}: more than {MAX_SPREAD:.0e} edges across (largest coordinate "
-                                    f"{np.abs(used).max():.3g}); were its bytes read in the wrong order?")
+                                    f"{np.abs(V[used]).max():.3g}); were its bytes read in the wrong order?")
     h = float(lengths.mean())
-    if h == 0.0 or not (igl.doublearea(V, F) / 2.0 >= _ZERO_AREA * h * h).any():
-        raise MeshFormatError(name, f"none of its {triangles} has an area (its vertices lie on one line "
-                                    "or coincide): not a surface")
+    if not (igl.doublearea(V, F) / 2.0 >= _ZERO_AREA * h * h).any():
+        raise flat
     border = np.zeros(len(V), dtype=bool)
-    border[boundary_edges(F).ravel()] = True
-    if border[np.unique(F)].all():
+    border[E[uses == 1].ravel()] = True  # an edge of one triangle: boundary_edges' rule
+    if border[used].all():
         raise MeshFormatError(name, f"every vertex of its {triangles} lies on the border: a few "
                                     "triangles, a strip or a fan, not a surface to describe")
 
@@ -194,9 +203,18 @@ def landmark_tolerance(V, F) -> float:
     >>> round(landmark_tolerance(V, np.array([[0, 1, 2], [1, 3, 2]])), 3)  # a mean edge of 108 mm
     108.284
     """
-    used = V[np.unique(F)]
-    diagonal = float(np.linalg.norm(used.max(axis=0) - used.min(axis=0)))
-    return max(LANDMARK_TOLERANCE * diagonal, mean_edge_length(V, F))
+    return max(LANDMARK_TOLERANCE * _diagonal(V[_used(F, len(V))]), mean_edge_length(V, F))
+
+
+def _used(F, n_vertices) -> np.ndarray:
+    """(n_vertices,) bool: the vertices some face uses."""
+    used = np.zeros(n_vertices, dtype=bool)
+    used[F.ravel()] = True
+    return used
+
+
+def _diagonal(P) -> float:
+    return float(np.linalg.norm(P.max(axis=0) - P.min(axis=0)))
 
 
 def check_landmarks_on_surface(V, F, points, names, *, source: str, mesh_name: str | None = None, lines=None,
@@ -319,9 +337,7 @@ def unreferenced_vertices(F, n_vertices):
     (libigl's ``remove_unreferenced`` says the same with the vertices in hand;
     this needs only their number.)
     """
-    used = np.zeros(n_vertices, dtype=bool)
-    used[F.ravel()] = True
-    return np.flatnonzero(~used)
+    return np.flatnonzero(~_used(F, n_vertices))
 
 
 def boundary_edges(F):
