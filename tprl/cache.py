@@ -88,7 +88,7 @@ from typing import Callable
 import numpy as np
 
 from . import __version__
-from .errors import TprlError
+from .errors import ConfigError, TprlError
 from .files import atomic_write, write_text_atomic
 from .mesh import FaceMesh
 
@@ -632,7 +632,7 @@ class Cache:
             raise ValueError("a cache needs a folder; use NullCache() (or Cache.disabled()) for no cache")
         self.root = Path(root).expanduser()
         if self.root.exists() and not self.root.is_dir():
-            raise ValueError(f"cache folder {self.root} is a file, not a folder")
+            raise ConfigError(f"cache folder {self.root} is a file, not a folder")
         self.stats = CacheStats()
         self._warned_write = False
 
@@ -1041,7 +1041,7 @@ class NullCache(Cache):
 
 def _check_stage(stage) -> None:
     if stage not in STAGES:
-        raise ValueError(f"stage must be one of {', '.join(STAGES)}; got {stage!r}")
+        raise ConfigError(f"stage must be one of {', '.join(STAGES)}; got {stage!r}")
 
 
 def _checksum(payload: Mapping) -> str:

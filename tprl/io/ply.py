@@ -254,7 +254,7 @@ def write_ply(path, mesh: FaceMesh) -> None:
     """Write ``mesh`` as binary little-endian PLY (``double x y z``, ``list uchar int vertex_indices``), atomically."""
     mesh = writable_mesh(path, mesh)
     if mesh.n_vertices > np.iinfo(np.int32).max:
-        raise ValueError(f"{mesh.name}: {mesh.n_vertices} vertices do not fit the int indices of PLY")
+        raise MeshFormatError(path, f"{mesh.name}: {mesh.n_vertices} vertices do not fit the int indices of PLY")
     header = (
         "ply\nformat binary_little_endian 1.0\ncomment written by tprl\n"
         f"element vertex {mesh.n_vertices}\nproperty double x\nproperty double y\nproperty double z\n"

@@ -113,7 +113,7 @@ def write_stl(path, mesh: FaceMesh) -> None:
     mesh = writable_mesh(path, mesh)
     largest = float(np.abs(mesh.V).max())
     if largest > np.finfo(np.float32).max:
-        raise ValueError(f"{mesh.name}: a coordinate of {largest:g} does not fit the float32 of STL")
+        raise MeshFormatError(path, f"{mesh.name}: a coordinate of {largest:g} does not fit the float32 of STL")
     corners = mesh.V[mesh.F]
     normals = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
     length = np.linalg.norm(normals, axis=1, keepdims=True)
