@@ -253,8 +253,12 @@ try:
         result["shape"] = [list(mesh.V.shape), list(mesh.F.shape)]
 except MeshFormatError as exc:
     result["error"] = exc.message
-scale = 1 if sys.platform == "darwin" else 1024  # ru_maxrss: bytes on macOS, KiB on Linux
-result["peak_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * scale / 2**20
+try:  # Linux: this process's own high-water mark (ru_maxrss would start from the forking pytest's size)
+    with open("/proc/self/status") as status:
+        peak_kib = next(int(line.split()[1]) for line in status if line.startswith("VmHWM:"))
+    result["peak_mb"] = peak_kib / 1024
+except OSError:  # macOS: ru_maxrss in bytes
+    result["peak_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
 print(json.dumps(result))
 """
 
