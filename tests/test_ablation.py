@@ -68,3 +68,23 @@ def test_cli_ablate(tmp_path, capsys):
     printed = capsys.readouterr().out
     assert "accuracy over K" in printed and "reference" in printed
     assert (out / "ablation.json").is_file()
+
+
+def test_each_face_is_refined_and_factorized_once_for_every_reference_set(monkeypatch):
+    import tprl.geodesics as geodesics
+    from tprl.ablation import REFERENCE_SETS, _Faces
+    from tprl.geodesics import GeodesicSolver
+    from tprl.study import no_progress
+
+    study = StudyConfig.from_options(subjects=1, expressions=("NE", "HA"), target_vertices=3000, baselines=False)
+    faces = _Faces(AblationConfig(study=study), no_progress)
+    assert faces.inserted == ("nose_tip", "right_eye_outer", "left_eye_outer", "right_eye_inner", "left_eye_inner")
+    factorize, calls = geodesics._HeatFactorization.of, []
+    monkeypatch.setattr(geodesics._HeatFactorization, "of", lambda *args: calls.append(1) or factorize(*args))
+    U = {name: faces.potentials(0, "heat", names) for name, names in REFERENCE_SETS.items()}
+    faces.potentials(1, "heat", REFERENCE_SETS["three"])
+    assert len(calls) == 2  # one per face, for all four sets
+    mesh = faces.meshes[0]
+    five = GeodesicSolver(mesh.V, mesh.F, points=mesh.landmark_points(faces.inserted))
+    np.testing.assert_array_equal(U["three"], five.distances(mesh.landmark_points(REFERENCE_SETS["three"])))
+    np.testing.assert_array_equal(U["nose"][0], U["three"][2])

@@ -7,7 +7,7 @@ import pytest
 
 from tprl import surfaces
 from tprl.cli import main
-from tprl.descriptor import describe, describe_stages, load_descriptor
+from tprl.descriptor import DescriptorConfig, describe, describe_stages, landmark_solver, load_descriptor
 from tprl.errors import TprlError
 from tprl.io import write_landmarks, write_mesh
 from tprl.mesh import FaceMesh
@@ -277,3 +277,70 @@ def test_reference_points_that_coincide_are_named(dome_face):
     marks["left_eye_outer"] = marks["right_eye_outer"].copy()  # one vertex index given twice, say
     with pytest.raises(TprlError, match="the reference points right_eye_outer and left_eye_outer coincide"):
         describe(dome_face.with_landmarks(marks))
+
+
+def _counting_setups(monkeypatch):
+    """Count the geodesic set-ups made anywhere (heat factorizations, Dijkstra edge graphs), by method."""
+    import tprl.geodesics as geodesics
+
+    counts = {"heat": 0, "dijkstra": 0}
+    factorize, graph = geodesics._HeatFactorization.of, geodesics._edge_graph
+
+    def counted_factorize(*args):
+        counts["heat"] += 1
+        return factorize(*args)
+
+    def counted_graph(*args):
+        counts["dijkstra"] += 1
+        return graph(*args)
+
+    monkeypatch.setattr(geodesics._HeatFactorization, "of", counted_factorize)
+    monkeypatch.setattr(geodesics, "_edge_graph", counted_graph)
+    return counts
+
+
+def test_one_solver_describes_a_face_every_way(flat_face, monkeypatch):
+    base = DescriptorConfig(levels=8, lines=12)
+    configs = [base, DescriptorConfig(levels=8, lines=12, representation="levels"),
+               DescriptorConfig(levels=8, lines=12, representation="radial"),
+               DescriptorConfig(levels=8, lines=12, reference=("nose_tip",), axis="surface")]
+    own = [describe(flat_face, c) for c in configs]
+    counts = _counting_setups(monkeypatch)
+    solver = landmark_solver(flat_face, base)
+    shared = [describe(flat_face, c, solver=solver) for c in configs]
+    assert counts["heat"] == 1 and solver.setups == 1
+    for a, b in zip(own, shared):  # describe alone inserts the same three points: the same descriptors
+        np.testing.assert_array_equal(a.points, b.points)
+    # the unipolar potential is the three-polar one's nose-tip row: one refined mesh for both
+    three = describe_stages(flat_face, base, solver=solver)
+    nose = describe_stages(flat_face, configs[3], solver=solver)
+    np.testing.assert_array_equal(nose.potentials[0], three.potentials[2])
+
+
+def test_a_solver_of_another_method_or_mesh_is_refused(flat_face, dome_face):
+    solver = landmark_solver(flat_face, geodesic="dijkstra")
+    with pytest.raises(ValueError, match="the solver computes dijkstra geodesics, the config asks for heat, "
+                                         "heat_time_factor 1"):
+        describe(flat_face, solver=solver)
+    with pytest.raises(ValueError, match=r"another mesh \(3823 vertices\) than dome \(5705 vertices\)"):
+        describe(dome_face, geodesic="dijkstra", solver=solver)
+    moved = FaceMesh(flat_face.V + [0.0, 0.0, 1.0], flat_face.F, flat_face.landmarks, name="moved")
+    with pytest.raises(ValueError, match="another mesh"):
+        describe(moved, geodesic="dijkstra", solver=solver)
+    with pytest.raises(ValueError, match="give potentials or a solver, not both"):
+        describe_stages(flat_face, geodesic="dijkstra", solver=solver, potentials=np.zeros((3, 4000)))
+
+
+@pytest.mark.parametrize("method", ["heat", "dijkstra"])
+def test_a_study_scan_described_every_way_costs_one_setup(monkeypatch, tmp_path, method):
+    from tprl.study import StudyConfig, _describe_scan, load_source
+
+    config = StudyConfig.from_options(subjects=1, expressions=("NE",), target_vertices=3000, geodesic=method,
+                                      cache_dir=str(tmp_path))
+    data = load_source(config)
+    counts = _counting_setups(monkeypatch)
+    _, described, _, _ = _describe_scan(data, 0, config)
+    assert set(described) == {"3prl", "baseline_levels", "baseline_radial", "baseline_unipolar"}
+    assert counts == {"heat": int(method == "heat"), "dijkstra": int(method == "dijkstra")}
+    _describe_scan(data, 0, config)  # again: every potential from the cache, no set-up
+    assert sum(counts.values()) == 1

@@ -244,3 +244,111 @@ def test_the_built_in_face_whose_own_numbering_fails_is_described():
     index = [i.key for i in data.infos].index("F0038_FE03")
     _, described, _, _ = _describe_scan(data, index, config)
     assert described["3prl"].mask.all()
+
+
+def _counting_setups(monkeypatch):
+    """Count the set-ups made anywhere (heat factorizations, Dijkstra edge graphs), by method."""
+    import tprl.geodesics as geodesics
+
+    counts = {"heat": 0, "dijkstra": 0}
+    factorize, graph = geodesics._HeatFactorization.of, geodesics._edge_graph
+
+    def counted_factorize(*args):
+        counts["heat"] += 1
+        return factorize(*args)
+
+    def counted_graph(*args):
+        counts["dijkstra"] += 1
+        return graph(*args)
+
+    monkeypatch.setattr(geodesics._HeatFactorization, "of", counted_factorize)
+    monkeypatch.setattr(geodesics, "_edge_graph", counted_graph)
+    return counts
+
+
+def _disk_points(V, F):
+    """Three points inside triangles of the disk (none on a vertex), and their triangles' corners."""
+    bary = np.array([[0.2, 0.3, 0.5], [0.6, 0.3, 0.1], [0.25, 0.25, 0.5]])
+    return np.stack([b @ V[F[t]] for b, t in zip(bary, (100, 2000, 3500))])
+
+
+@pytest.mark.parametrize("method", ["heat", "dijkstra"])
+def test_points_given_at_construction_share_one_setup(disk, monkeypatch, method):
+    V, F = disk
+    P = _disk_points(V, F)
+    counts = _counting_setups(monkeypatch)
+    solver = GeodesicSolver(V, F, method=method, points=P)
+    together = solver.distances(P)
+    apart = [solver.distances(p) for p in P]
+    vertices = solver.distances([0, 9])
+    assert counts[method] == 1 and solver.setups == 1
+    for i in range(3):  # one refined mesh: each point measures the same alone or with the others
+        np.testing.assert_array_equal(apart[i][0], together[i])
+    assert together.shape == (3, len(V)) and vertices.shape == (2, len(V))
+    # the old way, a refinement per call: one set-up per call
+    counts[method] = 0
+    plain = GeodesicSolver(V, F, method=method)
+    for p in P:
+        plain.distances(p)
+    assert counts[method] == 3 and plain.setups == 3
+
+
+def test_inserted_points_keep_exact_geodesics_exact(disk):
+    """The refined mesh is the same surface: from an inserted point or a vertex, straight lines on the disk."""
+    V, F = disk
+    P = _disk_points(V, F)
+    solver = GeodesicSolver(V, F, method="exact", points=P)
+    D = solver.distances(P)
+    # libigl's exact geodesics are exact to about 1e-7 mm here, for a point inserted alone as well
+    np.testing.assert_allclose(D, np.linalg.norm(V[None] - P[:, None], axis=2), rtol=0, atol=1e-6)
+    np.testing.assert_allclose(solver.distances([5])[0], np.linalg.norm(V - V[5], axis=1), rtol=0, atol=1e-6)
+    for i in range(3):  # and the same as inserting each point for its own call
+        np.testing.assert_allclose(D[i], geodesic_distances(V, F, P[i], method="exact")[0], rtol=0, atol=1e-9)
+
+
+def test_heat_potentials_move_little_when_more_points_are_inserted(disk):
+    V, F = disk
+    P = _disk_points(V, F)
+    alone = geodesic_distances(V, F, P[0], method="heat")
+    shared = GeodesicSolver(V, F, method="heat", points=P).distances(P[0])
+    truth = np.linalg.norm(V - P[0], axis=1)
+    assert not np.array_equal(alone, shared)  # two more vertices: a slightly different mesh
+    assert np.abs(shared - alone).max() < 0.02 * truth.max()
+    assert relative_errors(shared, truth[None])[0] <= TOLERANCE["heat"]
+
+
+def test_a_point_not_given_at_construction_is_inserted_for_its_call(disk):
+    V, F = disk
+    P = _disk_points(V, F)
+    solver = GeodesicSolver(V, F, method="exact", points=P[:2])
+    other = P[2] + [1e-3, 0.0, 0.0]  # not one of the points given
+    D = solver.distances(np.stack([P[0], other]))
+    np.testing.assert_allclose(D, np.linalg.norm(V[None] - np.stack([P[0], other])[:, None], axis=2),
+                               rtol=0, atol=1e-6)
+    heat = GeodesicSolver(V, F, method="heat", points=P[:2])
+    heat.distances(P[:2])
+    heat.distances(other)
+    assert heat.setups == 2
+
+
+def test_points_at_construction_are_checked(small_sphere, disk):
+    V, F = small_sphere
+    with pytest.raises(LandmarkError, match=r"points\[1\] = .* lies 0\.5.* from the surface"):
+        GeodesicSolver(V, F, points=[[0.0, 0.0, 1.0], [0.0, 0.0, 1.5]])
+    with pytest.raises(ValueError, match=r"points must have shape \(k, 3\), got \(2, 2\)"):
+        GeodesicSolver(V, F, points=np.zeros((2, 2)))
+    V, F = disk
+    on_vertex = GeodesicSolver(V, F, method="heat", points=V[[3, 7]])  # points on vertices add none
+    assert len(on_vertex.V) == len(V)
+    np.testing.assert_array_equal(on_vertex.distances(V[[3, 7]]), on_vertex.distances([3, 7]))
+
+
+def test_inserted_points_in_another_component_are_unreachable():
+    V, F, n = _two_spheres()
+    P = np.array([[0.0, 0.0, 1.0], [5.0, 0.0, 1.0]])
+    solver = GeodesicSolver(V, F, method="heat", points=P)
+    with pytest.raises(UnreachableVerticesError, match=rf"{n} of {2 * n} vertices .* without source 0"):
+        solver.distances(P[0])
+    D = solver.distances(P, on_unreachable="inf")
+    assert np.all(np.isinf(D[0, n:])) and np.all(np.isinf(D[1, :n])) and D.shape == (2, 2 * n)
+    assert solver.setups == 2  # one factorization per component

@@ -11,9 +11,10 @@ through many description settings and measures retrieval for each:
   them), the geodesic method, the extraction (exact or band) and the choice
   of ``alpha_K``.
 
-Each face is pre-processed once and its geodesic potentials are computed once
-per geodesic method, for every landmark any setting needs; every setting then
-reuses them.  The retrieval accuracy of a setting is the precision of the
+Each face is pre-processed once; every landmark any setting measures from is
+inserted into it once, and one solver per geodesic method (one factorization
+of that refined mesh) computes the potentials of all of them, which every
+setting then reuses.  The retrieval accuracy of a setting is the precision of the
 paper's retrieval (1 - wrong / retrieved) under the chosen metric.
 
 The nose tip alone turns its radial half-planes around the surface normal
@@ -166,7 +167,12 @@ class AblationResult:
 
 
 class _Faces:
-    """The study's faces, pre-processed once, with their potentials cached per geodesic method."""
+    """The study's faces, pre-processed once, with their potentials cached per geodesic method.
+
+    ``self.inserted`` are the landmarks inserted into every face before its
+    geodesics: those of the reference sets that run (that every face has),
+    of the base setting and of the radial frame.
+    """
 
     def __init__(self, config: AblationConfig, progress):
         study = config.study
@@ -185,15 +191,18 @@ class _Faces:
             bar.close()
         self.subjects = np.array([i.subject for i in self.infos])
         self.is_query = np.array([i.expression == "NE" for i in self.infos])
+        sets = [REFERENCE_SETS[name] for name in config.reference_sets if self.has(REFERENCE_SETS[name])]
+        self.inserted = tuple(dict.fromkeys([*(n for names in sets for n in names), *study.descriptor.reference,
+                                             *REFERENCE_LANDMARKS]))
         self._potentials = {}
 
     def potentials(self, index: int, method: str, names) -> np.ndarray:
         key = (index, method)
         mesh = self.meshes[index]
         if key not in self._potentials:
-            have = [n for n in dict.fromkeys([n for s in REFERENCE_SETS.values() for n in s]) if n in mesh.landmarks]
-            U = GeodesicSolver(mesh.V, mesh.F, method=method).distances(mesh.landmark_points(have))
-            self._potentials[key] = dict(zip(have, U))
+            P = mesh.landmark_points(self.inserted)
+            U = GeodesicSolver(mesh.V, mesh.F, method=method, points=P).distances(P)
+            self._potentials[key] = dict(zip(self.inserted, U))
         cached = self._potentials[key]
         return np.stack([cached[n] for n in names])
 

@@ -9,7 +9,8 @@ stage              key made from
 =================  ===============================================================
 ``"preprocess"``   :func:`mesh_key` (V, F, landmarks) + the :class:`PreprocessConfig`
 ``"potentials"``   the pre-processing key + geodesic method, heat time factor (heat
-                   only), reference landmark names
+                   only), reference landmark names, the landmarks inserted into
+                   the mesh (:func:`potentials_key`)
 ``"descriptor"``   the pre-processing key + the whole :class:`DescriptorConfig`
 ``"curves"``       the descriptor keys of the faces compared + the elastic options
                    (:func:`curves_key`): the per-curve distances of a distance matrix
@@ -346,7 +347,8 @@ def preprocess_key(mesh_key: str, preprocess_config) -> str:
     return key("preprocess", mesh_key, preprocess_config, PREPROCESS_REVISION)
 
 
-def potentials_key(pre_key: str, geodesic: str, heat_time_factor: float, reference_names) -> str:
+def potentials_key(pre_key: str, geodesic: str, heat_time_factor: float, reference_names, *,
+                   inserted=None) -> str:
     """The key of the geodesic potentials of a pre-processed mesh.
 
     Only what the potentials depend on enters it, so the level and radial
@@ -362,15 +364,27 @@ def potentials_key(pre_key: str, geodesic: str, heat_time_factor: float, referen
     heat_time_factor : float
     reference_names : sequence of str
         The landmarks, in the order of the potentials' rows (``DescriptorConfig.reference``).
+    inserted : sequence of str, optional
+        The landmarks inserted into the mesh before the geodesics (the points
+        of its :class:`~tprl.geodesics.GeodesicSolver`), in their order: they
+        refine the mesh the heat and Dijkstra potentials are computed on.
+        Default: ``reference_names`` alone.
     """
     _check_key("pre_key", pre_key)
     if not isinstance(geodesic, str):
         raise TypeError(f"geodesic must be a method name, got {type(geodesic).__name__}")
-    names = (reference_names,) if isinstance(reference_names, str) else tuple(reference_names)
-    if not names or not all(isinstance(n, str) for n in names):
-        raise ValueError(f"reference_names must be one or more landmark names, got {reference_names!r}")
+    names = _landmark_names("reference_names", reference_names)
+    inserted = names if inserted is None else _landmark_names("inserted", inserted)
     factor = float(heat_time_factor) if geodesic == "heat" else None
-    return key("potentials", pre_key, geodesic, factor, names)
+    return key("potentials", pre_key, geodesic, factor, names, inserted)
+
+
+def _landmark_names(what: str, names) -> tuple:
+    """One or more landmark names as a tuple (a single name as one)."""
+    out = (names,) if isinstance(names, str) else tuple(names)
+    if not out or not all(isinstance(n, str) for n in out):
+        raise ValueError(f"{what} must be one or more landmark names, got {names!r}")
+    return out
 
 
 def descriptor_key(pre_key: str, descriptor_config) -> str:
@@ -836,10 +850,11 @@ class Cache:
             pre = preprocess_key(mesh_key(scan.mesh), pconfig)
             mesh = cache.get_or_compute("preprocess", pre,
                                         lambda: preprocess(scan.mesh, pconfig).mesh)
-            pk = potentials_key(pre, dconfig.geodesic, dconfig.heat_time_factor, dconfig.reference)
+            inserted = solver_landmarks(dconfig)
+            pk = potentials_key(pre, dconfig.geodesic, dconfig.heat_time_factor, dconfig.reference,
+                                inserted=inserted)
             U, _ = cache.get_or_compute("potentials", pk, lambda: (
-                GeodesicSolver(mesh.V, mesh.F, method=dconfig.geodesic,
-                               heat_time_factor=dconfig.heat_time_factor)
+                landmark_solver(mesh, dconfig, landmarks=inserted)
                 .distances(mesh.landmark_points(dconfig.reference)), dconfig.reference))
             stages = describe_stages(mesh, dconfig, potentials=U)
         """

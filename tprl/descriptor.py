@@ -62,6 +62,8 @@ __all__ = [
     "describe",
     "describe_stages",
     "descriptor_from_stages",
+    "landmark_solver",
+    "solver_landmarks",
     "load_descriptor",
     "CURVE_ARRAYS",
 ]
@@ -391,19 +393,67 @@ class DescriptionStages:
         return level_curves(self.mesh.V, self.mesh.F, self.potential, self.levels.values)
 
 
+def solver_landmarks(config: DescriptorConfig) -> tuple[str, ...]:
+    """The landmarks a description with ``config`` inserts into the mesh before its geodesics.
+
+    The three reference points of the radial frame, then those of
+    ``config.reference``: so the unipolar baseline (the nose tip alone) and
+    the three-polar representation of a face measure on the same refined mesh
+    and can share one solver (:func:`landmark_solver`).
+
+    Examples
+    --------
+    >>> solver_landmarks(DescriptorConfig(reference=("nose_tip",)))
+    ('right_eye_outer', 'left_eye_outer', 'nose_tip')
+    """
+    return tuple(dict.fromkeys([*REFERENCE_LANDMARKS, *config.reference]))
+
+
+def landmark_solver(mesh: FaceMesh, config: DescriptorConfig | None = None, *, landmarks=None,
+                    **overrides) -> GeodesicSolver:
+    """The geodesic solver of a face, its landmarks inserted once, for every description of it.
+
+    Parameters
+    ----------
+    mesh : FaceMesh
+    config : DescriptorConfig, optional
+        Its ``geodesic`` and ``heat_time_factor`` make the solver.
+    landmarks : sequence of str, optional
+        The landmarks to insert; default :func:`solver_landmarks` of ``config``.
+        Give the union of those of several configs to describe a face several
+        ways (three-polar, unipolar) on one set-up.
+    **overrides
+        Fields of :class:`DescriptorConfig`.
+
+    Returns
+    -------
+    GeodesicSolver
+        Pass it to :func:`describe` (``solver=``) with any config of the same
+        geodesic method whose landmarks it holds.
+    """
+    config = with_overrides(DescriptorConfig, config, overrides, what="descriptor")
+    names = solver_landmarks(config) if landmarks is None else tuple(landmarks)
+    return GeodesicSolver(mesh.V, mesh.F, method=config.geodesic, heat_time_factor=config.heat_time_factor,
+                          points=mesh.landmark_points(names))
+
+
 def describe_stages(mesh: FaceMesh, config: DescriptorConfig | None = None, *, potentials=None,
-                    **overrides) -> DescriptionStages:
+                    solver: GeodesicSolver | None = None, **overrides) -> DescriptionStages:
     """Run the representation stages up to the radial curves (see :func:`describe`).
 
     ``potentials`` (r, n), if given, are the geodesic potentials of the
     landmarks in ``config.reference`` (in that order), computed beforehand with
     ``config.geodesic``; they are used instead of computing them again (an
-    ablation over K and M reuses them).
+    ablation over K and M reuses them).  Otherwise they come from ``solver``
+    (see :func:`landmark_solver`), by default a new one that inserts
+    :func:`solver_landmarks` of ``config``.
     """
     config = with_overrides(DescriptorConfig, config, overrides, what="descriptor")
     if not isinstance(mesh, FaceMesh):
         raise TypeError(f"mesh must be a FaceMesh, got {type(mesh).__name__}")
-    needed = list(dict.fromkeys([*REFERENCE_LANDMARKS, *config.reference]))
+    if potentials is not None and solver is not None:
+        raise ValueError("give potentials or a solver, not both")
+    needed = list(solver_landmarks(config))
     missing = [n for n in needed if n not in mesh.landmarks]
     if missing:
         have = ", ".join(sorted(mesh.landmarks)) or "none"
@@ -422,7 +472,10 @@ def describe_stages(mesh: FaceMesh, config: DescriptorConfig | None = None, *, p
 
     start = time.perf_counter()
     if potentials is None:
-        solver = GeodesicSolver(V, F, method=config.geodesic, heat_time_factor=config.heat_time_factor)
+        if solver is None:
+            solver = landmark_solver(mesh, config)
+        else:
+            _check_solver(solver, mesh, config)
         U = solver.distances(mesh.landmark_points(config.reference))
     else:
         U = np.asarray(potentials, dtype=np.float64)
@@ -447,7 +500,22 @@ def describe_stages(mesh: FaceMesh, config: DescriptorConfig | None = None, *, p
     return DescriptionStages(mesh, U, potential, levels, frame, face, angles, h, eps, eps_p, config, seconds)
 
 
-def describe(mesh: FaceMesh, config: DescriptorConfig | None = None, **overrides) -> Descriptor:
+def _check_solver(solver: GeodesicSolver, mesh: FaceMesh, config: DescriptorConfig) -> None:
+    """Refuse a solver of another geodesic method, time factor or mesh than ``config`` and ``mesh``'s."""
+    def how(method, factor):
+        return f"{method}, heat_time_factor {factor:g}" if method == "heat" else method
+
+    if solver.method != config.geodesic or (
+            solver.method == "heat" and solver.heat_time_factor != config.heat_time_factor):
+        raise ValueError(f"the solver computes {how(solver.method, solver.heat_time_factor)} geodesics, "
+                         f"the config asks for {how(config.geodesic, config.heat_time_factor)}")
+    if solver.n_vertices != mesh.n_vertices or not np.array_equal(solver.V[: solver.n_vertices], mesh.V):
+        raise ValueError(f"the solver was built on another mesh ({solver.n_vertices} vertices) than "
+                         f"{mesh.name} ({mesh.n_vertices} vertices)")
+
+
+def describe(mesh: FaceMesh, config: DescriptorConfig | None = None, *, solver: GeodesicSolver | None = None,
+             **overrides) -> Descriptor:
     """Describe a face by its 3PRL points (or a baseline representation).
 
     Parameters
@@ -457,6 +525,9 @@ def describe(mesh: FaceMesh, config: DescriptorConfig | None = None, **overrides
         ``left_eye_outer`` and ``nose_tip`` (and any in ``config.reference``).
         Landmarks are used as points on the surface, not snapped to vertices.
     config : DescriptorConfig, optional
+    solver : GeodesicSolver, optional
+        The face's solver, to describe it several ways on one set-up (see
+        :func:`landmark_solver`); by default one is built for this call.
     **overrides
         Fields of :class:`DescriptorConfig`, e.g. ``describe(mesh, levels=10)``.
 
@@ -472,7 +543,7 @@ def describe(mesh: FaceMesh, config: DescriptorConfig | None = None, **overrides
     UnreachableVerticesError
         If the mesh has parts that the reference points cannot reach.
     """
-    stages = describe_stages(mesh, config, **overrides)
+    stages = describe_stages(mesh, config, solver=solver, **overrides)
     return descriptor_from_stages(stages)
 
 

@@ -23,7 +23,12 @@ per-mesh :class:`GeodesicSolver`:
 Sources are vertex indices, or points on the surface.  A point source is
 inserted into the mesh as a new vertex (its triangle, or its edge, is split),
 so every method measures from the point itself rather than from the nearest
-vertex; the extra vertex is dropped from the output.
+vertex; the extra vertex is dropped from the output.  The points a solver will
+be asked about (a face's landmarks) are best given when it is built
+(``GeodesicSolver(V, F, points=P)``): they are inserted once, and the one
+refined mesh, with its one factorization, serves every later call from any of
+them.  A point not given there is inserted for its call alone, at the cost of
+a new set-up (factorization) for that call.
 
 Vertices in a connected component that holds no source cannot be reached.
 By default this raises :class:`~tprl.errors.UnreachableVerticesError` rather
@@ -186,7 +191,12 @@ class GeodesicSolver:
 
     The expensive set-up (the edge graph for Dijkstra, the two sparse
     factorizations for the heat method) is done once, on first use, and reused
-    by every call of :meth:`distances` with vertex sources.
+    by every call of :meth:`distances` whose sources are vertices or points
+    given in ``points``.  Those points are inserted into the mesh when the
+    solver is built, so the solver works on that refined mesh (the same
+    surface, more vertices) and every source, vertex or point, is measured on
+    it.  A point source not in ``points`` is inserted into a copy of the
+    refined mesh for its call only, which costs a set-up of its own.
 
     Parameters
     ----------
@@ -198,6 +208,26 @@ class GeodesicSolver:
         See the module documentation.
     heat_time_factor : float
         Heat method time step, in units of the squared mean edge length.
+    points : (k, 3) float array_like, optional
+        Points on (or near) the surface to insert now: the point sources of
+        the later calls (a face's landmarks).  A later call names them by the
+        same coordinates.
+    tolerance : float, optional
+        Largest accepted distance of ``points`` from the surface (default 2%
+        of the bounding-box diagonal).
+
+    Attributes
+    ----------
+    V : (n + r, 3) float64
+    F : (m2, 3) int64
+        The mesh the solver works on: the input mesh with ``points`` inserted;
+        its first n vertices are the input's.
+    n_vertices : int
+        n, the vertices of the input mesh (the columns of every result).
+    setups : int
+        How many set-ups (edge graphs, heat factorizations of a connected
+        component) this solver has made, its own and those of the one-off
+        refinements for points it was not given.
 
     Examples
     --------
@@ -209,24 +239,38 @@ class GeodesicSolver:
     (2, 642)
     >>> bool(abs(D[0].max() - np.pi) < 0.1)   # the antipode is pi away on the unit sphere
     True
+
+    Landmarks inserted once, then any of them as sources, on one factorization:
+
+    >>> P = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+    >>> solver = GeodesicSolver(V, F, method="heat", points=P)
+    >>> D3, D1 = solver.distances(P), solver.distances(P[2])
+    >>> bool(np.array_equal(D3[2], D1[0])), solver.setups
+    (True, 1)
     """
 
-    def __init__(self, V, F, *, method: str = "heat", heat_time_factor: float = 1.0):
+    def __init__(self, V, F, *, method: str = "heat", heat_time_factor: float = 1.0, points=None,
+                 tolerance: float | None = None):
         if method not in METHODS:
             raise ValueError(f"method must be one of {', '.join(METHODS)}; got {method!r}")
         if not (np.isfinite(heat_time_factor) and heat_time_factor > 0):
             raise ValueError(f"heat_time_factor must be a positive number, got {heat_time_factor!r}")
         V, F = validate_mesh(V, F, allow_unreferenced=False)
-        self.V, self.F = V, F
+        self.n_vertices = len(V)
         self.method = method
         self.heat_time_factor = float(heat_time_factor)
+        self._inserted = {}  # the coordinates of each point given -> its vertex in the refined mesh
+        if points is not None:
+            P = _points_array(points, "points")
+            if len(P):
+                located = locate_on_surface(V, F, P, tolerance=tolerance, name="points")
+                V, F, index = _insert_points(V, F, located)
+                self._inserted = {tuple(p): int(i) for p, i in zip(P.tolist(), index)}
+        self.V, self.F = V, F
         self.n_components, self.labels = connected_components(F, len(V))
+        self.setups = 0
         self._graph = None
         self._parts = {}  # component label -> (vertex ids, local F, heat data or None)
-
-    @property
-    def n_vertices(self) -> int:
-        return len(self.V)
 
     def distances(self, sources, *, on_unreachable: str = "raise", tolerance: float | None = None):
         """Geodesic distance from each source to every vertex.
@@ -235,44 +279,59 @@ class GeodesicSolver:
         ----------
         sources : (k,) int array_like, or (k, 3) / (3,) float array_like
             Vertex indices (an integer dtype), or points on (or near) the
-            surface (a float dtype), which are projected onto it.
+            surface (a float dtype).  Points given as ``points`` when the
+            solver was built (the same coordinates) reuse its set-up; any
+            other point is projected onto the surface and inserted for this
+            call only.
         on_unreachable : {"raise", "inf"}
             What to do when a source's connected component does not hold every
             vertex: raise :class:`~tprl.errors.UnreachableVerticesError`
             (default), or return ``np.inf`` for the unreached vertices.
         tolerance : float, optional
-            For point sources: the largest accepted distance from the surface
-            (default 2% of the bounding-box diagonal).
+            For point sources not inserted when the solver was built: the
+            largest accepted distance from the surface (default 2% of the
+            bounding-box diagonal).
 
         Returns
         -------
         D : (k, n) float64
-            ``D[i, p]`` is the distance from source ``i`` to vertex ``p``.
+            ``D[i, p]`` is the distance from source ``i`` to vertex ``p`` of the
+            input mesh.
         """
         if on_unreachable not in ("raise", "inf"):
             raise ValueError(f"on_unreachable must be 'raise' or 'inf', got {on_unreachable!r}")
         kind, src = parse_sources(sources, self.n_vertices)
-        if kind == "points":
-            located = locate_on_surface(self.V, self.F, src, tolerance=tolerance)
-            V2, F2, index = _insert_points(self.V, self.F, located)
-            if len(V2) == self.n_vertices:  # every point is a vertex already
-                D = self._vertex_distances(index)
-            else:
-                refined = GeodesicSolver(V2, F2, method=self.method, heat_time_factor=self.heat_time_factor)
-                D = refined._vertex_distances(index)[:, : self.n_vertices]
-        else:
+        if kind == "vertices":
             D = self._vertex_distances(src)
-            index = src
+        else:
+            index = [self._inserted.get(tuple(p)) for p in src.tolist()]
+            if None not in index:
+                D = self._vertex_distances(np.array(index, dtype=np.int64))
+            else:
+                D = self._one_off_distances(src, tolerance)
+        D = D[:, : self.n_vertices]
         if on_unreachable == "raise":
             _raise_if_unreachable(D, src if kind == "vertices" else None)
+        return D
+
+    def _one_off_distances(self, P, tolerance):
+        """Distances from points not inserted yet: inserted into a copy of the solver's mesh, for this call."""
+        located = locate_on_surface(self.V, self.F, P, tolerance=tolerance)
+        V2, F2, index = _insert_points(self.V, self.F, located)
+        if len(V2) == len(self.V):  # every point is a vertex already
+            return self._vertex_distances(index)
+        refined = GeodesicSolver(V2, F2, method=self.method, heat_time_factor=self.heat_time_factor)
+        D = refined._vertex_distances(index)
+        self.setups += refined.setups
         return D
 
     # -- per-method kernels ------------------------------------------------
 
     def _vertex_distances(self, sources):
+        """Distances from vertices of the solver's mesh to all of its vertices (``len(self.V)`` columns)."""
         if self.method == "dijkstra":
             return csgraph.dijkstra(self._edge_graph(), directed=False, indices=sources)
-        D = np.full((len(sources), self.n_vertices), np.inf)
+        D = np.full((len(sources), len(self.V)), np.inf)
         for i, s in enumerate(sources):
             ids, Fc, data = self._part(self.labels[s])
             local = int(np.searchsorted(ids, s))
@@ -288,10 +347,8 @@ class GeodesicSolver:
 
     def _edge_graph(self):
         if self._graph is None:
-            E = mesh_edges(self.F)
-            w = edge_lengths(self.V, E)
-            n = self.n_vertices
-            self._graph = sp.csr_matrix((w, (E[:, 0], E[:, 1])), shape=(n, n))
+            self._graph = _edge_graph(self.V, self.F)
+            self.setups += 1
         return self._graph
 
     def _part(self, label):
@@ -301,7 +358,7 @@ class GeodesicSolver:
             if self.n_components == 1:
                 Fc = self.F
             else:
-                local = np.full(self.n_vertices, -1, dtype=np.int64)
+                local = np.full(len(self.V), -1, dtype=np.int64)
                 local[ids] = np.arange(len(ids))
                 Fc = np.ascontiguousarray(local[self.F[np.isin(self.F[:, 0], ids)]])
             data = None
@@ -309,6 +366,7 @@ class GeodesicSolver:
                 Vc = np.ascontiguousarray(self.V[ids])
                 h = float(edge_lengths(Vc, mesh_edges(Fc)).mean())
                 data = _HeatFactorization.of(Vc, Fc, self.heat_time_factor * h * h)
+                self.setups += 1
             self._parts[label] = (ids, Fc, data)
         return self._parts[label]
 
@@ -321,6 +379,23 @@ class GeodesicSolver:
             for label in range(self.n_components):
                 self._part(label)
         return self
+
+
+def _points_array(points, name: str) -> np.ndarray:
+    """Points as a (k, 3) float64 array (a single (3,) point as one row)."""
+    P = np.asarray(points, dtype=np.float64)
+    if P.shape == (3,):
+        P = P[None, :]
+    if P.ndim != 2 or P.shape[1] != 3:
+        raise ValueError(f"{name} must have shape (k, 3), got {P.shape}")
+    return P
+
+
+def _edge_graph(V, F):
+    """The mesh's edges as a sparse graph weighted by their lengths (Dijkstra's set-up)."""
+    E = mesh_edges(F)
+    n = len(V)
+    return sp.csr_matrix((edge_lengths(V, E), (E[:, 0], E[:, 1])), shape=(n, n))
 
 
 #: Renumberings of a mesh tried when libigl's factorization fails on its own numbering.

@@ -44,7 +44,7 @@ import numpy as np
 
 from . import __version__
 from .config import config_options, config_to_dict, flatten_options, nested_configs, option
-from .descriptor import DescriptorConfig, describe_stages, descriptor_from_stages
+from .descriptor import DescriptorConfig, describe_stages, descriptor_from_stages, landmark_solver, solver_landmarks
 from .distances import DistanceMatrix, canonical_points, hausdorff_icp
 from .evaluation import recognition_measures
 from .pairwise import cross_indexed_matrix, cross_matrix, indexed_matrix, pairwise_matrix
@@ -52,7 +52,6 @@ from .errors import TprlError
 from .matching import CURVE_METRICS, MatchConfig, match_matrix, resolve_weights
 from .cache import (CacheStats, curves_key, descriptor_key, file_key, key, mesh_key, open_cache, potentials_key,
                     preprocess_key)
-from .geodesics import GeodesicSolver
 from .landmarks import DETECTOR_REVISION, with_detected_landmarks
 from .preprocess import MIN_TARGET_VERTICES, RAW_OPTION, PreprocessConfig, preprocess
 from .retrieval import RetrievalResult, paper_retrieval, retrieval_measures
@@ -696,31 +695,37 @@ def _describe_scan(data: FaceDataset, index: int, config: StudyConfig):
         return preprocess(mesh, pconfig).mesh
 
     mesh = cache.get_or_compute("preprocess", pre, preprocessed)
-    solvers, potentials = {}, {}  # shared by this scan's representations: one factorization per method
+    base = config.descriptor
+    configs = {"3prl": base,
+               "baseline_levels": dataclasses.replace(base, representation="levels"),
+               "baseline_radial": dataclasses.replace(base, representation="radial"),
+               "baseline_unipolar": dataclasses.replace(base, reference=("nose_tip",), axis="surface")}
+    configs = {name: configs[name] for name in config.representations()}
+    # Every landmark any representation measures from is inserted into one refined mesh, and one solver
+    # per geodesic method (one factorization) serves all the potentials of this scan.
+    inserted = tuple(dict.fromkeys(n for c in configs.values() for n in solver_landmarks(c)))
+    solvers, potentials = {}, {}
 
     def potentials_for(dconfig):
-        pk = potentials_key(pre, dconfig.geodesic, dconfig.heat_time_factor, dconfig.reference)
+        pk = potentials_key(pre, dconfig.geodesic, dconfig.heat_time_factor, dconfig.reference, inserted=inserted)
         if pk not in potentials:
             def compute():
                 how = (dconfig.geodesic, dconfig.heat_time_factor)
                 if how not in solvers:
-                    solvers[how] = GeodesicSolver(mesh.V, mesh.F, method=dconfig.geodesic,
-                                                  heat_time_factor=dconfig.heat_time_factor)
+                    solvers[how] = landmark_solver(mesh, dconfig, landmarks=inserted)
                 return solvers[how].distances(mesh.landmark_points(dconfig.reference)), dconfig.reference
 
             potentials[pk] = cache.get_or_compute("potentials", pk, compute)[0]
         return potentials[pk]
 
     def describe_with(dconfig):
-        return cache.get_or_compute("descriptor", descriptor_key(pre, dconfig), lambda: descriptor_from_stages(
+        # a descriptor measured on a mesh refined at more landmarks than its own config inserts (the
+        # unipolar one, beside a reference of more than the three points) is keyed on them too
+        own = pre if inserted == solver_landmarks(dconfig) else key("inserted landmarks", pre, inserted)
+        return cache.get_or_compute("descriptor", descriptor_key(own, dconfig), lambda: descriptor_from_stages(
             describe_stages(mesh, dconfig, potentials=potentials_for(dconfig))))
 
-    base = config.descriptor
-    configs = {"3prl": base,
-               "baseline_levels": dataclasses.replace(base, representation="levels"),
-               "baseline_radial": dataclasses.replace(base, representation="radial"),
-               "baseline_unipolar": dataclasses.replace(base, reference=("nose_tip",), axis="surface")}
-    out = {name: describe_with(configs[name]) for name in config.representations()}
+    out = {name: describe_with(dconfig) for name, dconfig in configs.items()}
     return mesh, out, cache.stats, descriptor_key(pre, base) if config.cache else None
 
 
