@@ -33,7 +33,6 @@ import scipy.sparse as sp
 from scipy.sparse import csgraph
 
 from .errors import TprlError
-from .levels import zero_crossing_segments
 from .mesh import barycentric_coordinates, boundary_edges
 
 __all__ = [
@@ -44,6 +43,7 @@ __all__ = [
     "radial_band",
     "RadialCurves",
     "radial_curves",
+    "section_segments",
 ]
 
 
@@ -278,11 +278,13 @@ def radial_curves(V, F, U, frame: RadialFrame, angles, start_face: int):
     """The exact sections of the mesh by the half-planes at ``angles``, traced from ``C_e``.
 
     Every plane section is computed for all triangles at once
-    (:func:`zero_crossing_segments`); the piece that starts at ``C_e`` on the
-    ray's side is then ordered by arc length with one graph search
-    (scipy's Dijkstra from the M starts at once), so no Python loop runs over
-    triangles.  Other pieces of the section (the surface folding back across
-    the plane elsewhere) are not reachable from ``C_e`` and are left out.
+    (:func:`section_segments`, the segments of :func:`tprl.levels.zero_crossing_segments`
+    found without testing every plane against every triangle); the piece
+    that starts at ``C_e`` on the ray's side is then ordered by arc length
+    with one graph search (scipy's Dijkstra from the M starts at once), so no
+    Python loop runs over triangles.  Other pieces of the section (the
+    surface folding back across the plane elsewhere) are not reachable from
+    ``C_e`` and are left out.
 
     Parameters
     ----------
@@ -304,7 +306,7 @@ def radial_curves(V, F, U, frame: RadialFrame, angles, start_face: int):
     normals = frame.normals(angles)
     directions = frame.directions(angles)
     S = normals @ (V - frame.center).T  # (M, n) signed distance to each plane
-    points, edges, plane, face, weights = zero_crossing_segments(V, F, S)
+    points, edges, plane, face, weights = section_segments(V, F, S)
 
     # The segment in C_e's triangle is replaced by C_e -> its end on the ray's side.
     in_start = face == start_face
@@ -312,53 +314,119 @@ def radial_curves(V, F, U, frame: RadialFrame, angles, start_face: int):
     start_seg[plane[in_start]] = np.flatnonzero(in_start)
     keep = ~in_start
 
-    # nodes: one per (plane, mesh edge) crossing point, then one start node per plane
-    n_edges_key = int(V.shape[0])
-    keys = (plane[:, None] * n_edges_key + edges[..., 0]) * n_edges_key + edges[..., 1]  # (s, 2)
+    # nodes: one per (plane, mesh edge) crossing point, numbered in that order, then one start node per plane;
+    # a node's point is the one its last segment end computed (the two triangles on an edge round differently)
+    n = int(V.shape[0])
+    keys = (plane[:, None] * n + edges[..., 0]) * n + edges[..., 1]  # (s, 2)
     uniq, node = np.unique(keys.reshape(-1), return_inverse=True)
     node = node.reshape(-1, 2)
     n_nodes = len(uniq)
-    node_point = np.empty((n_nodes, 3))
-    node_point[node.reshape(-1)] = points.reshape(-1, 3)
-    node_edge = np.empty((n_nodes, 2), dtype=np.int64)
-    node_edge[node.reshape(-1)] = edges.reshape(-1, 2)
-    node_weight = np.empty(n_nodes)
-    node_weight[node.reshape(-1)] = weights.reshape(-1)
-    node_plane = uniq // (n_edges_key * n_edges_key)
+    last_end = np.empty(n_nodes, dtype=np.int64)
+    last_end[node.reshape(-1)] = np.arange(node.size)
 
-    length = np.linalg.norm(points[:, 1] - points[:, 0], axis=1)
-    rows, cols, wts = [node[keep, 0]], [node[keep, 1]], [length[keep]]
-    has_start = start_seg >= 0
-    start_nodes = n_nodes + np.arange(M)
-    for_plane = np.flatnonzero(has_start)
+    for_plane = np.flatnonzero(start_seg >= 0)
     segs = start_seg[for_plane]
     ray_side = np.einsum("sej,sj->se", points[segs] - frame.center, directions[for_plane])
     end = np.argmax(ray_side, axis=1)
-    first = node[segs, end]
-    rows.append(start_nodes[for_plane])
-    cols.append(first)
-    wts.append(np.linalg.norm(points[segs, end] - frame.center, axis=1))
-    total = n_nodes + M
+    start_nodes = n_nodes + np.arange(len(for_plane))
+    rows = np.concatenate([node[keep, 0], start_nodes])
+    cols = np.concatenate([node[keep, 1], node[segs, end]])
+    length = np.linalg.norm(points[:, 1] - points[:, 0], axis=1)
+    lengths = np.concatenate([length[keep], np.linalg.norm(points[segs, end] - frame.center, axis=1)])
+    total = n_nodes + len(for_plane)
     # tiny floor: csgraph drops explicit zero weights (a section through a vertex has zero-length links)
-    w = np.maximum(np.concatenate(wts), 1e-300)
-    G = sp.csr_matrix((w, (np.concatenate(rows), np.concatenate(cols))), shape=(total, total))
-    dist = csgraph.dijkstra(G, directed=False, indices=start_nodes[for_plane], min_only=True)
+    G = sp.csr_matrix((np.maximum(lengths, 1e-300), (rows, cols)), shape=(total, total))
+    dist = csgraph.dijkstra(G, directed=False, indices=start_nodes, min_only=True)[:n_nodes]
 
-    node_value = (1.0 - node_weight) * U[node_edge[:, 0]] + node_weight * U[node_edge[:, 1]]
+    # the nodes reached, plane by plane (the numbering's order), each plane's from C_e outwards (ties: by number)
+    reached = np.flatnonzero(np.isfinite(dist))
+    bounds = np.searchsorted(uniq[reached] // (n * n), np.arange(M + 1)).tolist()
+    for a, b in zip(bounds[:-1], bounds[1:]):
+        reached[a:b] = reached[a:b][np.argsort(dist[reached[a:b]], kind="stable")]
+    ends = last_end[reached]
+    curve_points = np.take(points.reshape(-1, 3), ends, axis=0)
+    curve_edges = np.take(edges.reshape(-1, 2), ends, axis=0)
+    curve_weights = np.take(weights.reshape(-1), ends)
+    curve_values = (1.0 - curve_weights) * U[curve_edges[:, 0]] + curve_weights * U[curve_edges[:, 1]]
+    curve_arc = dist[reached]
     start_value = float(_value_at(frame.center, V, F, U, start_face))
     out_points, out_values, out_arc = [], [], []
-    for j in range(M):
-        if not has_start[j]:
-            out_points.append(frame.center[None, :].copy())
-            out_values.append(np.array([start_value]))
-            out_arc.append(np.zeros(1))
-            continue
-        ids = np.flatnonzero((node_plane == j) & np.isfinite(dist[:n_nodes]))
-        ids = ids[np.argsort(dist[ids], kind="stable")]
-        out_points.append(np.concatenate([frame.center[None, :], node_point[ids]]))
-        out_values.append(np.concatenate([[start_value], node_value[ids]]))
-        out_arc.append(np.concatenate([[0.0], dist[ids]]))
+    for a, b in zip(bounds[:-1], bounds[1:]):
+        out_points.append(np.concatenate([frame.center[None, :], curve_points[a:b]]))
+        out_values.append(np.concatenate([[start_value], curve_values[a:b]]))
+        out_arc.append(np.concatenate([[0.0], curve_arc[a:b]]))
     return RadialCurves(angles, tuple(out_points), tuple(out_values), tuple(out_arc))
+
+
+#: For the sides (bit 0, 1, 2 set when corner 0, 1, 2 is positive) of a crossed triangle: its lone corner.
+_LONE_CORNER = np.array([0, 0, 1, 2, 2, 1, 0, 0])
+#: The corners of a triangle turned to start at corner 0, 1 or 2.
+_TURNED = np.array([[0, 1, 2], [1, 2, 0], [2, 0, 1]])
+
+
+def section_segments(V, F, S):
+    """:func:`tprl.levels.zero_crossing_segments` for fields that each change sign on few triangles (plane sections).
+
+    The same segments in the same order, to the last bit, found without
+    testing every field on every triangle: the signs of a vertex for all M
+    fields are the bits of 64-bit words, so one XOR per triangle finds every
+    field that crosses it, and only the crossing (field, triangle) pairs are
+    interpolated.  (The 36 radial planes of a face cross a fifth of its
+    triangles, most of them once.)
+
+    Parameters
+    ----------
+    V : (n, 3) float64
+    F : (m, 3) int64
+    S : (M, n) float64
+        M scalar fields on the vertices; a vertex at exactly zero counts as positive.
+
+    Returns
+    -------
+    points, edges, field, face, weights
+        As :func:`tprl.levels.zero_crossing_segments`.
+
+    Examples
+    --------
+    >>> V = np.array([[0.0, 0, 0], [2, 0, 0], [0, 2, 0]])
+    >>> points, edges, field, face, weights = section_segments(V, np.array([[0, 1, 2]]), np.array([[-1.0, 1, 3]]))
+    >>> points.tolist(), edges.tolist(), weights.tolist()
+    ([[[1.0, 0.0, 0.0], [0.0, 0.5, 0.0]]], [[[0, 1], [0, 2]]], [[0.5, 0.25]])
+    """
+    M, n = S.shape
+    positive = np.zeros((n, 64 * -(-M // 64)), dtype=bool)
+    positive[:, :M] = S.T >= 0
+    words = np.packbits(positive, axis=1, bitorder="little").view("<u8")  # (n, W): bit j is the sign for field j
+    # (np.take rather than fancy indexing throughout: the same values, gathered several times faster)
+    corners = np.take(words, F, axis=0)  # (m, 3, W)
+    differs = (corners[:, 0] ^ corners[:, 1]) | (corners[:, 0] ^ corners[:, 2])
+    crossed = np.flatnonzero(differs.any(axis=1))
+    bits = np.unpackbits(np.take(differs, crossed, axis=0).view(np.uint8).T, axis=0, count=M, bitorder="little")
+    pair = np.flatnonzero(bits.view(bool))  # (M, c) bits: by field, then triangle
+    field = np.repeat(np.arange(M), np.count_nonzero(bits, axis=1))
+    face = np.take(crossed, pair - field * len(crossed))
+    s = len(face)
+    # corner k of pair i at k s + i in `corner` and `value`; then turned to put the lone corner first
+    corner = np.take(F, face, axis=0).T.reshape(-1)
+    value = np.take(S, np.tile(field * n, 3) + corner)
+    side = value >= 0
+    lone = np.take(_LONE_CORNER, side[:s] + 2 * side[s:2 * s] + 4 * side[2 * s:])
+    turned = [np.take(_TURNED[:, k], lone) * s + np.arange(s) for k in range(3)]
+    i0, i1, i2 = (np.take(corner, t) for t in turned)
+    s0, s1, s2 = (np.take(value, t) for t in turned)
+    # zero_crossing_segments's arithmetic, operation for operation, on the coordinates one at a time
+    VT = np.ascontiguousarray(V.T)
+    X0 = np.take(VT, i0, axis=1)
+    points = np.empty((s, 2, 3))
+    edges = np.empty((s, 2, 2), dtype=np.int64)
+    weights = np.empty((s, 2))
+    for e, (i, si) in enumerate([(i1, s1), (i2, s2)]):
+        w = s0 / (s0 - si)  # from i0 towards i
+        points[:, e] = (X0 + w * (np.take(VT, i, axis=1) - X0)).T
+        edges[:, e, 0] = lo = np.minimum(i0, i)
+        edges[:, e, 1] = np.maximum(i0, i)
+        weights[:, e] = np.where(lo == i0, w, 1.0 - w)
+    return points, edges, field, face, weights
 
 
 def _value_at(p, V, F, U, face):
