@@ -331,7 +331,9 @@ def radial_curves(V, F, U, frame: RadialFrame, angles, start_face: int):
     start_nodes = n_nodes + np.arange(len(for_plane))
     rows = np.concatenate([node[keep, 0], start_nodes])
     cols = np.concatenate([node[keep, 1], node[segs, end]])
-    length = np.linalg.norm(points[:, 1] - points[:, 0], axis=1)
+    step = points[:, 1] - points[:, 0]
+    # np.linalg.norm(step, axis=1), summed in the same order, without its slow reduction over three numbers
+    length = np.sqrt(step[:, 0] * step[:, 0] + step[:, 1] * step[:, 1] + step[:, 2] * step[:, 2])
     lengths = np.concatenate([length[keep], np.linalg.norm(points[segs, end] - frame.center, axis=1)])
     total = n_nodes + len(for_plane)
     # tiny floor: csgraph drops explicit zero weights (a section through a vertex has zero-length links)
