@@ -136,9 +136,7 @@ def _reference_sections(V, F, U, frame, angles, start_face):
 
 def _disk_cut(shape):
     """A disk of radius 50 (flat, or bumpy), the triangle at its centre holding C_e, and a frame around z."""
-    V, F = surfaces.flat_disk(50.0, n_vertices=1500, seed=3)
-    if shape == "bumpy":
-        V, F = surfaces.bumpy_disk(50.0, n_vertices=1500, seed=3)
+    V, F = (surfaces.bumpy_disk if shape == "bumpy" else surfaces.flat_disk)(50.0, n_vertices=1500, seed=3)
     center, face, _ = level_zero_center(V, F, np.linalg.norm(V[:, :2], axis=1), 1.0)
     # the plane at angle 0 is x = center_x exactly: its normal is -x and the products hold no rounding
     frame = RadialFrame(center, np.array([0.0, 0, 1]), np.array([0.0, 1, 0]), np.array([-1.0, 0, 0]))
@@ -165,11 +163,10 @@ def test_radial_curves_match_a_slow_reference(shape):
         np.testing.assert_allclose(P, P_ref, rtol=0, atol=1e-12)
         np.testing.assert_allclose(u[1:], u_ref[1:], rtol=0, atol=1e-12)
         np.testing.assert_allclose(s, s_ref, rtol=0, atol=1e-12)
-    up = curves.points[0]
-    if shape == "through vertices":  # zero-length links where the section runs through a vertex
+    if shape == "through vertices":  # zero-length links where the section at angle 0 runs through a vertex
         assert np.sum(np.diff(curves.arc_length[0]) < 1e-12) >= 3
-    if shape == "fin":  # the branch up the fin is in the curve, in order of distance from C_e
-        assert np.sum(up[:, 2] > 0) == 1
+    if shape == "fin":  # the branch up the fin is in that section too, in order of distance from C_e
+        assert np.sum(curves.points[0][:, 2] > 0) == 1
 
 
 def test_radial_curves_on_a_sphere_cap_are_great_circle_arcs():
