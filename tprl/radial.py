@@ -405,7 +405,7 @@ def section_segments(V, F, S):
     crossed = np.flatnonzero(differs.any(axis=1))
     bits = np.unpackbits(np.take(differs, crossed, axis=0).view(np.uint8).T, axis=0, count=M, bitorder="little")
     pair = np.flatnonzero(bits.view(bool))  # (M, c) bits: by field, then triangle
-    field = np.repeat(np.arange(M), np.count_nonzero(bits, axis=1))
+    field = pair // len(crossed)
     face = np.take(crossed, pair - field * len(crossed))
     s = len(face)
     # corner k of pair i at k s + i in `corner` and `value`; then turned to put the lone corner first
