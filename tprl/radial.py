@@ -332,7 +332,7 @@ def radial_curves(V, F, U, frame: RadialFrame, angles, start_face: int):
     rows = np.concatenate([node[keep, 0], start_nodes])
     cols = np.concatenate([node[keep, 1], node[segs, end]])
     step = points[:, 1] - points[:, 0]
-    # np.linalg.norm(step, axis=1), summed in the same order, without its slow reduction over three numbers
+    # segment lengths summed left to right, as np.linalg.norm(step, axis=1) does here, but several times faster
     length = np.sqrt(step[:, 0] * step[:, 0] + step[:, 1] * step[:, 1] + step[:, 2] * step[:, 2])
     lengths = np.concatenate([length[keep], np.linalg.norm(points[segs, end] - frame.center, axis=1)])
     total = n_nodes + len(for_plane)
