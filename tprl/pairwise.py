@@ -34,7 +34,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from .distances import METRICS, PREPARED_METRICS, kabsch, open3d_threads
+from .distances import ICP_BACKENDS, METRICS, PREPARED_METRICS, kabsch, open3d_threads
 from .errors import TprlError
 
 __all__ = [
@@ -237,7 +237,7 @@ def _indexed_pairs(X, W, I, J, *, block=256):
 
 def pairwise_matrix(items: Sequence, metric: str | Callable = "hausdorff", *, jobs: int = 1, block: int = 64,
                     scheduler: str | None = None, dask_local: int | None = None,
-                    progress: Callable | None = None) -> np.ndarray:
+                    progress: Callable | None = None, icp_backend: str | None = None) -> np.ndarray:
     """All pairwise distances between ``items``, computed in parallel tiles of pairs.
 
     Parameters
@@ -263,6 +263,11 @@ def pairwise_matrix(items: Sequence, metric: str | Callable = "hausdorff", *, jo
         each, no dashboard) for this call.
     progress : callable, optional
         Called with the number of pairs done after each tile.
+    icp_backend : {"numba", "open3d"}, optional
+        The ICP of the ``hausdorff`` metrics (:func:`tprl.distances.icp_align`;
+        default tprl's when numba is installed).  With tprl's, the pairs of a
+        tile are aligned together.  Not used by the other metrics (a callable
+        chooses its own).
 
     Returns
     -------
@@ -274,8 +279,8 @@ def pairwise_matrix(items: Sequence, metric: str | Callable = "hausdorff", *, jo
     Raises
     ------
     ValueError
-        An unknown metric name, ``jobs < 1``, ``block < 1``, ``dask_local < 1``,
-        or both ``scheduler`` and ``dask_local``.
+        An unknown metric name or ICP backend, ``jobs < 1``, ``block < 1``,
+        ``dask_local < 1``, or both ``scheduler`` and ``dask_local``.
     ImportError
         ``scheduler`` or ``dask_local`` without Dask installed.
     TprlError
@@ -286,11 +291,13 @@ def pairwise_matrix(items: Sequence, metric: str | Callable = "hausdorff", *, jo
     jobs = _check_positive_int("jobs", jobs)
     block = _check_positive_int("block", block)
     dask_local = _check_dask(scheduler, dask_local)
+    _check_backend(icp_backend)
 
     items = list(items)
     n = len(items)
     D = np.zeros((n, n))
-    _fill(D, items, items, metric, _tiles(n, block), jobs, scheduler, dask_local, progress, upper=True)
+    _fill(D, items, items, (metric, icp_backend), _tiles(n, block), jobs, scheduler, dask_local, progress,
+          upper=True)
     if not np.isfinite(D).all():
         raise TprlError(f"the {name} distance matrix has non-finite values")
     return D
@@ -298,7 +305,7 @@ def pairwise_matrix(items: Sequence, metric: str | Callable = "hausdorff", *, jo
 
 def cross_matrix(rows: Sequence, cols: Sequence, metric: str | Callable = "hausdorff", *, jobs: int = 1,
                  block: int = 64, scheduler: str | None = None, dask_local: int | None = None,
-                 progress: Callable | None = None) -> np.ndarray:
+                 progress: Callable | None = None, icp_backend: str | None = None) -> np.ndarray:
     """The distance of every item of ``rows`` to every item of ``cols`` (a gallery against probes).
 
     The rectangular counterpart of :func:`pairwise_matrix`, with the same
@@ -319,10 +326,11 @@ def cross_matrix(rows: Sequence, cols: Sequence, metric: str | Callable = "hausd
     name = _metric_name(metric)
     jobs, block = _check_positive_int("jobs", jobs), _check_positive_int("block", block)
     dask_local = _check_dask(scheduler, dask_local)
+    _check_backend(icp_backend)
     rows, cols = list(rows), list(cols)
     D = np.zeros((len(rows), len(cols)))
-    _fill(D, rows, cols, metric, _rectangle_tiles(len(rows), len(cols), block), jobs, scheduler, dask_local,
-          progress, upper=False)
+    _fill(D, rows, cols, (metric, icp_backend), _rectangle_tiles(len(rows), len(cols), block), jobs, scheduler,
+          dask_local, progress, upper=False)
     if not np.isfinite(D).all():
         raise TprlError(f"the {name} distance matrix has non-finite values")
     return D
@@ -338,6 +346,11 @@ def _metric_name(metric) -> str:
     raise TypeError(f"metric must be a name or a callable, got {type(metric).__name__}")
 
 
+def _check_backend(icp_backend):
+    if icp_backend is not None and icp_backend not in ICP_BACKENDS:
+        raise ValueError(f"unknown ICP backend {icp_backend!r}; choose from {', '.join(ICP_BACKENDS)}")
+
+
 def _check_dask(scheduler, dask_local):
     if scheduler is not None and dask_local is not None:
         raise ValueError(f"give either scheduler or dask_local, not both (got {scheduler!r} and {dask_local!r})")
@@ -347,7 +360,10 @@ def _check_dask(scheduler, dask_local):
 
 
 def _fill(D, row_items, col_items, metric, tiles, jobs, scheduler, dask_local, progress, *, upper):
-    """Compute ``tiles`` of ``metric`` over ``row_items`` x ``col_items`` into ``D`` (mirrored when ``upper``)."""
+    """Compute ``tiles`` of ``metric`` (a metric and the ICP backend) over ``row_items`` x ``col_items`` into ``D``.
+
+    Mirrored when ``upper``.
+    """
     start = time.perf_counter()
     if not tiles:
         pass
@@ -361,7 +377,7 @@ def _fill(D, row_items, col_items, metric, tiles, jobs, scheduler, dask_local, p
     else:
         for (rows, cols), values in _run_joblib(row_items, col_items, metric, tiles, jobs, upper):
             _store(D, rows, cols, values, progress, upper)
-    log.debug("%s matrix %s: %d tiles in %.2f s", _metric_name(metric), D.shape, len(tiles),
+    log.debug("%s matrix %s: %d tiles in %.2f s", _metric_name(metric[0]), D.shape, len(tiles),
               time.perf_counter() - start)
 
 
@@ -391,14 +407,18 @@ def _tile_pairs(rows, cols, upper=True):
 def _tile(metric, rows, cols, row_items, col_items, threads=None, upper=True):
     """The distances of the pairs of one tile, in row-major order (runs on a worker).
 
-    ``upper``: only the pairs i < j (a square matrix's upper triangle); else every pair.
+    ``metric`` is a metric and the ICP backend; ``upper``: only the pairs
+    i < j (a square matrix's upper triangle), else every pair.
 
     A metric of :data:`~tprl.distances.PREPARED_METRICS` prepares each item
-    of the tile once (its points in its frame and their KD-tree), not once per
-    pair.  ``threads`` caps open3d's threads (1 in a worker process: one per core).
+    of the tile once (its points in its frame), not once per pair, and
+    compares all the tile's pairs in one call.  ``threads`` caps open3d's
+    threads (1 in a worker process: one per core).
     """
+    metric, icp_backend = metric
+    pairs = _tile_pairs(rows, cols, upper)
     if isinstance(metric, str) and metric in PREPARED_METRICS:
-        prepare, compare = PREPARED_METRICS[metric]
+        prepare, compare_pairs = PREPARED_METRICS[metric]
         # in a square matrix row k and column k are the same item: prepare it once
         row_prepared = {}
         col_prepared = row_prepared if upper else {}
@@ -408,20 +428,22 @@ def _tile(metric, rows, cols, row_items, col_items, threads=None, upper=True):
                 prepared[k] = prepare(items[k - first])
             return prepared[k]
 
-        def fn(i, j):
-            return compare(item(i, row_items, rows[0], row_prepared), item(j, col_items, cols[0], col_prepared))
-    else:
-        metric_fn = METRICS[metric] if isinstance(metric, str) else metric
+        left, right = [], []
+        for i, j in pairs:
+            try:
+                left.append(item(i, row_items, rows[0], row_prepared))
+                right.append(item(j, col_items, cols[0], col_prepared))
+            except TprlError as exc:
+                raise TprlError(f"pair ({i}, {j}): {exc}") from exc
+        with open3d_threads(threads if icp_backend == "open3d" else None):
+            return np.asarray(compare_pairs(left, right, icp_backend=icp_backend), dtype=np.float64)
 
-        def fn(i, j):
-            return metric_fn(row_items[i - rows[0]], col_items[j - cols[0]])
-
-    pairs = _tile_pairs(rows, cols, upper)
+    metric_fn = METRICS[metric] if isinstance(metric, str) else metric
     values = np.empty(len(pairs))
     with open3d_threads(threads):
         for p, (i, j) in enumerate(pairs):
             try:
-                values[p] = fn(i, j)
+                values[p] = metric_fn(row_items[i - rows[0]], col_items[j - cols[0]])
             except TprlError as exc:
                 raise TprlError(f"pair ({i}, {j}): {exc}") from exc
     return values
