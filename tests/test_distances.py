@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from tprl.descriptor import describe
-from tprl.distances import (descriptor_distance, distance_matrix, hausdorff_distance,
-                            hausdorff_icp, kabsch, load_distance_matrix)
+from tprl.distances import (METRICS, descriptor_distance, distance_matrix, hausdorff_distance,
+                            hausdorff_icp, icp_align, kabsch, load_distance_matrix)
 from tprl.errors import TprlError
 from tprl.mesh import FaceMesh
 
@@ -133,3 +133,106 @@ def test_load_refuses_other_npz(tmp_path):
     np.savez(tmp_path / "bad.npz", x=np.zeros(2))
     with pytest.raises(TprlError, match="not a tprl distance matrix"):
         load_distance_matrix(tmp_path / "bad.npz")
+
+
+# ------------------------------------------------------------------ the two ICP backends
+
+def _overlapping_clouds(rng, n=400):
+    """A wavy sheet and a moved, noisy, partly cut copy of it: ICP with outliers beyond max distance."""
+    xy = rng.uniform(-50, 50, size=(n, 2))
+    A = np.column_stack([xy, 8 * np.sin(xy[:, 0] / 15) * np.cos(xy[:, 1] / 20)])
+    angle = np.radians(rng.uniform(2, 6))
+    axis = rng.normal(size=3)
+    axis /= np.linalg.norm(axis)
+    K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    R = np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K
+    B = A[A[:, 0] > -30] @ R.T + rng.normal(scale=2.0, size=3) + rng.normal(scale=0.3, size=(int((A[:, 0] > -30).sum()), 3))
+    return A, B
+
+
+def test_icp_backends_agree_on_random_sets(rng):
+    for max_distance, max_iterations in ((20.0, 50), (2.0, 50), (20.0, 3)):
+        for _ in range(4):
+            A, B = _overlapping_clouds(rng)
+            R1, t1 = icp_align(A, B, max_distance=max_distance, max_iterations=max_iterations, backend="open3d")
+            R2, t2 = icp_align(A, B, max_distance=max_distance, max_iterations=max_iterations, backend="numba")
+            assert np.abs(R1 - np.eye(3)).max() > 1e-3           # ICP did move the source
+            np.testing.assert_allclose(R2, R1, rtol=0, atol=1e-9)
+            np.testing.assert_allclose(t2, t1, rtol=0, atol=1e-8)
+            for normalized in (False, True):
+                h1 = hausdorff_icp(A, B, normalized=normalized, max_distance=max_distance, icp_backend="open3d")
+                h2 = hausdorff_icp(A, B, normalized=normalized, max_distance=max_distance, icp_backend="numba")
+                assert h2 == pytest.approx(h1, rel=1e-9)
+
+
+def test_icp_without_correspondences_does_not_move():
+    A = np.random.default_rng(1).normal(size=(50, 3))
+    for backend in ("open3d", "numba"):
+        R, t = icp_align(A, A + 100.0, max_distance=5.0, backend=backend)
+        np.testing.assert_array_equal(R, np.eye(3))
+        np.testing.assert_array_equal(t, np.zeros(3))
+
+
+def test_icp_stops_after_max_iterations():
+    A, B = _overlapping_clouds(np.random.default_rng(2))
+    assert np.array_equal(icp_align(A, B, max_iterations=0, backend="numba")[0], np.eye(3))
+    one = icp_align(A, B, max_iterations=1, backend="numba")
+    np.testing.assert_allclose(one[0], icp_align(A, B, max_iterations=1, backend="open3d")[0], atol=1e-12)
+    assert not np.allclose(one[0], icp_align(A, B, backend="numba")[0], atol=1e-6)
+
+
+def test_compiled_kd_search_is_exact(rng):
+    from tprl.distances import _Cloud, _Forest
+
+    clouds = [_Cloud.of(rng.normal(size=(n, 3)) * [30, 30, 5]) for n in (5, 300, 1000)]
+    forest = _Forest.of(clouds)
+    X = rng.normal(size=(200, 3)) * 40
+    for tree, cloud in enumerate(clouds):
+        index, d2 = forest.search(X, np.full(len(X), tree), 8)
+        brute = ((X[:, None, :] - cloud.points[None]) ** 2).sum(axis=2)
+        k = min(8, len(cloud.points))
+        np.testing.assert_allclose(d2[:, :k], np.sort(brute, axis=1)[:, :k], rtol=1e-12)
+        assert np.all(index[:, :k] - forest.point_starts[tree] == np.argsort(brute, axis=1, kind="stable")[:, :k])
+        assert np.all(index[:, k:] == -1) and np.all(np.isinf(d2[:, k:]))
+
+
+def test_unknown_icp_backend():
+    A = np.zeros((3, 3))
+    with pytest.raises(ValueError, match="unknown ICP backend 'scipy'"):
+        icp_align(A, A, backend="scipy")
+    with pytest.raises(ValueError, match="unknown ICP backend"):
+        hausdorff_icp(A, A, icp_backend="numpy")
+
+
+def _face_descriptors(config):
+    from tprl.preprocess import preprocess
+    from tprl.study import load_source
+
+    faces = load_source(config)
+    return [describe(preprocess(faces[i].mesh, target_vertices=3000).mesh) for i in range(len(faces))]
+
+
+def _assert_backends_agree(descriptors):
+    """Every ordered pair: the two backends' distances equal to 1e-9 (measured: about 1e-13)."""
+    for metric in ("hausdorff", "hausdorff_normalized"):
+        for a in descriptors:
+            for b in descriptors:
+                if a is b:
+                    continue
+                d1 = METRICS[metric](a, b, icp_backend="open3d")
+                d2 = METRICS[metric](a, b, icp_backend="numba")
+                assert d2 == pytest.approx(d1, rel=1e-9), (metric, d1, d2)
+
+
+def test_icp_backends_agree_on_built_in_faces():
+    from tprl.study import StudyConfig
+
+    _assert_backends_agree(_face_descriptors(StudyConfig(subjects=2, expressions=("NE", "SU"))))
+
+
+@pytest.mark.sfm
+def test_icp_backends_agree_on_surrey_faces(sfm_dir):
+    from tprl.study import StudyConfig
+
+    _assert_backends_agree(_face_descriptors(StudyConfig(source="sfm", data_dir=str(sfm_dir), subjects=2,
+                                                         expressions=("NE", "HA"))))

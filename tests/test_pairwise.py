@@ -220,3 +220,23 @@ def test_cross_indexed_matrix_equals_the_square_one():
 def test_cross_matrix_bad_metric():
     with pytest.raises(ValueError, match="unknown metric"):
         cross_matrix([], [], "nope")
+
+
+# ------------------------------------------------------------------ ICP backends
+
+def test_pairwise_matrix_icp_backends_agree(small, hausdorff_serial):
+    ds = _descriptors(12, levels=20, lines=36, seed=7)
+    fast = pairwise_matrix(ds, "hausdorff", jobs=2, block=9, icp_backend="numba")
+    reference = pairwise_matrix(ds, "hausdorff", jobs=2, block=9, icp_backend="open3d")
+    np.testing.assert_allclose(fast, reference, rtol=1e-9, atol=0)
+    assert np.array_equal(fast, distance_matrix(ds, "hausdorff").values)   # batched tiles: the pair alone
+    D = cross_matrix(small[:2], small[2:], "hausdorff_normalized", block=4, icp_backend="open3d")
+    np.testing.assert_allclose(D, cross_matrix(small[:2], small[2:], "hausdorff_normalized", icp_backend="numba"),
+                               rtol=1e-9, atol=0)
+
+
+def test_pairwise_matrix_unknown_icp_backend(small):
+    with pytest.raises(ValueError, match="unknown ICP backend 'numpy'"):
+        pairwise_matrix(small, "hausdorff", icp_backend="numpy")
+    with pytest.raises(ValueError, match="unknown ICP backend"):
+        cross_matrix(small, small, "hausdorff", icp_backend="o3d")
