@@ -3,9 +3,11 @@
 Metrics, each a function of two :class:`~tprl.descriptor.Descriptor`:
 
 ``hausdorff``
-    The paper's: align the two point sets with ICP (open3d, point to point),
-    starting from the alignment the two descriptors' own radial frames give,
-    then take the symmetric Hausdorff distance, in mm.
+    The paper's: align the two point sets with ICP (point to point, by
+    open3d's rules; tprl's own compiled ICP when numba is installed, else
+    open3d's, see :func:`icp_align`), starting from the alignment the two
+    descriptors' own radial frames give, then take the symmetric Hausdorff
+    distance, in mm.
 ``hausdorff_normalized``
     The same distance divided by the diagonal of the bounding box of the two
     aligned sets together.  Every distance between a point of one set and a
@@ -16,7 +18,7 @@ Metrics, each a function of two :class:`~tprl.descriptor.Descriptor`:
     descriptors have known correspondences.  The closed-form rigid alignment
     (Kabsch) over the points present in both, then the RMS distance, in mm.
 
-ICP from open3d stays in this module: the rest of tprl sees numpy arrays.
+ICP (open3d's, and tprl's numba kernels) stays in this module: the rest of tprl sees numpy arrays.
 """
 
 from __future__ import annotations
@@ -309,12 +311,12 @@ def _icp_batch(sources, targets, *, max_distance, max_iterations):
     candidates, d2 = forest.search(S, tree_of_point, K)
     state = _NeighbourState(candidates[:, 0].copy(), S.copy(), _gap(d2), candidates, S.copy(),
                             np.sqrt(d2[:, -1]))
-    X = S.copy()
+    X, need = S.copy(), np.empty(n, dtype=np.int64)
     previous, inlier = np.full(n, -1, dtype=np.int64), np.zeros(n, dtype=bool)
     R, t = np.broadcast_to(np.eye(3), (n_pairs, 3, 3)).copy(), np.zeros((n_pairs, 3))
     alive = np.ones(n_pairs, dtype=bool)
     out = np.zeros((n_pairs, 19))
-    kernels.sums(S, starts, sizes, alive, X, forest.points, state.nearest, previous, inlier, r2, out)
+    kernels.sums(S, np.arange(n_pairs), starts, sizes, X, forest.points, state.nearest, previous, inlier, r2, out)
     out_R, out_t, max_d2 = R.copy(), t.copy(), out[:, _MAX_D2].copy()
     fitness, rmse = _fitness_rmse(out, sizes)
     old_fitness, old_rmse = fitness, rmse
@@ -330,17 +332,16 @@ def _icp_batch(sources, targets, *, max_distance, max_iterations):
         alive &= ~done
         if not alive.any():
             break
-        M = out[alive, _M].reshape(-1, 3, 3)
-        R[alive] = kabsch_rotation(M)
-        t[alive] = out[alive, _CQ] - _rotate(R[alive], out[alive, _CS])
-        need = np.zeros(n, dtype=bool)
-        kernels.resolve(S, owner, alive, R, t, forest.points, state.nearest, state.x0, state.gap, state.candidates,
-                  state.searched, state.far, X, need)
-        rows = np.flatnonzero(need)
-        if len(rows):
+        live = np.flatnonzero(alive)
+        R[live] = kabsch_rotation(out[live, _M].reshape(-1, 3, 3))
+        t[live] = out[live, _CQ] - _rotate(R[live], out[live, _CS])
+        needed = kernels.resolve(S, live, starts, sizes, R, t, forest.points, state.nearest, state.x0, state.gap,
+                                 state.candidates, state.searched, state.far, X, need)
+        if needed:
+            rows = need[:needed].copy()
             state.searched_at(rows, X[rows], *forest.search(X[rows], tree_of_point[rows], K))
         old_fitness, old_rmse = fitness, rmse
-        kernels.sums(S, starts, sizes, alive, X, forest.points, state.nearest, previous, inlier, r2, out)
+        kernels.sums(S, live, starts, sizes, X, forest.points, state.nearest, previous, inlier, r2, out)
         fitness, rmse = _fitness_rmse(out, sizes)
     X = S.copy()
     kernels.move(S, owner, out_R, out_t, X)
@@ -531,51 +532,52 @@ def _icp_move_kernel(S, owner, R, t, X):
             X[i, a] = R[p, a, 0] * S[i, 0] + R[p, a, 1] * S[i, 1] + R[p, a, 2] * S[i, 2] + t[p, a]
 
 
-def _icp_resolve_kernel(S, owner, alive, R, t, T, nearest, x0, gap, candidates, searched, far, X, need):
-    """Move the points of the live problems (into ``X``) and find their exact nearest target points.
+def _icp_resolve_kernel(S, live, starts, sizes, R, t, T, nearest, x0, gap, candidates, searched, far, X, need):
+    """Move the points of the problems ``live`` (into ``X``) and find their exact nearest target points.
 
     A point's nearest is unchanged while it is less than ``gap / 2`` from
     ``x0``.  Else the nearest of its ``candidates`` is the nearest if it is
     closer than ``far`` less the distance from ``searched``: no other target
-    point can be; ``x0`` and ``gap`` then move here.  Else ``need`` marks it
-    for a search.  Every test keeps a margin far above the rounding.
+    point can be; ``x0`` and ``gap`` then move here.  Else the point needs a
+    search: the points that do are written to ``need``, and their number
+    returned.  Every test keeps a margin far above the rounding.
     """
     k = candidates.shape[1]
-    for i in range(S.shape[0]):
-        p = owner[i]
-        need[i] = False
-        if not alive[p]:
-            continue
-        for a in range(3):
-            X[i, a] = R[p, a, 0] * S[i, 0] + R[p, a, 1] * S[i, 1] + R[p, a, 2] * S[i, 2] + t[p, a]
-        margin = 1e-9 * (1.0 + abs(X[i, 0]) + abs(X[i, 1]) + abs(X[i, 2]))
-        m0, m1, m2 = X[i, 0] - x0[i, 0], X[i, 1] - x0[i, 1], X[i, 2] - x0[i, 2]
-        if 2.0 * np.sqrt(m0 * m0 + m1 * m1 + m2 * m2) + margin < gap[i]:
-            continue
-        best, second, chosen = np.inf, np.inf, -1
-        for j in range(k):
-            c = candidates[i, j]
-            if c < 0:
+    needed = 0
+    for p in live:
+        for i in range(starts[p], starts[p] + sizes[p]):
+            for a in range(3):
+                X[i, a] = R[p, a, 0] * S[i, 0] + R[p, a, 1] * S[i, 1] + R[p, a, 2] * S[i, 2] + t[p, a]
+            margin = 1e-9 * (1.0 + abs(X[i, 0]) + abs(X[i, 1]) + abs(X[i, 2]))
+            m0, m1, m2 = X[i, 0] - x0[i, 0], X[i, 1] - x0[i, 1], X[i, 2] - x0[i, 2]
+            if 2.0 * np.sqrt(m0 * m0 + m1 * m1 + m2 * m2) + margin < gap[i]:
                 continue
-            e0, e1, e2 = X[i, 0] - T[c, 0], X[i, 1] - T[c, 1], X[i, 2] - T[c, 2]
-            e = e0 * e0 + e1 * e1 + e2 * e2
-            if e < best:
-                best, second, chosen = e, best, c
-            elif e < second:
-                second = e
-        m0, m1, m2 = X[i, 0] - searched[i, 0], X[i, 1] - searched[i, 1], X[i, 2] - searched[i, 2]
-        bound = far[i] - np.sqrt(m0 * m0 + m1 * m1 + m2 * m2)
-        closest = np.sqrt(best)
-        if closest + margin < bound:
-            nearest[i] = chosen
-            x0[i, 0], x0[i, 1], x0[i, 2] = X[i, 0], X[i, 1], X[i, 2]
-            gap[i] = min(np.sqrt(second), bound) - closest
-        else:
-            need[i] = True
+            best, second, chosen = np.inf, np.inf, -1
+            for j in range(k):
+                c = candidates[i, j]
+                if c < 0:
+                    continue
+                e0, e1, e2 = X[i, 0] - T[c, 0], X[i, 1] - T[c, 1], X[i, 2] - T[c, 2]
+                e = e0 * e0 + e1 * e1 + e2 * e2
+                if e < best:
+                    best, second, chosen = e, best, c
+                elif e < second:
+                    second = e
+            m0, m1, m2 = X[i, 0] - searched[i, 0], X[i, 1] - searched[i, 1], X[i, 2] - searched[i, 2]
+            bound = far[i] - np.sqrt(m0 * m0 + m1 * m1 + m2 * m2)
+            closest = np.sqrt(best)
+            if closest + margin < bound:
+                nearest[i] = chosen
+                x0[i, 0], x0[i, 1], x0[i, 2] = X[i, 0], X[i, 1], X[i, 2]
+                gap[i] = min(np.sqrt(second), bound) - closest
+            else:
+                need[needed] = i
+                needed += 1
+    return needed
 
 
-def _icp_sums_kernel(S, starts, sizes, alive, X, T, nearest, previous, inlier, r2, out):
-    """For each live problem: its correspondences at ``X`` and what the next motion and open3d's test need.
+def _icp_sums_kernel(S, live, starts, sizes, X, T, nearest, previous, inlier, r2, out):
+    """For each problem of ``live``: its correspondences at ``X``, what the next motion and open3d's test need.
 
     ``out[p]``: the number of correspondences, the centroids of their
     source points (as given) and target points, the cross-covariance
@@ -583,9 +585,7 @@ def _icp_sums_kernel(S, starts, sizes, alive, X, T, nearest, previous, inlier, r
     points changed correspondence since the last call, and the largest
     squared distance of any point to its nearest.
     """
-    for p in range(starts.shape[0]):
-        if not alive[p]:
-            continue
+    for p in live:
         a, b = starts[p], starts[p] + sizes[p]
         count, d2_sum, changed, largest = 0.0, 0.0, 0.0, 0.0
         cs, cq, M = np.zeros(3), np.zeros(3), np.zeros((3, 3))
@@ -761,7 +761,13 @@ def _diagonal(A, B):
 
 
 def _icp_hausdorff(left, right, *, normalized, max_distance):
-    """:func:`_cloud_distances` of whole clouds with tprl's ICP, all pairs at once.
+    """:func:`_cloud_distances` of whole clouds with tprl's ICP, all pairs at once."""
+    icp = _icp_batch([a.points for a in left], right, max_distance=max_distance, max_iterations=ICP_MAX_ITERATIONS)
+    return _hausdorff_after_icp(icp, left, right, normalized=normalized)
+
+
+def _hausdorff_after_icp(icp, left, right, *, normalized):
+    """The symmetric Hausdorff distances of the pairs of clouds aligned by ``icp`` (:func:`_icp_batch`).
 
     The distances from each moved point of ``left[p]`` to ``right[p]`` are
     the last ICP iteration's.  A point of ``right[p]`` that is the nearest
@@ -769,7 +775,6 @@ def _icp_hausdorff(left, right, *, normalized, max_distance):
     largest of those: only the others need a search in ``left[p]``'s tree
     for the distance the other way.
     """
-    icp = _icp_batch([a.points for a in left], right, max_distance=max_distance, max_iterations=ICP_MAX_ITERATIONS)
     h2 = icp.max_d2.copy()
     sizes_b = np.array([len(b.points) for b in right], dtype=np.int64)
     slot_starts = np.concatenate([[0], np.cumsum(sizes_b)[:-1]]).astype(np.int64)
