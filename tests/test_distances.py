@@ -236,3 +236,13 @@ def test_icp_backends_agree_on_surrey_faces(sfm_dir):
 
     _assert_backends_agree(_face_descriptors(StudyConfig(source="sfm", data_dir=str(sfm_dir), subjects=2,
                                                          expressions=("NE", "HA"))))
+
+
+def test_without_numba_the_default_icp_is_open3d(monkeypatch):
+    import tprl.distances as distances
+
+    A, B = _overlapping_clouds(np.random.default_rng(3))
+    assert distances.default_icp_backend() == "numba"
+    monkeypatch.setattr(distances, "_numba_installed", lambda: False)
+    assert distances.default_icp_backend() == "open3d"
+    assert hausdorff_icp(A, B) == hausdorff_icp(A, B, icp_backend="open3d")

@@ -47,6 +47,7 @@ __all__ = [
     "kabsch_rotation",
     "hausdorff_distance",
     "ICP_BACKENDS",
+    "default_icp_backend",
     "icp_align",
     "canonical_points",
     "hausdorff_icp",
@@ -233,10 +234,15 @@ def icp_align(source, target, *, max_distance: float = ICP_MAX_DISTANCE,
     return result.R[0], result.t[0]
 
 
+def default_icp_backend() -> str:
+    """The ICP backend used when none is named: ``"numba"`` (tprl's) when numba is installed, else ``"open3d"``."""
+    return "numba" if _numba_installed() else "open3d"
+
+
 def _backend(backend):
-    """The ICP backend to use: ``backend``, or by default tprl's when numba is installed, else open3d's."""
+    """The ICP backend to use: ``backend``, or :func:`default_icp_backend`."""
     if backend is None:
-        return "numba" if _numba_installed() else "open3d"
+        return default_icp_backend()
     if backend not in ICP_BACKENDS:
         raise ValueError(f"unknown ICP backend {backend!r}; choose from {', '.join(ICP_BACKENDS)}")
     return backend

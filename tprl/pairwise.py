@@ -34,7 +34,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from .distances import ICP_BACKENDS, METRICS, PREPARED_METRICS, kabsch, open3d_threads
+from .distances import ICP_BACKENDS, METRICS, PREPARED_METRICS, default_icp_backend, kabsch, open3d_threads
 from .errors import TprlError
 
 __all__ = [
@@ -291,7 +291,7 @@ def pairwise_matrix(items: Sequence, metric: str | Callable = "hausdorff", *, jo
     jobs = _check_positive_int("jobs", jobs)
     block = _check_positive_int("block", block)
     dask_local = _check_dask(scheduler, dask_local)
-    _check_backend(icp_backend)
+    icp_backend = _check_backend(icp_backend)
 
     items = list(items)
     n = len(items)
@@ -326,7 +326,7 @@ def cross_matrix(rows: Sequence, cols: Sequence, metric: str | Callable = "hausd
     name = _metric_name(metric)
     jobs, block = _check_positive_int("jobs", jobs), _check_positive_int("block", block)
     dask_local = _check_dask(scheduler, dask_local)
-    _check_backend(icp_backend)
+    icp_backend = _check_backend(icp_backend)
     rows, cols = list(rows), list(cols)
     D = np.zeros((len(rows), len(cols)))
     _fill(D, rows, cols, (metric, icp_backend), _rectangle_tiles(len(rows), len(cols), block), jobs, scheduler,
@@ -347,8 +347,12 @@ def _metric_name(metric) -> str:
 
 
 def _check_backend(icp_backend):
-    if icp_backend is not None and icp_backend not in ICP_BACKENDS:
+    """``icp_backend``, or the default one (named here: the workers cap open3d's threads when it is open3d)."""
+    if icp_backend is None:
+        return default_icp_backend()
+    if icp_backend not in ICP_BACKENDS:
         raise ValueError(f"unknown ICP backend {icp_backend!r}; choose from {', '.join(ICP_BACKENDS)}")
+    return icp_backend
 
 
 def _check_dask(scheduler, dask_local):
