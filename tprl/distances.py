@@ -27,9 +27,9 @@ import contextlib
 import csv
 import functools
 import importlib.util
+import io as _io
 import logging
 import types
-import io as _io
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Sequence
