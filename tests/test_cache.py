@@ -442,12 +442,12 @@ def test_info_and_clear(cache, face, described):
     leftover.write_bytes(b"partial")
     info = cache.info()
     assert info.root == cache.root
-    assert info.entries == {"preprocess": 3, "potentials": 1, "descriptor": 1, "curves": 0}
+    assert info.entries == {"preprocess": 3, "potentials": 1, "descriptor": 1, "pairs": 0}
     assert info.total_bytes == sum(p.stat().st_size for p in cache.root.rglob("*.npz")) > 0
     assert info.temp_files == 1 and info.to_dict()["total_entries"] == 5
 
     assert cache.clear("potentials") == 1
-    assert cache.info().entries == {"preprocess": 3, "potentials": 0, "descriptor": 1, "curves": 0}
+    assert cache.info().entries == {"preprocess": 3, "potentials": 0, "descriptor": 1, "pairs": 0}
     assert not leftover.exists() and not (cache.root / "potentials").exists()
     assert cache.clear() == 4
     assert cache.info().total_entries == 0
@@ -473,7 +473,8 @@ def test_verify_removes_exactly_the_damaged_files_and_keeps_the_good_ones(cache,
         cache.put_mesh(k, face)
     cache.put_potentials(key("p"), U, names)
     cache.put_descriptor(key("d"), descriptor)
-    cache.put_curve_distances(key("c"), np.ones((3, 4)))
+    cache.pair_values(key("metric"), [key("a"), key("b")], [key("a"), key("b"), key("c")], ([0, 0, 1], [1, 2, 2]),
+                      lambda I, J: np.ones((len(I), 4)))   # two rows of per-curve distances
     undecodable = key("two rows, one name")  # its checksum holds, but it makes no potentials
     cache.put_arrays("potentials", undecodable, {"U": np.zeros((2, 3)), "names": np.array(["nose_tip"])})
     monkeypatch.setattr(cache_module, "code_fingerprint", lambda: "0" * 64)
@@ -502,8 +503,8 @@ def test_verify_removes_exactly_the_damaged_files_and_keeps_the_good_ones(cache,
     assert "potentials of shape (2, 3) (float64) for 1 names" in reasons[cache.path("potentials", undecodable)]
     assert "writer that stopped" in reasons[old_temp]
     assert all(b.removed for b in report.bad) and not report.healthy and report.not_removed == ()
-    assert report.good == {"preprocess": 2, "potentials": 1, "descriptor": 1, "curves": 1}
-    assert report.stale == {"preprocess": 1, "potentials": 0, "descriptor": 0, "curves": 0}
+    assert report.good == {"preprocess": 2, "potentials": 1, "descriptor": 1, "pairs": 2} and report.pairs == 3
+    assert report.stale == {"preprocess": 1, "potentials": 0, "descriptor": 0, "pairs": 0}
     assert report.removed("preprocess") == 6 and report.removed("potentials") == 1 and report.temp_in_progress == 1
     assert not any(path.exists() for path in damaged | {old_temp})
     assert new_temp.exists() and stray.exists() and cache.path("preprocess", stale).exists()
@@ -647,8 +648,8 @@ def test_cache_info_on_a_folder_not_yet_made(tmp_path, capsys):
     assert "does not exist yet" in capsys.readouterr().out
 
 
-def test_stages_are_the_three_cached_results():
-    assert STAGES == ("preprocess", "potentials", "descriptor", "curves")
+def test_stages_are_the_four_cached_results():
+    assert STAGES == ("preprocess", "potentials", "descriptor", "pairs")
 
 
 def test_a_cache_pickles_for_worker_processes(cache, face):

@@ -117,9 +117,6 @@ def test_the_cache_keeps_curves(described, tmp_path):
     cache.put_descriptor(key, described[1])
     back = cache.get_descriptor(key)
     np.testing.assert_array_equal(back.level_curves, described[1].level_curves)
-    D = np.arange(6.0).reshape(3, 2)
-    cache.put_curve_distances("cd" * 32, D)
-    np.testing.assert_array_equal(cache.get_curve_distances("cd" * 32), D)
 
 
 # --------------------------------------------------------------------------- curve quality
@@ -344,7 +341,8 @@ def test_study_runs_the_curve_matchers_and_caches_their_distances(tmp_path):
     first = run_study(config)
     assert set(first.measures) == set(CURVES["metrics"])
     assert any("curve weights: upper" in n for n in first.notes)
-    assert len(list((tmp_path / "cache" / "curves").rglob("*.npz"))) == 2       # radial and level curves
+    # a row of per-pair distances per scan but the last, for radial curves, level curves and indexed_weighted
+    assert len(list((tmp_path / "cache" / "pairs").rglob("*.npz"))) == 3 * (len(first.infos) - 1)
     second = run_study(StudyConfig.from_options(**{**CURVES, "metrics": ("elastic_radial",)},
                                                 cache_dir=str(tmp_path / "cache"), weights="upper",
                                                 curve_combine="mean"))

@@ -407,6 +407,151 @@ def test_a_corrupt_cache_entry_is_recomputed_and_reported(tmp_path):
     assert run_study(config).cache["corrupt"] == 0                 # rewritten
 
 
+# ------------------------------------------------------------------ distance pairs in the cache
+
+#: Every way a study computes distance pairs: ICP tiles, elastic curves, weighted Kabsch (cells of
+#: indexed_weighted, uniform for the fusion's indexed component), and the vectorized indexed matrix.
+#: The fusion comes before indexed and indexed_weighted, so it makes its own indexed component.
+PAIRS = dict(expressions=("NE", "HA"), target_vertices=2000, levels=6, lines=10,
+             metrics=("hausdorff", "elastic_radial", "fusion", "indexed_weighted", "indexed"),
+             fusion="indexed,elastic_levels,elastic_radial")
+#: The metrics whose pairs are cached, each as many times as it computes the matrix's pairs.
+CACHED = {"hausdorff": 1, "elastic_radial": 1, "indexed_weighted": 1, "fusion": 2}   # fusion: 2 components
+
+
+def count_pairs(monkeypatch) -> list:
+    """Record the pairs of every call of the functions that compute distance pairs, as (function, pairs)."""
+    import tprl.matching
+    import tprl.study
+
+    calls = []
+
+    def counting(module, name):
+        real = getattr(module, name)
+
+        def wrapper(*args, pairs=None, **kwargs):
+            calls.append((name, None if pairs is None else sorted(zip(*(np.asarray(p).tolist() for p in pairs)))))
+            return real(*args, pairs=pairs, **kwargs)
+
+        monkeypatch.setattr(module, name, wrapper)
+
+    for name in ("pairwise_matrix", "cross_matrix", "curve_distances", "weighted_indexed"):
+        counting(tprl.study, name)
+    for name in ("curve_distances", "weighted_indexed"):   # what match_matrix would compute itself
+        counting(tprl.matching, name)
+    return calls
+
+
+def copied_cache(cold, tmp_path):
+    import shutil
+
+    return str(shutil.copytree(cold[1], tmp_path / "cache"))
+
+
+@pytest.fixture(scope="module")
+def cold_pairs(tmp_path_factory):
+    """A study of 2 subjects (4 scans) with a fresh cache, and that cache's folder."""
+    folder = tmp_path_factory.mktemp("pair-cache")
+    return run_study(StudyConfig.from_options(subjects=2, **PAIRS, cache_dir=str(folder))), folder
+
+
+def test_a_cold_study_computes_every_pair_once(cold_pairs):
+    r = cold_pairs[0]
+    n = len(r.infos) * (len(r.infos) - 1) // 2
+    assert r.pairs["metrics"] == {"indexed": {"cached": 0, "computed": n},
+                                  **{m: {"cached": 0, "computed": k * n} for m, k in CACHED.items()}}
+    entries = r.pairs["entries"]
+    assert entries["hits"] == 0 and entries["writes"] == 5 * (len(r.infos) - 1)   # a row per scan but the last
+
+
+def test_a_rerun_computes_no_pair_and_gives_identical_matrices(cold_pairs, tmp_path, monkeypatch):
+    cold, folder = cold_pairs
+    calls = count_pairs(monkeypatch)
+    again = run_study(StudyConfig.from_options(subjects=2, **PAIRS, cache_dir=str(folder)))
+    assert calls == []
+    n = len(again.infos) * (len(again.infos) - 1) // 2
+    assert again.pairs["metrics"] == {"indexed": {"cached": 0, "computed": n},    # vectorized, recomputed
+                                      **{m: {"cached": k * n, "computed": 0} for m, k in CACHED.items()}}
+    assert again.pairs["entries"]["hits"] == 5 * (len(again.infos) - 1) and again.pairs["entries"]["writes"] == 0
+    for name, matrix in cold.matrices.items():
+        assert matrix.values.tobytes() == again.matrices[name].values.tobytes(), name
+    write_study(again, tmp_path / "out", figures=False)
+    report = json.loads((tmp_path / "out" / "report.json").read_text())
+    assert report["pairs"]["metrics"]["hausdorff"] == {"cached": n, "computed": 0}
+    assert f"Distance pairs: {5 * n} read from the cache, {n} computed" in (tmp_path / "out" / "report.md").read_text()
+
+
+def test_a_study_on_more_scans_computes_exactly_the_new_pairs(cold_pairs, tmp_path, monkeypatch):
+    cold, _ = cold_pairs
+    calls = count_pairs(monkeypatch)
+    more = run_study(StudyConfig.from_options(subjects=3, **PAIRS, cache_dir=copied_cache(cold_pairs, tmp_path)))
+    monkeypatch.undo()
+    n_old, n = len(cold.infos), len(more.infos)
+    assert [i.key for i in more.infos[:n_old]] == [i.key for i in cold.infos]     # the new subject comes after
+    new_pairs = (n - n_old) * n_old + (n - n_old) * (n - n_old - 1) // 2
+    old_pairs = n_old * (n_old - 1) // 2
+    for name, k in CACHED.items():
+        assert more.pairs["metrics"][name] == {"cached": k * old_pairs, "computed": k * new_pairs}, name
+    # the functions that compute pairs were given exactly the pairs with a new scan, once per matrix
+    assert all(pairs is not None for _, pairs in calls)
+    computed = [p for _, pairs in calls for p in pairs]
+    assert len(computed) == sum(CACHED.values()) * new_pairs and all(j >= n_old for _, j in computed)
+    fresh = run_study(StudyConfig.from_options(subjects=3, **PAIRS, cache=False))
+    for name, matrix in fresh.matrices.items():
+        assert matrix.values.tobytes() == more.matrices[name].values.tobytes(), name
+
+
+def test_a_corrupt_pair_entry_is_detected_removed_and_recomputed(cold_pairs, tmp_path):
+    from tprl.cache import Cache
+
+    cold, _ = cold_pairs
+    config = StudyConfig.from_options(subjects=2, **PAIRS, cache_dir=copied_cache(cold_pairs, tmp_path))
+    entry = sorted((tmp_path / "cache" / "pairs").rglob("*.npz"))[0]
+    held = len(Cache(tmp_path / "cache").get_pairs(entry.stem)[0])
+    entry.write_bytes(entry.read_bytes()[:200])                      # a truncated row
+    again = run_study(config)
+    assert again.pairs["entries"]["corrupt"] == 1 and again.pairs["entries"]["writes"] == 1
+    assert sum(c["computed"] for name, c in again.pairs["metrics"].items() if name != "indexed") == held
+    for name, matrix in cold.matrices.items():
+        assert matrix.values.tobytes() == again.matrices[name].values.tobytes(), name
+    assert Cache(tmp_path / "cache").verify().healthy                 # rewritten whole
+    third = run_study(config)
+    assert third.pairs["entries"]["corrupt"] == 0
+    assert all(c["computed"] == 0 for name, c in third.pairs["metrics"].items() if name != "indexed")
+
+
+def test_other_weights_or_trim_compute_no_elastic_pair_but_the_weighted_cells_again(cold_pairs, tmp_path):
+    from tprl.matching import MatchConfig, match_matrix
+
+    cold, _ = cold_pairs
+    r = run_study(StudyConfig.from_options(subjects=2, **PAIRS, curve_trim=0.1, weights="upper",
+                                           cache_dir=copied_cache(cold_pairs, tmp_path)))
+    n = len(r.infos) * (len(r.infos) - 1) // 2
+    assert r.pairs["metrics"]["elastic_radial"] == {"cached": n, "computed": 0}     # weights apply after
+    assert r.pairs["metrics"]["indexed_weighted"] == {"cached": 0, "computed": n}   # their cells are in the key
+    assert r.pairs["metrics"]["fusion"] == {"cached": 2 * n, "computed": 0}         # uniform indexed, levels
+    expected = match_matrix("elastic_radial", r.descriptors, config=MatchConfig(trim=0.1), weights="upper")
+    assert r.matrices["elastic_radial"].values.tobytes() == expected.tobytes()
+    assert not np.array_equal(r.matrices["indexed_weighted"].values, cold.matrices["indexed_weighted"].values)
+
+
+def test_identification_pairs_are_cached_and_a_distractor_adds_its_row(tmp_path):
+    ident = dict(subjects=2, expressions=("NE", "HA"), intensity=4, target_vertices=2000, levels=6, lines=10,
+                 protocol="identification", metrics=("hausdorff",), bootstrap_resamples=50)
+    config = StudyConfig.from_options(**ident, cache_dir=str(tmp_path / "cache"))
+    first = run_study(config)
+    assert first.pairs["metrics"]["hausdorff"] == {"cached": 0, "computed": 4}     # 2 gallery x 2 probes
+    again = run_study(config)
+    assert again.pairs["metrics"]["hausdorff"] == {"cached": 4, "computed": 0}
+    assert again.matrices["hausdorff"].values.tobytes() == first.matrices["hausdorff"].values.tobytes()
+    wider = run_study(dataclasses.replace(config, distractors=1))
+    assert wider.matrices["hausdorff"].values.shape == (3, 2)
+    assert wider.pairs["metrics"]["hausdorff"] == {"cached": 4, "computed": 2}     # the distractor's row
+    fresh = run_study(dataclasses.replace(config, distractors=1, cache=False))
+    assert fresh.pairs == {"metrics": {"hausdorff": {"cached": 0, "computed": 6}}, "entries": None}
+    assert wider.matrices["hausdorff"].values.tobytes() == fresh.matrices["hausdorff"].values.tobytes()
+
+
 # ------------------------------------------------------------------ the identification protocol
 
 IDENT = dict(subjects=3, expressions=("NE", "HA", "SU"), intensity=(2, 4), target_vertices=3000, levels=8, lines=12,

@@ -233,7 +233,8 @@ class BenchmarkResult:
         ``{run name: {metric: RecognitionMeasures}}``, over the seeds.
     studies : dict
         ``{run name: {seed: report dict}}``: sizes, gallery notes, skipped
-        scans, seconds and cache counts of each study (not its matrices).
+        scans, seconds, cache counts and distance pairs cached and computed
+        of each study (not its matrices).
     seconds : float
     differences : dict
         ``{"run / metric": {measure: {"difference", "ci"}}}``: each against
@@ -325,8 +326,8 @@ def run_benchmark(config: BenchmarkConfig, *, progress: Callable | None = None,
         scans[run.name].append(([_scan_label(result.infos[i]) for i in split.gallery],
                                 [_scan_label(result.infos[j]) for j in split.probes]))
         report = result.report()
-        studies[run.name][seed] = {k: report[k] for k in ("n_scans", "notes", "skipped", "seconds", "cache")
-                                   if k in report}
+        studies[run.name][seed] = {k: report[k] for k in ("n_scans", "notes", "skipped", "seconds", "cache",
+                                                          "pairs") if k in report}
         studies[run.name][seed]["n_gallery"] = len(split.gallery)
         studies[run.name][seed]["n_probes"] = len(split.probes)
         log.info("%s, seed %d: %d scans in %.1f s", run.name, seed, len(result.infos),

@@ -1,4 +1,4 @@
-"""A content-keyed cache of pre-processed meshes, geodesic potentials and descriptors.
+"""A content-keyed cache of pre-processed meshes, geodesic potentials, descriptors and distance pairs.
 
 Re-running a study or an ablation should not recompute what did not change.
 Each stage's result is stored under a key made from the *content* of its inputs
@@ -11,8 +11,8 @@ stage              key made from
 ``"potentials"``   the pre-processing key + geodesic method, heat time factor (heat
                    only), reference landmark names
 ``"descriptor"``   the pre-processing key + the whole :class:`DescriptorConfig`
-``"curves"``       the descriptor keys of the faces compared + the elastic options
-                   (:func:`curves_key`): the per-curve distances of a distance matrix
+``"pairs"``        the descriptor key of one face + a metric key (:func:`pairs_key`):
+                   that face's distances to other faces, by their descriptor keys
 =================  ===============================================================
 
 so changing ``lines``, ``levels``, ``extract`` or ``alpha`` reuses the
@@ -38,6 +38,35 @@ or unreadable entry is logged, deleted, counted in :attr:`Cache.stats` and
 treated as a miss, so the caller recomputes it and writes it again.  A write
 that fails (a full disk, a read-only folder) leaves no entry and no temporary
 file behind, is logged and counted, and the computation goes on.
+
+Distance matrices are cached by pairs of faces, so that a re-run computes no
+pair and a study on more faces (a gallery that grows) computes only the new
+pairs.  One file per pair would make millions of files (3.1 million pairs for
+2,500 scans), and a tile of the matrix keyed by the faces of its rows and
+columns is lost as soon as the tiling shifts (a face added before it).  So an
+entry of stage ``"pairs"`` is a *row*: one face's distances to other faces
+under one metric, keyed by :func:`pairs_key` (the face's descriptor key and a
+metric key that holds everything that changes the value), holding the sorted
+32-byte digests of the other faces' descriptor keys (``columns``, (n, 32)
+uint8) and the values (``values``, (n,) float64, or (n, c) for per-curve
+distances).  :meth:`Cache.pair_values` reads the row of every face of a matrix,
+looks up its columns, has only the missing pairs computed, and writes each
+extended row as a new entry: atomic, checksummed, and deleted and recomputed
+when corrupt, as any entry.  It computes the missing pairs some rows at a time
+(about :data:`PAIR_CHUNK` pairs) and writes those rows before going on, so an
+interrupted matrix resumes from the rows written.  Two processes extending the
+same row at once: the last write wins, and the other's new pairs are computed
+again next time (a value is never wrong).
+
+An entry holds *ordered* pairs: the value of (a, b) is the metric of ``a``
+against ``b``, which may differ from (b, a) (ICP aligns the first set onto the
+second).  A square matrix computes each unordered pair once, as (earlier,
+later) in its order, and stores it once, in the earlier face's row (the last
+face has no row); a study on a superset that keeps the old faces' relative
+order (new subjects come after the old ones in every source) finds every old
+pair, and a pair it needs the other way round is computed and stored again.
+Which metrics :mod:`tprl.study` caches this way, and how their keys are made,
+is said there.
 
 :meth:`Cache.verify` (``tprl cache verify``) reads and checks every entry of
 every stage, removes the bad ones and the temporary files of writers that
@@ -98,7 +127,9 @@ __all__ = [
     "ENV_VAR",
     "VERIFIED_FILE",
     "STALE_TEMP_SECONDS",
+    "PAIR_CHUNK",
     "CacheStats",
+    "PairCounts",
     "CacheInfo",
     "BadFile",
     "VerifyReport",
@@ -113,7 +144,7 @@ __all__ = [
     "preprocess_key",
     "potentials_key",
     "descriptor_key",
-    "curves_key",
+    "pairs_key",
 ]
 
 logger = logging.getLogger("tprl.cache")
@@ -126,7 +157,7 @@ CACHE_FORMAT = 1
 #: descriptor key, so descriptors made before are not read (the meshes and potentials still are).
 DESCRIPTOR_REVISION = 4
 #: The stages the cache stores, each in its own sub-folder.
-STAGES = ("preprocess", "potentials", "descriptor", "curves")
+STAGES = ("preprocess", "potentials", "descriptor", "pairs")
 #: The environment variable that names the cache folder.
 ENV_VAR = "TPRL_CACHE_DIR"
 
@@ -135,6 +166,10 @@ VERIFIED_FILE = "verified.json"
 #: A temporary file untouched for this long (seconds) was left by a writer that stopped; younger ones may
 #: belong to a writer at work in another process (a write takes well under a minute).
 STALE_TEMP_SECONDS = 3600
+#: :meth:`Cache.pair_values` computes the missing pairs of about this many at a time (whole rows) and writes
+#: their rows before going on: about 2 minutes of ICP on two cores lost at most when a run is stopped, and
+#: few enough calls that starting the workers of each (or scattering the items to Dask) does not count.
+PAIR_CHUNK = 50_000
 
 #: The libraries whose version enters :func:`code_fingerprint`: import name -> distribution names (the first
 #: one installed counts; open3d is ``open3d-cpu`` on x86-64 Linux).
@@ -143,6 +178,8 @@ _DEPENDENCIES = {"numpy": ("numpy",), "scipy": ("scipy",), "igl": ("libigl",), "
 _HEADER = "__tprl_cache__"
 _META = "__meta__"
 _KEY_RE = re.compile(r"^[0-9a-f]{64}$")
+#: A key's digest in a row of pairs: 32 bytes, compared as bytes (np.unique, np.searchsorted).
+_DIGEST = np.dtype((np.void, 32))
 _DESCRIPTOR_ARRAYS = ("points", "mask", "level_values", "angles", "center", "frame", "reference_points")
 #: Errors that mean "this entry cannot be read": numpy, zipfile and json failures on a bad file.
 _READ_ERRORS = (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, json.JSONDecodeError)
@@ -380,15 +417,29 @@ def descriptor_key(pre_key: str, descriptor_config) -> str:
     return key("descriptor", DESCRIPTOR_REVISION, pre_key, descriptor_config)
 
 
-def curves_key(options: dict, row_keys, col_keys=None) -> str:
-    """The key of per-curve elastic distances: the matcher's options and the descriptor keys of both sides.
+def pairs_key(row_key: str, metric_key: str) -> str:
+    """The key of a row of distance pairs: the descriptor key of its face and the key of the metric.
 
-    ``col_keys`` None: the pairs ``i < j`` of ``row_keys`` (a square matrix).
+    Parameters
+    ----------
+    row_key : str
+        The key of the face the distances are measured from (the first of each pair).
+    metric_key : str
+        A :func:`key` of everything that changes the distance of two given
+        faces: the metric, its options, what it compares (which description
+        of the faces), weights.  The code fingerprint is in every key already.
     """
-    rows = list(row_keys)
-    for k in rows + list(col_keys or ()):
+    _check_key("row_key", row_key)
+    _check_key("metric_key", metric_key)
+    return key("pairs", row_key, metric_key)
+
+
+def _digests(keys) -> np.ndarray:
+    """The 32-byte digests of hex keys, as a (n,) array of 32-byte voids (they sort and compare as bytes)."""
+    keys = list(keys)
+    for k in keys:
         _check_key("descriptor key", k)
-    return key("curves", dict(options), rows, None if col_keys is None else list(col_keys))
+    return np.frombuffer(bytes.fromhex("".join(keys)), dtype=_DIGEST)
 
 
 def _check_key(name, value) -> None:
@@ -474,6 +525,30 @@ class CacheStats:
         """One line, e.g. ``"cache: 10 hits, 2 misses, 0 corrupt, 2 writes, 0 write errors"``."""
         return (f"cache: {self.hits} hits, {self.misses} misses, {self.corrupt} corrupt, "
                 f"{self.writes} writes, {self.write_errors} write errors")
+
+
+@dataclass(frozen=True)
+class PairCounts:
+    """Where the pairs of a distance matrix came from (:meth:`Cache.pair_values`).
+
+    Attributes
+    ----------
+    cached : int
+        Pairs read from row entries.
+    computed : int
+        Pairs computed (and written, unless the write failed or the cache is a :class:`NullCache`).
+    """
+
+    cached: int = 0
+    computed: int = 0
+
+    def __add__(self, other: "PairCounts") -> "PairCounts":
+        if not isinstance(other, PairCounts):
+            return NotImplemented
+        return PairCounts(self.cached + other.cached, self.computed + other.computed)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
 
 
 @dataclass(frozen=True)
@@ -565,6 +640,8 @@ class VerifyReport:
         The damaged entries and the temporary files of stopped writers, removed.
     temp_in_progress : int
         Temporary files younger than :data:`STALE_TEMP_SECONDS`, left alone.
+    pairs : int
+        Distance pairs held by the good entries of stage ``"pairs"``.
     """
 
     root: Path
@@ -573,6 +650,7 @@ class VerifyReport:
     stale: dict
     bad: tuple = ()
     temp_in_progress: int = 0
+    pairs: int = 0
 
     @property
     def healthy(self) -> bool:
@@ -591,7 +669,7 @@ class VerifyReport:
     def record(self) -> dict:
         """The summary :meth:`Cache.verify` stores in :data:`VERIFIED_FILE`: time and counts, no paths."""
         return {"time": self.time, "tprl": __version__, "fingerprint": code_fingerprint(),
-                "good": dict(self.good), "stale": dict(self.stale),
+                "good": dict(self.good), "stale": dict(self.stale), "pairs": self.pairs,
                 "removed": {s: self.removed(s) for s in STAGES},
                 "temp_removed": sum(1 for b in self.bad if b.temporary and b.removed),
                 "not_removed": len(self.not_removed), "temp_in_progress": self.temp_in_progress}
@@ -784,16 +862,121 @@ class Cache:
         meta = {"config": descriptor.config.to_dict(), "version": descriptor.version, "meta": descriptor.meta}
         return self.put_arrays("descriptor", key, arrays, meta)
 
-    def get_curve_distances(self, key: str):
-        """Per-curve distances (stage ``"curves"``): a (pairs, curves) float64 array, or None."""
-        return self._get("curves", key, _decode_curves)
+    def get_pairs(self, key: str):
+        """A row of distance pairs (stage ``"pairs"``) as ``(columns, values)``, or None.
 
-    def put_curve_distances(self, key: str, D) -> bool:
-        """Store per-curve distances, a (pairs, curves) float64 array (NaN where not compared)."""
-        D = np.asarray(D)
-        if D.dtype != np.float64 or D.ndim != 2:
-            raise ValueError(f"per-curve distances must be a 2-D float64 array, got {D.dtype} {D.shape}")
-        return self.put_arrays("curves", key, {"D": D})
+        ``columns`` is (n, 32) uint8, the digests of the other faces'
+        descriptor keys, sorted and distinct; ``values`` is (n,) float64, or
+        (n, c) (per-curve distances), in the same order.
+        """
+        return self._get("pairs", key, _decode_pairs)
+
+    def put_pairs(self, key: str, columns, values) -> bool:
+        """Store a row of distance pairs: the column digests ((n, 32) uint8, sorted and distinct) and values.
+
+        :meth:`pair_values` makes and merges rows; this writes one as given.
+        """
+        columns = np.asarray(columns)
+        values = np.asarray(values)
+        try:
+            _decode_pairs({"columns": columns, "values": values}, {})
+        except _CorruptEntry as exc:
+            raise ValueError(f"not a row of pairs: {exc}") from None
+        return self.put_arrays("pairs", key, {"columns": columns, "values": values})
+
+    def pair_values(self, metric_key: str, row_keys, col_keys, pairs, compute: Callable, *,
+                    chunk: int = PAIR_CHUNK):
+        """The distances of the pairs ``(row_keys[I[p]], col_keys[J[p]])``, from the rows or computed.
+
+        Parameters
+        ----------
+        metric_key : str
+            The metric's key (see :func:`pairs_key`).
+        row_keys, col_keys : sequences of str
+            The descriptor keys of the matrix's rows and columns (the same
+            sequence twice for a square matrix).  A repeated key (two scans of
+            the same content) shares its row and its column.
+        pairs : (I, J) int arrays
+            The pairs wanted, e.g. ``np.triu_indices(n, 1)`` for a square
+            matrix (each unordered pair once).
+        compute : callable (I, J) -> (m,) or (m, c) float64 array
+            The values of the given pairs (a subsequence of ``pairs``); called
+            once per chunk of rows that miss some, never with no pair.
+        chunk : int
+            About this many missing pairs are computed per call; the rows they
+            extend are written after each call, so an interrupted run loses
+            one call's work at most.
+
+        Returns
+        -------
+        values : (P,) or (P, c) float64
+            In the order of ``pairs``; exactly what ``compute`` returned for
+            each pair, now or in the run that wrote it.
+        counts : PairCounts
+
+        Raises
+        ------
+        ValueError
+            Pairs out of range, a bad key, or values of the wrong shape from ``compute``.
+
+        Examples
+        --------
+        >>> import tempfile
+        >>> cache = Cache(tempfile.mkdtemp())
+        >>> faces = [key("face", i) for i in range(4)]
+        >>> metric = key("difference")
+        >>> def compute(I, J):
+        ...     return (J - I).astype(float)
+        >>> I, J = np.triu_indices(3, 1)
+        >>> values, counts = cache.pair_values(metric, faces[:3], faces[:3], (I, J), compute)
+        >>> values.tolist(), counts
+        ([1.0, 2.0, 1.0], PairCounts(cached=0, computed=3))
+        >>> I, J = np.triu_indices(4, 1)  # one face more: only its 3 pairs are computed
+        >>> values, counts = cache.pair_values(metric, faces, faces, (I, J), compute)
+        >>> values.tolist(), counts
+        ([1.0, 2.0, 3.0, 1.0, 2.0, 1.0], PairCounts(cached=3, computed=3))
+        """
+        _check_key("metric_key", metric_key)
+        chunk = _check_chunk(chunk)
+        rows, cols = list(row_keys), list(col_keys)
+        I, J = _check_pairs(pairs, len(rows), len(cols))
+        col_digests = _digests(cols)
+        values = None
+        missing = []   # (row key, positions in pairs, row entry or None), the rows in matrix order
+        for row, positions in _rows_of(rows, I):
+            entry = self.get_pairs(pairs_key(row, metric_key))
+            found = np.zeros(len(positions), dtype=bool)
+            if entry is not None:
+                digests = entry[0].view(_DIGEST)[:, 0]
+                where = np.minimum(np.searchsorted(digests, col_digests[J[positions]]), len(digests) - 1)
+                found = digests[where] == col_digests[J[positions]]
+                if found.any():
+                    values = _place(values, len(I), positions[found], entry[1][where[found]])
+            if not found.all():
+                missing.append((row, positions[~found], entry))
+        n_missing = sum(len(positions) for _, positions, _ in missing)
+        for batch in _batches(missing, chunk):
+            positions = np.concatenate([p for _, p, _ in batch])
+            new = np.asarray(compute(I[positions], J[positions]), dtype=np.float64)
+            if new.ndim not in (1, 2) or len(new) != len(positions):
+                raise ValueError(f"compute returned values of shape {new.shape} for {len(positions)} pairs")
+            values = _place(values, len(I), positions, new)
+            start = 0
+            for row, p, entry in batch:
+                self._extend_row(pairs_key(row, metric_key), entry, col_digests[J[p]], new[start:start + len(p)])
+                start += len(p)
+        if values is None:  # no pair at all
+            values = np.zeros(0)
+        return values, PairCounts(len(I) - n_missing, n_missing)
+
+    def _extend_row(self, key: str, entry, digests, values) -> bool:
+        """Write the row ``entry`` (None: a new row) with the columns ``digests`` and their ``values`` added."""
+        if entry is not None:
+            digests = np.concatenate([entry[0].view(_DIGEST)[:, 0], digests])
+            values = np.concatenate([entry[1], values])
+        digests, first = np.unique(digests, return_index=True)   # sorted; a repeated column once
+        columns = np.frombuffer(digests.tobytes(), dtype=np.uint8).reshape(-1, _DIGEST.itemsize)
+        return self.put_arrays("pairs", key, {"columns": columns, "values": values[first]})
 
     def _get(self, stage: str, key: str, decode: Callable):
         """``decode(arrays, meta)`` of the entry, or None on a miss.
@@ -812,18 +995,19 @@ class Cache:
             return None
 
     _GETTERS = {"preprocess": "get_mesh", "potentials": "get_potentials", "descriptor": "get_descriptor",
-                "curves": "get_curve_distances"}
+                "pairs": "get_pairs"}
 
     def get_or_compute(self, stage: str, key: str, compute: Callable):
         """The cached result of ``stage`` under ``key``, else ``compute()``, stored for next time.
 
         Parameters
         ----------
-        stage : {"preprocess", "potentials", "descriptor", "curves"}
+        stage : {"preprocess", "potentials", "descriptor", "pairs"}
         key : str
         compute : callable
-            Returns a FaceMesh, a ``(U, names)`` pair, a Descriptor or a float64
-            array of per-curve distances, as the stage stores.
+            Returns a FaceMesh, a ``(U, names)`` pair, a Descriptor or a
+            ``(columns, values)`` row of pairs, as the stage stores (rows of
+            pairs are better made by :meth:`pair_values`, which merges them).
 
         Returns
         -------
@@ -852,8 +1036,8 @@ class Cache:
             self.put_mesh(key, value)
         elif stage == "potentials":
             self.put_potentials(key, *value)
-        elif stage == "curves":
-            self.put_curve_distances(key, value)
+        elif stage == "pairs":
+            self.put_pairs(key, *value)
         else:
             self.put_descriptor(key, value)
         return value
@@ -909,7 +1093,7 @@ class Cache:
 
         Each entry is read whole and checked as a read would (archive, header,
         checksum), then decoded into its object (mesh, potentials, descriptor,
-        per-curve distances).  An entry that fails (truncated, flipped bytes,
+        row of distance pairs).  An entry that fails (truncated, flipped bytes,
         empty, unreadable, a wrong header, a payload that makes no valid
         object) is deleted; so is a temporary file untouched for ``temp_age``
         seconds (its writer stopped).  Entries of another tprl version, code
@@ -932,7 +1116,7 @@ class Cache:
         started = _utc_now()
         good = {s: 0 for s in STAGES}
         stale = {s: 0 for s in STAGES}
-        bad, in_progress = [], 0
+        bad, in_progress, pairs = [], 0, 0
         now = time.time()
         for stage, path, is_entry in list(self._files(None)):
             try:
@@ -943,15 +1127,15 @@ class Cache:
                         continue
                     bad.append(_remove(stage, path, f"temporary file of a writer that stopped "
                                                     f"(untouched for {idle / 3600:.1f} h)", temporary=True))
-                elif _check_file(stage, path):
-                    good[stage] += 1
                 else:
-                    stale[stage] += 1
+                    current, held = _check_file(stage, path)
+                    (good if current else stale)[stage] += 1
+                    pairs += held
             except FileNotFoundError:  # removed meanwhile (a clear, or its writer finished)
                 continue
             except (*_DECODE_ERRORS, *_READ_ERRORS) as exc:
                 bad.append(_remove(stage, path, _describe(exc)))
-        report = VerifyReport(self.root, started, good, stale, tuple(bad), in_progress)
+        report = VerifyReport(self.root, started, good, stale, tuple(bad), in_progress, pairs)
         if self.root.is_dir():
             try:
                 write_text_atomic(self.root / VERIFIED_FILE, json.dumps(report.record(), indent=2) + "\n")
@@ -1042,6 +1226,61 @@ class NullCache(Cache):
 def _check_stage(stage) -> None:
     if stage not in STAGES:
         raise ValueError(f"stage must be one of {', '.join(STAGES)}; got {stage!r}")
+
+
+def _check_chunk(chunk) -> int:
+    if isinstance(chunk, bool) or not isinstance(chunk, (int, np.integer)) or chunk < 1:
+        raise ValueError(f"chunk must be a positive number of pairs, got {chunk!r}")
+    return int(chunk)
+
+
+def _check_pairs(pairs, n_rows: int, n_cols: int):
+    """``pairs`` as two int arrays of the same length, inside an n_rows x n_cols matrix."""
+    I, J = (np.asarray(a) for a in pairs)
+    if I.ndim != 1 or I.shape != J.shape or (I.size and not (np.issubdtype(I.dtype, np.integer)
+                                                             and np.issubdtype(J.dtype, np.integer))):
+        raise ValueError(f"pairs must be two integer arrays of the same length, got {I.dtype} {I.shape} "
+                         f"and {J.dtype} {J.shape}")
+    I, J = I.astype(np.intp), J.astype(np.intp)
+    if I.size and (I.min() < 0 or I.max() >= n_rows or J.min() < 0 or J.max() >= n_cols):
+        raise ValueError(f"pairs must index a {n_rows} x {n_cols} matrix")
+    return I, J
+
+
+def _rows_of(rows: list, I: np.ndarray):
+    """(row key, positions p with rows[I[p]] that key) for each key, in the order its first row comes."""
+    if I.size == 0:
+        return []
+    names, inverse = np.unique(np.array(rows), return_inverse=True)
+    first = np.full(len(names), len(rows))
+    np.minimum.at(first, inverse, np.arange(len(rows)))
+    group = inverse[I]
+    order = np.argsort(first[group], kind="stable")    # by first row, each row's pairs in their order
+    bounds = np.flatnonzero(np.diff(group[order])) + 1
+    return [(str(names[group[p[0]]]), p) for p in np.split(order, bounds)]
+
+
+def _batches(missing: list, chunk: int):
+    """Consecutive runs of ``missing`` rows holding about ``chunk`` pairs each (whole rows)."""
+    batch, size = [], 0
+    for item in missing:
+        batch.append(item)
+        size += len(item[1])
+        if size >= chunk:
+            yield batch
+            batch, size = [], 0
+    if batch:
+        yield batch
+
+
+def _place(values, n: int, positions, new):
+    """``values`` (allocated for ``n`` pairs with the shape of ``new``'s rows if None) with ``new`` at ``positions``."""
+    if values is None:
+        values = np.zeros((n, *new.shape[1:]))
+    elif values.shape[1:] != new.shape[1:]:
+        raise ValueError(f"values of shape {new.shape[1:]} per pair, earlier ones {values.shape[1:]}")
+    values[positions] = new
+    return values
 
 
 def _checksum(payload: Mapping) -> str:
@@ -1138,19 +1377,25 @@ def _decode_descriptor(arrays, meta):
                       meta=meta.get("meta", {}), **parts)
 
 
-def _decode_curves(arrays, meta):
-    D = arrays.get("D")
-    if D is None or D.dtype != np.float64 or D.ndim != 2:
-        raise _CorruptEntry("no (pairs, curves) float64 array 'D'")
-    return D
+def _decode_pairs(arrays, meta):
+    columns, values = arrays["columns"], arrays["values"]
+    if columns.dtype != np.uint8 or columns.ndim != 2 or columns.shape[1] != _DIGEST.itemsize:
+        raise _CorruptEntry(f"columns of shape {columns.shape} ({columns.dtype}), not (n, 32) uint8")
+    if values.dtype != np.float64 or values.ndim not in (1, 2) or len(values) != len(columns):
+        raise _CorruptEntry(f"values of shape {values.shape} ({values.dtype}) for {len(columns)} columns")
+    digests = np.ascontiguousarray(columns).view(_DIGEST)[:, 0]
+    if not np.array_equal(np.unique(digests), digests):  # lookups bisect them
+        raise _CorruptEntry("columns not sorted, or repeated")
+    return columns, values
 
 
 _DECODERS = {"preprocess": _decode_mesh, "potentials": _decode_potentials, "descriptor": _decode_descriptor,
-             "curves": _decode_curves}
+             "pairs": _decode_pairs}
 
 
-def _check_file(stage: str, path: Path) -> bool:
-    """Whether the entry at ``path`` is current (True) or stale (False); raise as :func:`_read_entry` if bad.
+def _check_file(stage: str, path: Path) -> tuple[bool, int]:
+    """Whether the entry at ``path`` is current (True) or stale (False), and the distance pairs it holds if
+    current; raise as :func:`_read_entry` if bad.
 
     Stale: sound, but of another entry format (not checksummed: this code
     may not know how) or made by another tprl version or code fingerprint
@@ -1161,15 +1406,15 @@ def _check_file(stage: str, path: Path) -> bool:
         raise _CorruptEntry(f"not in the folder of its key ({key[:2]})")
     header, arrays = _load_entry(path)
     if header.get("format") != CACHE_FORMAT:
-        return False
+        return False, 0
     problem = _mismatch(header, {"stage": stage, "key": key})
     if problem:
         raise _CorruptEntry(problem)
     meta = _checked_payload(header, arrays)
     if _mismatch(header, _expected_header(stage, key)):
-        return False
-    _DECODERS[stage](arrays, meta)
-    return True
+        return False, 0
+    value = _DECODERS[stage](arrays, meta)
+    return True, len(value[0]) if stage == "pairs" else 0
 
 
 def _utc_now() -> str:

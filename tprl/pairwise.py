@@ -237,7 +237,7 @@ def _indexed_pairs(X, W, I, J, *, block=256):
 
 def pairwise_matrix(items: Sequence, metric: str | Callable = "hausdorff", *, jobs: int = 1, block: int = 64,
                     scheduler: str | None = None, dask_local: int | None = None,
-                    progress: Callable | None = None) -> np.ndarray:
+                    progress: Callable | None = None, pairs=None) -> np.ndarray:
     """All pairwise distances between ``items``, computed in parallel tiles of pairs.
 
     Parameters
@@ -263,13 +263,18 @@ def pairwise_matrix(items: Sequence, metric: str | Callable = "hausdorff", *, jo
         each, no dashboard) for this call.
     progress : callable, optional
         Called with the number of pairs done after each tile.
+    pairs : (I, J) int arrays, optional
+        Compute only these pairs (each with ``I[p] < J[p]``) and leave the
+        others zero: the pairs a cache lacks (:meth:`tprl.cache.Cache.pair_values`).
+        The tiles are the same; those without such a pair are skipped.
 
     Returns
     -------
     D : (n, n) float64
         Symmetric, zero on the diagonal; each pair ``i < j`` is
         ``metric(items[i], items[j])`` exactly as in
-        :func:`tprl.distances.distance_matrix`, whatever the parallelism.
+        :func:`tprl.distances.distance_matrix`, whatever the parallelism
+        (and whichever other pairs are computed with it).
 
     Raises
     ------
@@ -290,7 +295,9 @@ def pairwise_matrix(items: Sequence, metric: str | Callable = "hausdorff", *, jo
     items = list(items)
     n = len(items)
     D = np.zeros((n, n))
-    _fill(D, items, items, metric, _tiles(n, block), jobs, scheduler, dask_local, progress, upper=True)
+    wanted = _wanted(pairs, D.shape, upper=True)
+    _fill(D, items, items, metric, _tiles(n, block), jobs, scheduler, dask_local, progress, upper=True,
+          wanted=wanted)
     if not np.isfinite(D).all():
         raise TprlError(f"the {name} distance matrix has non-finite values")
     return D
@@ -298,12 +305,13 @@ def pairwise_matrix(items: Sequence, metric: str | Callable = "hausdorff", *, jo
 
 def cross_matrix(rows: Sequence, cols: Sequence, metric: str | Callable = "hausdorff", *, jobs: int = 1,
                  block: int = 64, scheduler: str | None = None, dask_local: int | None = None,
-                 progress: Callable | None = None) -> np.ndarray:
+                 progress: Callable | None = None, pairs=None) -> np.ndarray:
     """The distance of every item of ``rows`` to every item of ``cols`` (a gallery against probes).
 
     The rectangular counterpart of :func:`pairwise_matrix`, with the same
     parameters, tiles, parallelism and guarantees: each entry ``(i, j)`` is
-    ``metric(rows[i], cols[j])``, whatever the parallelism.  An identification
+    ``metric(rows[i], cols[j])``, whatever the parallelism; ``pairs`` (any
+    (row, column) pairs) limits it to those.  An identification
     protocol needs only these distances, ``len(cols) / len(rows)`` times fewer
     than every pair of the whole set when the gallery holds one scan a subject.
 
@@ -322,7 +330,7 @@ def cross_matrix(rows: Sequence, cols: Sequence, metric: str | Callable = "hausd
     rows, cols = list(rows), list(cols)
     D = np.zeros((len(rows), len(cols)))
     _fill(D, rows, cols, metric, _rectangle_tiles(len(rows), len(cols), block), jobs, scheduler, dask_local,
-          progress, upper=False)
+          progress, upper=False, wanted=_wanted(pairs, D.shape, upper=False))
     if not np.isfinite(D).all():
         raise TprlError(f"the {name} distance matrix has non-finite values")
     return D
@@ -346,21 +354,48 @@ def _check_dask(scheduler, dask_local):
     return None if dask_local is None else _check_positive_int("dask_local", dask_local)
 
 
-def _fill(D, row_items, col_items, metric, tiles, jobs, scheduler, dask_local, progress, *, upper):
-    """Compute ``tiles`` of ``metric`` over ``row_items`` x ``col_items`` into ``D`` (mirrored when ``upper``)."""
+def _wanted(pairs, shape, *, upper):
+    """The (rows, cols) bool mask of ``pairs`` (None: every pair), checked against the matrix."""
+    if pairs is None:
+        return None
+    I, J = (np.asarray(a) for a in pairs)
+    if I.ndim != 1 or I.shape != J.shape or (I.size and not (np.issubdtype(I.dtype, np.integer)
+                                                             and np.issubdtype(J.dtype, np.integer))):
+        raise ValueError(f"pairs must be two integer arrays of the same length, got shapes {I.shape} and {J.shape}")
+    if I.size and (I.min() < 0 or J.min() < 0 or I.max() >= shape[0] or J.max() >= shape[1]):
+        raise ValueError(f"pairs must index a {shape[0]} x {shape[1]} matrix")
+    if upper and (I >= J).any():
+        raise ValueError("pairs of a square matrix must have I < J (its upper triangle)")
+    wanted = np.zeros(shape, dtype=bool)
+    wanted[I, J] = True
+    return wanted
+
+
+def _fill(D, row_items, col_items, metric, tiles, jobs, scheduler, dask_local, progress, *, upper, wanted=None):
+    """Compute ``tiles`` of ``metric`` over ``row_items`` x ``col_items`` into ``D`` (mirrored when ``upper``).
+
+    ``wanted`` (D's shape, bool): only those pairs; the tiles holding none are skipped.
+    """
     start = time.perf_counter()
+    if wanted is not None:
+        tiles = [((r0, r1), (c0, c1), wanted[r0:r1, c0:c1]) for (r0, r1), (c0, c1) in tiles
+                 if wanted[r0:r1, c0:c1].any()]
+    else:
+        tiles = [(rows, cols, None) for rows, cols in tiles]
     if not tiles:
         pass
     elif scheduler is not None or dask_local is not None:
-        for (rows, cols), values in _run_dask(row_items, col_items, metric, tiles, scheduler, dask_local, upper):
-            _store(D, rows, cols, values, progress, upper)
+        for (rows, cols, mask), values in _run_dask(row_items, col_items, metric, tiles, scheduler, dask_local,
+                                                    upper):
+            _store(D, rows, cols, values, progress, upper, mask)
     elif jobs == 1 or len(tiles) == 1:
-        for rows, cols in tiles:
-            values = _tile(metric, rows, cols, row_items[rows[0]:rows[1]], col_items[cols[0]:cols[1]], upper=upper)
-            _store(D, rows, cols, values, progress, upper)
+        for rows, cols, mask in tiles:
+            values = _tile(metric, rows, cols, row_items[rows[0]:rows[1]], col_items[cols[0]:cols[1]], upper=upper,
+                           wanted=mask)
+            _store(D, rows, cols, values, progress, upper, mask)
     else:
-        for (rows, cols), values in _run_joblib(row_items, col_items, metric, tiles, jobs, upper):
-            _store(D, rows, cols, values, progress, upper)
+        for (rows, cols, mask), values in _run_joblib(row_items, col_items, metric, tiles, jobs, upper):
+            _store(D, rows, cols, values, progress, upper, mask)
     log.debug("%s matrix %s: %d tiles in %.2f s", _metric_name(metric), D.shape, len(tiles),
               time.perf_counter() - start)
 
@@ -384,14 +419,16 @@ def _tiles(n, block):
     return tiles
 
 
-def _tile_pairs(rows, cols, upper=True):
-    return [(i, j) for i in range(*rows) for j in range(*cols) if i < j or not upper]
+def _tile_pairs(rows, cols, upper=True, wanted=None):
+    return [(i, j) for i in range(*rows) for j in range(*cols)
+            if (i < j or not upper) and (wanted is None or wanted[i - rows[0], j - cols[0]])]
 
 
-def _tile(metric, rows, cols, row_items, col_items, threads=None, upper=True):
+def _tile(metric, rows, cols, row_items, col_items, threads=None, upper=True, wanted=None):
     """The distances of the pairs of one tile, in row-major order (runs on a worker).
 
     ``upper``: only the pairs i < j (a square matrix's upper triangle); else every pair.
+    ``wanted`` (the tile's shape, bool): only those pairs.
 
     A metric of :data:`~tprl.distances.PREPARED_METRICS` prepares each item
     of the tile once (its points in its frame and their KD-tree), not once per
@@ -416,7 +453,7 @@ def _tile(metric, rows, cols, row_items, col_items, threads=None, upper=True):
         def fn(i, j):
             return metric_fn(row_items[i - rows[0]], col_items[j - cols[0]])
 
-    pairs = _tile_pairs(rows, cols, upper)
+    pairs = _tile_pairs(rows, cols, upper, wanted)
     values = np.empty(len(pairs))
     with open3d_threads(threads):
         for p, (i, j) in enumerate(pairs):
@@ -427,8 +464,8 @@ def _tile(metric, rows, cols, row_items, col_items, threads=None, upper=True):
     return values
 
 
-def _store(D, rows, cols, values, progress, upper=True):
-    pairs = _tile_pairs(rows, cols, upper)
+def _store(D, rows, cols, values, progress, upper=True, wanted=None):
+    pairs = _tile_pairs(rows, cols, upper, wanted)
     if len(pairs):
         I, J = np.array(pairs).T
         D[I, J] = values
@@ -444,8 +481,8 @@ def _run_joblib(row_items, col_items, metric, tiles, jobs, upper):
     # Each task gets only the items of its tile (2 sqrt(block) of them); numpy
     # arrays above joblib's threshold are memory-mapped rather than copied.
     tasks = (delayed(_tile)(metric, rows, cols, row_items[rows[0]:rows[1]], col_items[cols[0]:cols[1]],
-                            threads=1, upper=upper)
-             for rows, cols in tiles)
+                            threads=1, upper=upper, wanted=mask)
+             for rows, cols, mask in tiles)
     results = Parallel(n_jobs=jobs, backend="loky", return_as="generator")(tasks)
     yield from zip(tiles, results)
 
@@ -496,10 +533,10 @@ def _dask_tiles(distributed, client, row_items, col_items, metric, tiles, upper)
     row_futures = client.scatter(row_items, hash=False)
     col_futures = row_futures if col_items is row_items else client.scatter(col_items, hash=False)
     tasks = {}
-    for rows, cols in tiles:
+    for rows, cols, mask in tiles:
         task = client.submit(_tile, metric, rows, cols, row_futures[rows[0]:rows[1]],
-                             col_futures[cols[0]:cols[1]], threads=1, upper=upper, pure=False)
-        tasks[task] = (rows, cols)
+                             col_futures[cols[0]:cols[1]], threads=1, upper=upper, wanted=mask, pure=False)
+        tasks[task] = (rows, cols, mask)
     try:
         for task, values in distributed.as_completed(list(tasks), loop=client.loop, with_results=True):
             yield tasks[task], values

@@ -26,6 +26,26 @@ Metrics and baselines, each a key of ``report.json``'s ``"metrics"``:
     curves around the nose tip with the surface-normal axis), ICP + Hausdorff.
 ``baseline_levels`` / ``baseline_radial``
     The level curves alone / the radial curves alone, sampled as point sets, ICP + Hausdorff.
+
+With the cache on, the distance pairs are cached (:meth:`tprl.cache.Cache.pair_values`):
+each pair under the two scans' 3PRL descriptor keys (every item a metric compares is
+made from the scan's pre-processed mesh and the study's descriptor config, both in
+that key) and a metric key, so a re-run computes no pair and a study on more scans
+only the pairs with a new one.  The metric key holds what changes a pair's value:
+
+- the ICP metrics and baselines: the representation compared, and the metric with its
+  options (``mesh_icp_points``); the ICP and Hausdorff settings are constants of the
+  code, in every key's fingerprint;
+- ``elastic_radial``, ``elastic_levels``: their per-curve distances, under the elastic
+  options (:func:`~tprl.matching.elastic_cache_options`); curve quality, weights and
+  the combination apply to them afterwards, so changing those computes nothing;
+- ``indexed_weighted`` (and a fusion's own ``indexed`` component): the cell weights.
+
+Two things depend on more than the pair and are recomputed every run: the ``indexed``
+matrix (closed form for all pairs at once, whose rounding depends on its blocks, about
+1e-12 mm; seconds for thousands of scans) and the ``fusion`` (normalized by the
+distances of the whole matrix; its components' pairs are cached).  Every value is the
+one a run without the cache computes, bit for bit.
 """
 
 from __future__ import annotations
@@ -49,8 +69,9 @@ from .distances import DistanceMatrix, canonical_points, hausdorff_icp
 from .evaluation import recognition_measures
 from .pairwise import cross_indexed_matrix, cross_matrix, indexed_matrix, pairwise_matrix
 from .errors import TprlError
-from .matching import CURVE_METRICS, MatchConfig, match_matrix, resolve_weights
-from .cache import (CacheStats, curves_key, descriptor_key, file_key, key, mesh_key, open_cache, potentials_key,
+from .matching import (CURVE_METRICS, MatchConfig, curve_distances, elastic_cache_options, match_matrix,
+                       resolve_weights, weighted_indexed)
+from .cache import (CacheStats, PairCounts, descriptor_key, file_key, key, mesh_key, open_cache, potentials_key,
                     preprocess_key)
 from .geodesics import GeodesicSolver
 from .landmarks import DETECTOR_REVISION, with_detected_landmarks
@@ -188,9 +209,10 @@ class StudyConfig:
     dask_local : int, optional
         Start a local Dask cluster of this many workers for the distance matrices.
     cache : bool
-        Keep the pre-processed meshes, the potentials and the descriptors in
-        a content-keyed cache (:mod:`tprl.cache`), so that a re-run, or a run
-        that changes only ``lines``, reuses what did not change.
+        Keep the pre-processed meshes, the potentials, the descriptors and the
+        distance pairs in a content-keyed cache (:mod:`tprl.cache`), so that a
+        re-run, a run that changes only ``lines``, or a run on more scans,
+        reuses what did not change.
     cache_dir : str, optional
         Where the cache lives: else ``TPRL_CACHE_DIR``, else the user's cache folder.
     weights : str, optional
@@ -245,9 +267,9 @@ class StudyConfig:
     scheduler: str | None = option(None, help="compute the distance matrices on this Dask scheduler "
                                               "(tcp://HOST:PORT)")
     dask_local: int | None = option(None, metavar="N", help="... on a local Dask cluster of N workers")
-    cache: bool = option(True, help="keep meshes, potentials and descriptors in the cache",
+    cache: bool = option(True, help="keep meshes, potentials, descriptors and distance pairs in the cache",
                          flag_help="do not use the cache")
-    cache_dir: str | None = option(None, help="where cached meshes, potentials and descriptors live "
+    cache_dir: str | None = option(None, help="where cached meshes, potentials, descriptors and pairs live "
                                               "(default $TPRL_CACHE_DIR, else the user's cache folder)")
     weights: str | None = option(None, help="curve matchers: weights fitted by tprl fit-weights (W.npz), or 'upper' "
                                             "(the fixed upper face); default uniform")
@@ -586,6 +608,11 @@ class StudyResult:
     available : (int, int) or None
         Scans and subjects the source held before the selection (None for a
         dataset given to :func:`run_study`).
+    pairs : dict
+        The distance pairs: ``"metrics"``, per metric, how many were read from
+        the cache (``"cached"``) and ``"computed"``; ``"entries"``, what the
+        cache did with its row entries (hits, misses, corrupt, writes, write
+        errors), or None without a cache.
     """
 
     config: StudyConfig
@@ -602,6 +629,7 @@ class StudyResult:
     recognition: dict = dataclasses.field(default_factory=dict)
     notes: tuple = ()
     available: tuple | None = None
+    pairs: dict = dataclasses.field(default_factory=dict)
 
     @property
     def labels(self) -> tuple:
@@ -636,6 +664,7 @@ class StudyResult:
             "skipped": [{"item": item, "reason": reason} for item, reason in self.skipped],
             "seconds": self.seconds,
             "cache": self.cache,
+            "pairs": self.pairs,
         }
 
 
@@ -873,39 +902,20 @@ def run_study(config: StudyConfig | None = None, *, dataset: FaceDataset | None 
             from .pairwise import local_dask_cluster
 
             scheduler = stack.enter_context(local_dask_cluster(config.dask_local))
+        paired = _PairedMatrices(config, keys, split, scheduler)
         for name, (representation, metric) in tasks.items():
             start = time.perf_counter()
             bar = progress(f"distances: {name}", n_pairs)
-            these = items[representation]
+            counted = [0]
+
+            def advance(n, counted=counted, bar=bar):
+                counted[0] += n
+                bar.update(n)
+
             try:
-                if metric in CURVE_METRICS:
-                    done = {n: m.values for n, m in matrices.items()}
-                    row_keys = [keys[i] for i in rows] if split is not None else keys
-                    col_keys = [keys[j] for j in cols] if split is not None else None
-                    counted = [0]
-
-                    def advance(n, counted=counted):
-                        counted[0] += n
-                        bar.update(n)
-
-                    values = match_matrix(metric, [these[i] for i in rows] if split is not None else these,
-                                          [these[j] for j in cols] if split is not None else None,
-                                          config.match, weights, jobs=config.jobs, components=done,
-                                          tensors=_curve_tensors(config, row_keys, col_keys),
-                                          progress=advance if metric != "fusion" else None)
-                    bar.update(max(0, n_pairs - counted[0]))
-                elif split is not None and metric == "indexed":
-                    values = cross_indexed_matrix([these[i] for i in rows], [these[j] for j in cols])
-                    bar.update(n_pairs)
-                elif split is not None:
-                    values = cross_matrix([these[i] for i in rows], [these[j] for j in cols], metric,
-                                          jobs=config.jobs, scheduler=scheduler, progress=bar.update)
-                elif metric == "indexed":
-                    values = indexed_matrix(these)
-                    bar.update(n_pairs)
-                else:
-                    values = pairwise_matrix(these, metric, jobs=config.jobs, scheduler=scheduler,
-                                             progress=bar.update)
+                values = paired.matrix(name, representation, metric, items[representation], weights,
+                                       done={n: m.values for n, m in matrices.items()}, progress=advance)
+                bar.update(max(0, n_pairs - counted[0]))  # the pairs read from the cache
             finally:
                 bar.close()
             if split is not None:
@@ -930,7 +940,7 @@ def run_study(config: StudyConfig | None = None, *, dataset: FaceDataset | None 
     notes = _weights_notes(config, weights, tasks)
     return StudyResult(config, infos, matrices, measures, retrieval, skipped, meshes,
                        [d["3prl"] for d in described], seconds, cache_stats.to_dict(), split, recognition, notes,
-                       available)
+                       available, paired.report())
 
 
 def fit_population_weights(config: StudyConfig, *, impostors: int = 20, progress: Callable = no_progress):
@@ -963,20 +973,124 @@ def fit_population_weights(config: StudyConfig, *, impostors: int = 20, progress
                        seed=config.seed, jobs=config.jobs, meta=meta)
 
 
-def _curve_tensors(config: StudyConfig, row_keys, col_keys):
-    """Per-curve elastic distances through the cache, keyed by the descriptors compared (None: no cache)."""
-    if not config.cache or any(k is None for k in row_keys):
-        return None
-    from .matching import elastic_cache_options
+class _PairedMatrices:
+    """A study's distance matrices, their pairs through the cache (:meth:`tprl.cache.Cache.pair_values`).
 
-    cache = open_cache(config.cache_dir, enabled=True)
-    match = config.match
+    The matrix is square (the pairs i < j of the scans, mirrored) or, with a
+    split, the gallery x the probes.  Its rows and columns are keyed by the
+    scans' 3PRL descriptor keys whatever the representation compared: every
+    item a metric compares (a 3PRL, level, radial or unipolar descriptor, the
+    surface or its regions in the radial frame) is made from the scan's
+    pre-processed mesh and the study's descriptor config, which that key
+    holds.  The metric key (:func:`_pair_metric_key`) names the
+    representation and the metric with its options.  Without a cache every
+    pair is computed.
+    """
 
-    def get(metric, compute):
-        return cache.get_or_compute("curves", curves_key(elastic_cache_options(match, metric), row_keys, col_keys),
-                                    compute)
+    def __init__(self, config: StudyConfig, keys, split: IdentificationSplit | None, scheduler):
+        self.config, self.split, self.scheduler = config, split, scheduler
+        self.cache = open_cache(config.cache_dir, enabled=True) if config.cache else None
+        if split is None:
+            self.row_keys = self.col_keys = list(keys)
+            self.shape = (len(keys), len(keys))
+            self.pairs = np.triu_indices(len(keys), 1)     # the order of match_matrix's square pairs
+        else:
+            self.row_keys, self.col_keys = [keys[i] for i in split.gallery], [keys[j] for j in split.probes]
+            self.shape = (len(split.gallery), len(split.probes))
+            self.pairs = tuple(a.ravel() for a in np.indices(self.shape))  # row-major, as match_matrix's
+        self.counts = {}
 
-    return get
+    def report(self) -> dict:
+        """Per metric, the pairs read from the cache and computed; and what the cache did with the row entries."""
+        return {"metrics": {name: counts.to_dict() for name, counts in self.counts.items()},
+                "entries": None if self.cache is None else self.cache.stats.to_dict()}
+
+    def matrix(self, name: str, representation: str, metric, items, weights, *, done: dict, progress):
+        """The matrix of study metric ``name`` (``metric`` on ``items``), given the matrices ``done`` before it."""
+        rows, cols = self._sides(items)
+        square = self.split is None
+        self.counts[name] = PairCounts()
+        if metric == "indexed":
+            # closed form for all pairs at once: its rounding depends on the blocks of the computation
+            # (about 1e-12 mm), so pairs from another population would not be these bit for bit; and it
+            # is fast (seconds for thousands of scans): computed whole, not cached
+            self.counts[name] = PairCounts(0, len(self.pairs[0]))
+            return indexed_matrix(rows) if square else cross_indexed_matrix(rows, cols)
+        if metric == "indexed_weighted":
+            return self._weighted_indexed(name, rows, cols, weights.cells)
+        if metric in CURVE_METRICS:
+            components = dict(done)
+            for part in self.config.match.fusion if metric == "fusion" else ():
+                if part in ("indexed", "indexed_weighted") and part not in components:
+                    # as match_matrix would make them, but cached
+                    components[part] = self._weighted_indexed(name, rows, cols,
+                                                              weights.cells if part == "indexed_weighted" else None)
+            shown = None if metric == "fusion" else progress  # the bar of a fusion does not count its components
+            return match_matrix(metric, rows, None if square else cols, self.config.match, weights,
+                                jobs=self.config.jobs, components=components,
+                                tensors=self._curve_tensors(name, rows, cols, shown), progress=shown)
+
+        def compute(I, J):
+            options = dict(jobs=self.config.jobs, scheduler=self.scheduler, progress=progress, pairs=(I, J))
+            D = pairwise_matrix(rows, metric, **options) if square else cross_matrix(rows, cols, metric, **options)
+            return D[I, J]
+
+        return self._matrix(self._values(name, _pair_metric_key(representation, metric), compute))
+
+    def _sides(self, items):
+        """The row items and the column items (the same list when square)."""
+        if self.split is None:
+            return items, items
+        return [items[i] for i in self.split.gallery], [items[j] for j in self.split.probes]
+
+    def _values(self, name: str, metric_key: str, compute):
+        """The values of the matrix's pairs, from the cache where it has them, counted under ``name``."""
+        if self.cache is None:
+            values, counts = compute(*self.pairs), PairCounts(0, len(self.pairs[0]))
+        else:
+            values, counts = self.cache.pair_values(metric_key, self.row_keys, self.col_keys, self.pairs, compute)
+        self.counts[name] += counts
+        return values
+
+    def _matrix(self, values) -> np.ndarray:
+        I, J = self.pairs
+        out = np.zeros(self.shape)
+        out[I, J] = values
+        if self.split is None:
+            out[J, I] = values
+        return out
+
+    def _weighted_indexed(self, name, rows, cols, cells):
+        """``indexed_weighted`` with these cell weights (None: uniform), as :func:`~tprl.matching.match_matrix`."""
+        metric_key = key("pairs metric", "weighted_indexed", cells)
+        return self._matrix(self._values(name, metric_key, lambda I, J: weighted_indexed(rows, cols, cells,
+                                                                                           pairs=(I, J))))
+
+    def _curve_tensors(self, name, rows, cols, progress):
+        """:func:`~tprl.matching.match_matrix`'s ``tensors``: per-curve elastic distances of its pairs, cached.
+
+        Only the pairs the cache lacks are computed (not every pair, as the
+        ``compute`` it is given would).  Quality, weights and the combination
+        apply after, so they are not in the key: changing them computes nothing.
+        """
+        match = self.config.match
+
+        def tensors(metric, compute):
+            metric_key = key("pairs metric", "curves", elastic_cache_options(match, metric))
+            return self._values(name, metric_key, lambda I, J: curve_distances(
+                rows, cols, metric, match, pairs=(I, J), jobs=self.config.jobs, progress=progress))
+
+        return tensors
+
+
+def _pair_metric_key(representation: str, metric) -> str:
+    """The key of an ICP metric on a representation: its name, or its function with the options given to it.
+
+    The ICP and Hausdorff settings are constants of the code, in every key's code fingerprint.
+    """
+    if isinstance(metric, functools.partial):
+        metric = [f"{metric.func.__module__}.{metric.func.__qualname__}", list(metric.args), dict(metric.keywords)]
+    return key("pairs metric", representation, metric)
 
 
 def _weights_notes(config: StudyConfig, weights, tasks) -> tuple:
@@ -1090,13 +1204,28 @@ def _report_markdown(result: StudyResult) -> str:
     for q in result.retrieval.get(result.primary, RetrievalResult(())).queries:
         shown = [f"**{labels[r]}**" if r in q.wrong else labels[r] for r in q.retrieved]
         lines.append(f"| {labels[q.query]} | {', '.join(shown)} |")
-    if c.cache:
-        k = result.cache
-        lines += ["", f"Cache: {k['hits']} hits, {k['misses']} misses, {k['corrupt']} corrupt entries "
-                      f"(detected, recomputed and rewritten), {k['writes']} writes, {k['write_errors']} failed writes."]
+    lines += _cache_lines(result)
     if result.skipped:
         lines += ["", "## Skipped", ""] + [f"- {item}: {reason}" for item, reason in result.skipped]
     return "\n".join(lines) + "\n"
+
+
+def _cache_lines(result: StudyResult) -> list:
+    """What the cache did, for report.md: the scans' entries, then the distance pairs (none without a cache)."""
+    if not result.config.cache:
+        return []
+    k = result.cache
+    lines = ["", f"Cache: {k['hits']} hits, {k['misses']} misses, {k['corrupt']} corrupt entries "
+                 f"(detected, recomputed and rewritten), {k['writes']} writes, {k['write_errors']} failed writes."]
+    counts = result.pairs.get("metrics", {})
+    entries = result.pairs.get("entries")
+    if counts and entries is not None:
+        cached = sum(c["cached"] for c in counts.values())
+        computed = sum(c["computed"] for c in counts.values())
+        lines.append(f"Distance pairs: {cached} read from the cache, {computed} computed; row entries: "
+                     f"{entries['hits']} read, {entries['corrupt']} corrupt (recomputed), {entries['writes']} "
+                     f"written, {entries['write_errors']} failed writes.")
+    return lines
 
 
 def _identification_markdown(result: StudyResult) -> list:
@@ -1117,10 +1246,7 @@ def _identification_markdown(result: StudyResult) -> list:
             lines.append(f"| {name} | " + " | ".join(cells) + " |")
     if split.notes:
         lines += ["", "## Gallery notes", ""] + [f"- {note}" for note in split.notes]
-    if result.config.cache:
-        k = result.cache
-        lines += ["", f"Cache: {k['hits']} hits, {k['misses']} misses, {k['corrupt']} corrupt entries "
-                      f"(detected, recomputed and rewritten), {k['writes']} writes, {k['write_errors']} failed writes."]
+    lines += _cache_lines(result)
     if result.skipped:
         lines += ["", "## Skipped", ""] + [f"- {item}: {reason}" for item, reason in result.skipped]
     return lines

@@ -31,7 +31,8 @@ def add_commands(subparsers) -> None:
         ``run=`` to the function that executes it.
     """
     cache = subparsers.add_parser(
-        "cache", help="show or clear the cache of pre-processed meshes, potentials and descriptors",
+        "cache", help="show, check or clear the cache of pre-processed meshes, potentials, descriptors and "
+                      "distance pairs",
         description=f"The cache folder is --cache-dir, else ${ENV_VAR}, else the user's cache directory.",
     )
     sub = cache.add_subparsers(dest="cache_command", required=True, metavar="CACHE_COMMAND")
@@ -76,8 +77,11 @@ def _run_info(args) -> int:
               f"{_total(last.get('stale'))} stale, {_total(last.get('removed'))} bad removed):")
     width = max(len(s) for s in STAGES)
     for stage in STAGES:
-        print(f"  {stage:<{width}}  {info.entries[stage]:>7} entries  {_size(info.bytes[stage]):>10}")
+        print(f"  {stage:<{width}}  {info.entries[stage]:>7} entries  {_size(info.bytes[stage]):>10}"
+              f"{_PAIRS_NOTE if stage == 'pairs' else ''}")
     print(f"  {'total':<{width}}  {info.total_entries:>7} entries  {_size(info.total_bytes):>10}")
+    if last is not None and "pairs" in last:
+        print(f"  the pair entries held {last['pairs']} distance pairs when verified")
     if info.temp_files:
         print(f"  {info.temp_files} temporary files (of writers at work, or stopped: tprl cache verify removes "
               f"those over {STALE_TEMP_SECONDS // 3600} h old, tprl cache clear all)")
@@ -97,6 +101,7 @@ def _run_verify(args) -> int:
     for stage in STAGES:
         print(f"  {stage:<{width}}  {report.good[stage]:>7}  {report.stale[stage]:>7}  {removed[stage]:>7}")
     print(f"  {'total':<{width}}  {_total(report.good):>7}  {_total(report.stale):>7}  {_total(removed):>7}")
+    print(f"  the good pair entries hold {report.pairs} distance pairs")
     if _total(report.stale):
         print("  stale: sound entries of another tprl version, code or library version; never read by this "
               "one (tprl cache clear removes everything)")
@@ -108,6 +113,10 @@ def _run_verify(args) -> int:
           f"the cache is healthy now: {len(report.bad)} bad files were found and removed" if status == 1 else
           f"the cache is still damaged: {len(report.not_removed)} bad files could not be removed")
     return status
+
+
+#: What an entry of stage "pairs" is, printed beside its count.
+_PAIRS_NOTE = "  (one per face and metric: its distances to other faces)"
 
 
 def _total(counts) -> int:
