@@ -144,6 +144,20 @@ def test_an_interrupted_matrix_resumes_from_the_rows_written(cache):
     np.testing.assert_array_equal(values, expected(faces, faces, I, J))
 
 
+def test_a_row_another_process_extends_meanwhile_keeps_both_extensions(cache):
+    a, b, c = FACES[:3]
+    other = Cache(cache.root)          # another process, with the same folder
+    compute = Recorder([a], [b])
+
+    def slow(I, J):                    # while this one computes (a, b), the other one writes (a, c)
+        other.pair_values(METRIC, [a], [c], ([0], [0]), Recorder([a], [c]))
+        return compute(I, J)
+
+    cache.pair_values(METRIC, [a], [b], ([0], [0]), slow)
+    _, counts = Cache(cache.root).pair_values(METRIC, [a], [b, c], ([0, 0], [0, 1]), Recorder([a], [b, c]))
+    assert counts == PairCounts(2, 0)
+
+
 def test_the_null_cache_computes_every_pair_every_time():
     null = NullCache()
     for _ in range(2):

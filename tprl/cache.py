@@ -54,9 +54,10 @@ looks up its columns, has only the missing pairs computed, and writes each
 extended row as a new entry: atomic, checksummed, and deleted and recomputed
 when corrupt, as any entry.  It computes the missing pairs some rows at a time
 (about :data:`PAIR_CHUNK` pairs) and writes those rows before going on, so an
-interrupted matrix resumes from the rows written.  Two processes extending the
-same row at once: the last write wins, and the other's new pairs are computed
-again next time (a value is never wrong).
+interrupted matrix resumes from the rows written.  A row is read again just
+before it is extended, so what another process added to it meanwhile is kept;
+of two writes at the same instant the last one wins, and the other's new pairs
+are computed again next time (a value is never wrong).
 
 An entry holds *ordered* pairs: the value of (a, b) is the metric of ``a``
 against ``b``, which may differ from (b, a) (ICP aligns the first set onto the
@@ -942,7 +943,7 @@ class Cache:
         I, J = _check_pairs(pairs, len(rows), len(cols))
         col_digests = _digests(cols)
         values = None
-        missing = []   # (row key, positions in pairs, row entry or None), the rows in matrix order
+        missing = []   # (row key, positions in pairs), the rows in matrix order
         for row, positions in _rows_of(rows, I):
             entry = self.get_pairs(pairs_key(row, metric_key))
             found = np.zeros(len(positions), dtype=bool)
@@ -953,27 +954,35 @@ class Cache:
                 if found.any():
                     values = _place(values, len(I), positions[found], entry[1][where[found]])
             if not found.all():
-                missing.append((row, positions[~found], entry))
-        n_missing = sum(len(positions) for _, positions, _ in missing)
+                missing.append((row, positions[~found]))
+        n_missing = sum(len(positions) for _, positions in missing)
         for batch in _batches(missing, chunk):
-            positions = np.concatenate([p for _, p, _ in batch])
+            positions = np.concatenate([p for _, p in batch])
             new = np.asarray(compute(I[positions], J[positions]), dtype=np.float64)
             if new.ndim not in (1, 2) or len(new) != len(positions):
                 raise ValueError(f"compute returned values of shape {new.shape} for {len(positions)} pairs")
             values = _place(values, len(I), positions, new)
             start = 0
-            for row, p, entry in batch:
-                self._extend_row(pairs_key(row, metric_key), entry, col_digests[J[p]], new[start:start + len(p)])
+            for row, p in batch:
+                self._extend_row(pairs_key(row, metric_key), col_digests[J[p]], new[start:start + len(p)])
                 start += len(p)
         if values is None:  # no pair at all
             values = np.zeros(0)
         return values, PairCounts(len(I) - n_missing, n_missing)
 
-    def _extend_row(self, key: str, entry, digests, values) -> bool:
-        """Write the row ``entry`` (None: a new row) with the columns ``digests`` and their ``values`` added."""
-        if entry is not None:
-            digests = np.concatenate([entry[0].view(_DIGEST)[:, 0], digests])
-            values = np.concatenate([entry[1], values])
+    def _extend_row(self, key: str, digests, values) -> bool:
+        """Write the row ``key`` with the columns ``digests`` and their ``values`` added to those it holds.
+
+        The row is read again rather than kept from the look-up: the rows of a
+        whole matrix would take its memory twice, and another process may
+        have extended it meanwhile.  Not counted in :attr:`stats`.
+        """
+        if not self.enabled:
+            return False
+        held = _held_pairs(self.path("pairs", key), key)
+        if held is not None:
+            digests = np.concatenate([held[0].view(_DIGEST)[:, 0], digests])
+            values = np.concatenate([held[1], values])
         digests, first = np.unique(digests, return_index=True)   # sorted; a repeated column once
         columns = np.frombuffer(digests.tobytes(), dtype=np.uint8).reshape(-1, _DIGEST.itemsize)
         return self.put_arrays("pairs", key, {"columns": columns, "values": values[first]})
@@ -1226,6 +1235,14 @@ class NullCache(Cache):
 def _check_stage(stage) -> None:
     if stage not in STAGES:
         raise ValueError(f"stage must be one of {', '.join(STAGES)}; got {stage!r}")
+
+
+def _held_pairs(path: Path, key: str):
+    """The ``(columns, values)`` a row of pairs holds, or None if it is missing or bad (a write replaces it)."""
+    try:
+        return _decode_pairs(*_read_entry(path, "pairs", key))
+    except (*_DECODE_ERRORS, *_READ_ERRORS):  # FileNotFoundError among them
+        return None
 
 
 def _check_chunk(chunk) -> int:
