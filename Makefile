@@ -3,6 +3,8 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.tprl-installed
 OUT    ?= out
+# worker processes of the study (describing the faces, the distance matrices); the numbers do not depend on it
+JOBS   ?= 2
 
 .PHONY: study benchmark weights benchmark-curves benchmark-raw bench-matching bench-landmarks geodesics-check figures test test-all bench bench-scale bench-recognition setup clean
 
@@ -14,7 +16,7 @@ setup: $(STAMP)
 
 ## The main job: the paper's 30-face study on the built-in synthetic faces (Fig. 3, Fig. 4, report).
 study: $(STAMP)
-	$(VENV)/bin/tprl study --config experiments/configs/study_synthetic.toml --out $(OUT)/paper
+	$(VENV)/bin/tprl study --config experiments/configs/study_synthetic.toml --jobs $(JOBS) --out $(OUT)/paper
 
 ## The recognition benchmark of the README: built-in and Surrey faces, 100 subjects, intensities 2 and 4.
 benchmark: $(STAMP)

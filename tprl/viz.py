@@ -232,7 +232,7 @@ def _draw_surface(ax, mesh: FaceMesh, view: _View, values=None, *, cmap="viridis
     # would only add noise); each triangle's edge in its own colour closes the seams
     polys = PolyCollection(xy, facecolors=rgb, edgecolors="0.25" if edges else rgb,
                            linewidths=0.15 if edges else 0.3, antialiaseds=edges, rasterized=True, zorder=1)
-    ax.add_collection(polys)
+    ax.add_collection(polys, autolim=False)  # the limits are set below: no need to measure 10^4 polygons
     lo, hi = xy.reshape(-1, 2).min(axis=0), xy.reshape(-1, 2).max(axis=0)
     pad = 0.02 * (hi - lo).max()
     ax.set_xlim(lo[0] - pad, hi[0] + pad)
