@@ -12,9 +12,19 @@ $(STAMP): pyproject.toml tools/setup.sh
 
 setup: $(STAMP)
 
+# numpy's and OpenBLAS's AVX-512 kernels round a few values (power, exp, a least-squares fit) the other
+# way in the last bit, and the built-in faces' triangulation follows the last bit, so the study's numbers
+# differed between AVX2 and AVX-512 machines. On an x86-64 machine with AVX2 and FMA, `make study` runs
+# with the AVX2 kernels: the same numbers on both (README, "The same numbers on another machine").
+# numpy's names since 2.4, then those before it (numpy skips the names it does not know, with an
+# ImportWarning Python hides); MKL_CBWR for a numpy built with MKL (untested: this venv's uses OpenBLAS).
+AVX2_KERNELS := $(shell grep -qw avx2 /proc/cpuinfo 2>/dev/null && grep -qw fma /proc/cpuinfo && echo \
+	NPY_DISABLE_CPU_FEATURES=\"X86_V4 AVX512_ICL AVX512_SPR AVX512F AVX512CD AVX512_KNL AVX512_KNM AVX512_SKX \
+	AVX512_CLX AVX512_CNL\" OPENBLAS_CORETYPE=Haswell MKL_CBWR=AVX2)
+
 ## The main job: the paper's 30-face study on the built-in synthetic faces (Fig. 3, Fig. 4, report).
 study: $(STAMP)
-	$(VENV)/bin/tprl study --config experiments/configs/study_synthetic.toml --out $(OUT)/paper
+	$(AVX2_KERNELS) $(VENV)/bin/tprl study --config experiments/configs/study_synthetic.toml --out $(OUT)/paper
 
 ## The recognition benchmark of the README: built-in and Surrey faces, 100 subjects, intensities 2 and 4.
 benchmark: $(STAMP)
