@@ -246,3 +246,45 @@ def test_without_numba_the_default_icp_is_open3d(monkeypatch):
     monkeypatch.setattr(distances, "_numba_installed", lambda: False)
     assert distances.default_icp_backend() == "open3d"
     assert hausdorff_icp(A, B) == hausdorff_icp(A, B, icp_backend="open3d")
+
+
+@pytest.fixture(scope="module")
+def face_surfaces():
+    """Built-in face meshes' vertices, two subjects x two expressions (8,428 each), and one of 1,500."""
+    from tprl.study import StudyConfig, load_source
+
+    faces = load_source(StudyConfig(subjects=2, expressions=("NE", "HA")))
+    surfaces = [f.mesh.V.astype(np.float64) for f in faces]
+    return surfaces + [surfaces[0][::5][:1500] + [0.5, -0.3, 0.2]]
+
+
+def test_strided_icp_matches_icp_on_the_subsets_then_hausdorff_on_all(face_surfaces):
+    from tprl.distances import _Cloud, _cloud_distances, _strided
+
+    n = 2000
+    pairs = [(0, 1), (1, 2), (3, 0), (2, 3), (4, 1), (0, 4)]
+    for normalized in (False, True):
+        expected = []
+        for i, j in pairs:
+            A, B = face_surfaces[i], face_surfaces[j]
+            R, t = icp_align(_strided(A, n), _strided(B, n), backend="numba")
+            h = hausdorff_distance(A, B, motion=(R, t))
+            both = np.concatenate([A @ R.T + t, B])
+            expected.append(h / np.linalg.norm(both.max(axis=0) - both.min(axis=0)) if normalized else h)
+        alone = [hausdorff_icp(face_surfaces[i], face_surfaces[j], icp_points=n, normalized=normalized)
+                 for i, j in pairs]
+        clouds = [_Cloud.of(s) for s in face_surfaces]
+        batched = _cloud_distances([clouds[i] for i, _ in pairs], [clouds[j] for _, j in pairs],
+                                   normalized=normalized, icp_points=n, icp_backend="numba")
+        np.testing.assert_allclose(alone, expected, rtol=1e-9, atol=0)
+        np.testing.assert_allclose(batched, expected, rtol=1e-9, atol=0)
+    # the ICP did run on subsets: on every point it finds other motions
+    whole = hausdorff_icp(face_surfaces[0], face_surfaces[1])
+    assert abs(whole - hausdorff_icp(face_surfaces[0], face_surfaces[1], icp_points=n)) > 1e-6 * whole
+
+
+def test_hausdorff_icp_sees_an_array_changed_in_place(face_surfaces):
+    A, B = face_surfaces[0].copy(), face_surfaces[2]
+    before = hausdorff_icp(A, B, icp_points=2000)
+    A[:100] += 15.0                        # the same object, other values: its old KD-trees no longer serve
+    assert hausdorff_icp(A, B, icp_points=2000) == hausdorff_icp(A.copy(), B, icp_points=2000) != before

@@ -29,7 +29,10 @@ import functools
 import importlib.util
 import io as _io
 import logging
+import threading
 import types
+import weakref
+from collections import OrderedDict
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Sequence
@@ -696,9 +699,13 @@ def hausdorff_icp(A, B, *, normalized: bool = False, max_distance: float = ICP_M
     uses an evenly strided subset of at most that many points of each set
     (deterministic), and the Hausdorff distance still uses every point.
     ``icp_backend`` is :func:`icp_align`'s ``backend``.
+
+    The KD-trees of an array given again (the same object, unchanged) are
+    not built again: a matrix of such distances (:mod:`tprl.pairwise`)
+    builds each item's once per tile of pairs, not once per pair.
     """
-    return float(_cloud_distances([_Cloud.of(A)], [_Cloud.of(B)], normalized=normalized, max_distance=max_distance,
-                                  icp_points=icp_points, icp_backend=icp_backend)[0])
+    return float(_cloud_distances([_CLOUDS.of(A)], [_CLOUDS.of(B)], normalized=normalized,
+                                  max_distance=max_distance, icp_points=icp_points, icp_backend=icp_backend)[0])
 
 
 @dataclass(frozen=True, eq=False)
@@ -710,6 +717,7 @@ class _Cloud:
     """
 
     points: np.ndarray
+    _subsets: dict = field(default_factory=dict, repr=False)
 
     @classmethod
     def of(cls, points) -> "_Cloud":
@@ -717,6 +725,15 @@ class _Cloud:
         if len(points) == 0:
             raise TprlError("Hausdorff distance of an empty set")
         return cls(points)
+
+    def strided(self, n: int) -> "_Cloud":
+        """The cloud of :func:`_strided` ``(points, n)``, made once (itself when that is every point)."""
+        step = _stride(len(self.points), n)
+        if step == 1:
+            return self
+        if step not in self._subsets:
+            self._subsets[step] = _Cloud.of(self.points[::step])
+        return self._subsets[step]
 
     @functools.cached_property
     def tree(self) -> cKDTree:
@@ -732,30 +749,78 @@ class _Cloud:
 _KD_LEAF = 16
 
 
+class _CloudCache:
+    """The clouds of the last arrays :func:`hausdorff_icp` was given, by identity, at most ``size`` of them.
+
+    An entry serves only the very array object it was made from, while its
+    values are those of the entry's own copy, and goes when that array is
+    freed.  (A matrix's metric called pair by pair on its items gets the
+    same objects again; a cloud's KD-trees are its costly part.)
+    """
+
+    def __init__(self, size: int):
+        self._size = size
+        self._entries = OrderedDict()        # id(array) -> (weak reference to it, cloud)
+        self._lock = threading.Lock()
+
+    def of(self, points) -> _Cloud:
+        key = id(points)
+        with self._lock:
+            entry = self._entries.get(key)
+            if entry is not None and entry[0]() is points:
+                cloud = entry[1]
+                if cloud.points.shape == np.shape(points) and np.array_equal(cloud.points, points):
+                    self._entries.move_to_end(key)
+                    return cloud
+        cloud = _Cloud.of(np.array(points, dtype=np.float64))
+        try:
+            ref = weakref.ref(points, functools.partial(self._drop, key))
+        except TypeError:                    # a list, say: nothing to know it again by
+            return cloud
+        with self._lock:
+            self._entries[key] = (ref, cloud)
+            self._entries.move_to_end(key)
+            while len(self._entries) > self._size:
+                self._entries.popitem(last=False)
+        return cloud
+
+    def _drop(self, key, ref):
+        with self._lock:
+            if key in self._entries and self._entries[key][0] is ref:
+                del self._entries[key]
+
+
+#: Room for the items of a few tiles of :func:`tprl.pairwise.pairwise_matrix` (8 x 8 pairs by default).
+_CLOUDS = _CloudCache(64)
+
+
 def _cloud_distances(left, right, *, normalized=False, max_distance=ICP_MAX_DISTANCE, icp_points=None,
                      icp_backend=None):
     """For each p, ICP-align ``left[p]`` onto ``right[p]`` (clouds), then their symmetric Hausdorff distance.
 
-    With tprl's ICP the pairs are aligned together; each value is the same
-    as for its pair alone.
+    With tprl's ICP the pairs are aligned together (those whose ICP uses
+    ``icp_points`` of each set apart from the others); each value is the
+    same as for its pair alone.
     """
     backend = _backend(icp_backend)
     values = np.empty(len(left))
-    together = []
+    strided = np.array([icp_points is not None and max(len(a.points), len(b.points)) > icp_points
+                        for a, b in zip(left, right)], dtype=bool)
+    if backend == "numba":
+        runs = ((np.flatnonzero(~strided), _icp_hausdorff),
+                (np.flatnonzero(strided), functools.partial(_strided_icp_hausdorff, icp_points=icp_points)))
+        for group, run in runs:
+            if len(group):
+                values[group] = run([left[p] for p in group], [right[p] for p in group], normalized=normalized,
+                                    max_distance=max_distance)
+        return values
     for p, (a, b) in enumerate(zip(left, right)):
-        strided = icp_points is not None and max(len(a.points), len(b.points)) > icp_points
-        if backend == "numba" and not strided:
-            together.append(p)
-            continue
         A, B = a.points, b.points
-        if strided:
+        if strided[p]:
             A, B = _strided(A, icp_points), _strided(B, icp_points)
         R, t = icp_align(A, B, max_distance=max_distance, backend=backend)
         h = hausdorff_distance(a.points, b.points, motion=(R, t), trees=(a.tree, b.tree))
         values[p] = h / _diagonal(a.points @ R.T + t, b.points) if normalized else h
-    if together:
-        values[together] = _icp_hausdorff([left[p] for p in together], [right[p] for p in together],
-                                          normalized=normalized, max_distance=max_distance)
     return values
 
 
@@ -770,6 +835,33 @@ def _icp_hausdorff(left, right, *, normalized, max_distance):
     """:func:`_cloud_distances` of whole clouds with tprl's ICP, all pairs at once."""
     icp = _icp_batch([a.points for a in left], right, max_distance=max_distance, max_iterations=ICP_MAX_ITERATIONS)
     return _hausdorff_after_icp(icp, left, right, normalized=normalized)
+
+
+def _strided_icp_hausdorff(left, right, *, normalized, max_distance, icp_points):
+    """:func:`_cloud_distances` with tprl's ICP on :func:`_strided` subsets, then Hausdorff on every point.
+
+    The ICP of all pairs at once; then, as :func:`hausdorff_distance` under
+    each motion, each point's exact nearest neighbour in the other set, from
+    the compiled KD-trees of the clouds (each built once per cloud).
+    """
+    icp = _icp_batch([a.strided(icp_points).points for a in left], [b.strided(icp_points) for b in right],
+                     max_distance=max_distance, max_iterations=ICP_MAX_ITERATIONS)
+    # the moved points exactly as hausdorff_distance computes them
+    moved = [a.points @ R.T + t for a, R, t in zip(left, icp.R, icp.t)]
+    back = [(b.points - t) @ R for b, R, t in zip(right, icp.R, icp.t)]
+    h2 = np.maximum(_nearest_d2(moved, right), _nearest_d2(back, left))
+    h = np.sqrt(h2)
+    if not normalized:
+        return h
+    return h / np.array([_diagonal(X, b.points) for X, b in zip(moved, right)])
+
+
+def _nearest_d2(queries, clouds):
+    """For each p, the largest squared distance from a point of ``queries[p]`` to its nearest in ``clouds[p]``."""
+    forest = _Forest.of(clouds)
+    sizes = np.array([len(q) for q in queries], dtype=np.int64)
+    d2 = forest.search(np.concatenate(queries), np.repeat(forest.index(clouds), sizes), 1)[1][:, 0]
+    return np.maximum.reduceat(d2, np.concatenate([[0], np.cumsum(sizes)[:-1]]))
 
 
 def _hausdorff_after_icp(icp, left, right, *, normalized):
@@ -815,8 +907,12 @@ def _cloud_distance(a: _Cloud, b: _Cloud, *, normalized=False, max_distance=ICP_
 
 
 def _strided(P, n):
-    step = max(1, int(np.ceil(len(P) / n)))
-    return P[::step]
+    """At most ``n`` points of ``P``, evenly strided."""
+    return P[::_stride(len(P), n)]
+
+
+def _stride(size, n):
+    return max(1, int(np.ceil(size / n)))
 
 
 def _descriptor_cloud(d) -> _Cloud:
