@@ -533,6 +533,47 @@ def _kd_search_kernel(P, perm, lo, hi, dim, split, left, right, roots, tree, X, 
                     index[q, at], d2[q, at] = j, e
 
 
+def _kd_farthest_kernel(P, perm, lo, hi, dim, split, left, right, roots, tree, X, starts, sizes, out):
+    """For each p, the largest squared distance from a point of ``X[starts[p]:starts[p] + sizes[p]]`` to its nearest
+    point in tree ``tree[p]`` of a :class:`_Forest`.
+
+    A point's search stops as soon as it finds a point no farther than the
+    largest so far: its own nearest cannot raise it (Taha and Hanbury's
+    early break).  Every other point gets the full search of
+    :func:`_kd_search_kernel`, so the result is exactly the largest of its
+    distances.
+    """
+    stack_node, stack_bound = np.empty(256, np.int64), np.empty(256)
+    for p in range(starts.shape[0]):
+        largest = 0.0
+        for q in range(starts[p], starts[p] + sizes[p]):
+            x0, x1, x2 = X[q, 0], X[q, 1], X[q, 2]
+            best = np.inf
+            stack_node[0], stack_bound[0] = roots[tree[p]], 0.0
+            top = 1
+            while top > 0 and best > largest:
+                top -= 1
+                node = stack_node[top]
+                if stack_bound[top] >= best:
+                    continue
+                while left[node] >= 0:
+                    offset = X[q, dim[node]] - split[node]
+                    near, other = (left[node], right[node]) if offset < 0 else (right[node], left[node])
+                    if offset * offset < best:
+                        stack_node[top], stack_bound[top] = other, offset * offset
+                        top += 1
+                    node = near
+                for i in range(lo[node], hi[node]):
+                    j = perm[i]
+                    e0, e1, e2 = x0 - P[j, 0], x1 - P[j, 1], x2 - P[j, 2]
+                    e = e0 * e0 + e1 * e1 + e2 * e2
+                    if e < best:
+                        best = e
+            if best > largest:
+                largest = best
+        out[p] = largest
+
+
 def _icp_move_kernel(S, owner, R, t, X):
     """``X[i] = R[p] S[i] + t[p]``, p = owner[i]."""
     for i in range(S.shape[0]):
@@ -631,7 +672,8 @@ def _icp_sums_kernel(S, live, starts, sizes, X, T, nearest, previous, inlier, r2
         out[p, 16], out[p, 17], out[p, 18] = d2_sum, changed, largest
 
 
-_KERNELS = {"build": _kd_build_kernel, "search": _kd_search_kernel, "move": _icp_move_kernel,
+_KERNELS = {"build": _kd_build_kernel, "search": _kd_search_kernel, "farthest": _kd_farthest_kernel,
+            "move": _icp_move_kernel,
             "resolve": _icp_resolve_kernel, "sums": _icp_sums_kernel}
 
 
@@ -841,8 +883,9 @@ def _strided_icp_hausdorff(left, right, *, normalized, max_distance, icp_points)
     """:func:`_cloud_distances` with tprl's ICP on :func:`_strided` subsets, then Hausdorff on every point.
 
     The ICP of all pairs at once; then, as :func:`hausdorff_distance` under
-    each motion, each point's exact nearest neighbour in the other set, from
-    the compiled KD-trees of the clouds (each built once per cloud).
+    each motion, the largest distance from a point to its exact nearest
+    neighbour in the other set, from the compiled KD-trees of the clouds
+    (each built once per cloud, :func:`_kd_farthest_kernel`).
     """
     icp = _icp_batch([a.strided(icp_points).points for a in left], [b.strided(icp_points) for b in right],
                      max_distance=max_distance, max_iterations=ICP_MAX_ITERATIONS)
@@ -860,8 +903,12 @@ def _nearest_d2(queries, clouds):
     """For each p, the largest squared distance from a point of ``queries[p]`` to its nearest in ``clouds[p]``."""
     forest = _Forest.of(clouds)
     sizes = np.array([len(q) for q in queries], dtype=np.int64)
-    d2 = forest.search(np.concatenate(queries), np.repeat(forest.index(clouds), sizes), 1)[1][:, 0]
-    return np.maximum.reduceat(d2, np.concatenate([[0], np.cumsum(sizes)[:-1]]))
+    starts = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int64)
+    out = np.empty(len(queries))
+    _icp_kernels().farthest(forest.points, forest.perm, forest.lo, forest.hi, forest.dim, forest.split, forest.left,
+                            forest.right, forest.roots, forest.index(clouds), np.concatenate(queries), starts, sizes,
+                            out)
+    return out
 
 
 def _hausdorff_after_icp(icp, left, right, *, normalized):
