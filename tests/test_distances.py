@@ -197,12 +197,12 @@ def test_compiled_kd_search_is_exact(rng):
 
 
 def test_compiled_largest_nearest_distance_is_exact(rng):
-    from tprl.distances import _Cloud, _nearest_d2
+    from tprl.distances import _Cloud, _largest_nearest_d2
 
     clouds = [_Cloud.of(rng.normal(size=(n, 3)) * [30, 30, 5]) for n in (1, 300, 1000, 300)]
     queries = [rng.normal(size=(n, 3)) * 40 for n in (50, 1, 400, 200)]
     brute = [((X[:, None, :] - c.points[None]) ** 2).sum(axis=2).min(axis=1).max() for X, c in zip(queries, clouds)]
-    np.testing.assert_allclose(_nearest_d2(queries, clouds), brute, rtol=1e-12, atol=0)
+    np.testing.assert_allclose(_largest_nearest_d2(queries, clouds), brute, rtol=1e-12, atol=0)
 
 
 def test_unknown_icp_backend():

@@ -534,10 +534,9 @@ def _kd_search_kernel(P, perm, lo, hi, dim, split, left, right, roots, tree, X, 
 
 
 def _kd_farthest_kernel(P, perm, lo, hi, dim, split, left, right, roots, tree, X, starts, sizes, out):
-    """For each p, the largest squared distance from a point of ``X[starts[p]:starts[p] + sizes[p]]`` to its nearest
-    point in tree ``tree[p]`` of a :class:`_Forest`.
+    """For each p, the largest squared distance from a point of group p of ``X`` to its nearest in tree ``tree[p]``.
 
-    A point's search stops as soon as it finds a point no farther than the
+    Group p is ``X[starts[p]:starts[p] + sizes[p]]``.  A point's search stops as soon as it finds a point no farther than the
     largest so far: its own nearest cannot raise it (Taha and Hanbury's
     early break).  Every other point gets the full search of
     :func:`_kd_search_kernel`, so the result is exactly the largest of its
@@ -673,8 +672,7 @@ def _icp_sums_kernel(S, live, starts, sizes, X, T, nearest, previous, inlier, r2
 
 
 _KERNELS = {"build": _kd_build_kernel, "search": _kd_search_kernel, "farthest": _kd_farthest_kernel,
-            "move": _icp_move_kernel,
-            "resolve": _icp_resolve_kernel, "sums": _icp_sums_kernel}
+            "move": _icp_move_kernel, "resolve": _icp_resolve_kernel, "sums": _icp_sums_kernel}
 
 
 @functools.lru_cache(maxsize=None)
@@ -794,10 +792,11 @@ _KD_LEAF = 16
 class _CloudCache:
     """The clouds of the last arrays :func:`hausdorff_icp` was given, by identity, at most ``size`` of them.
 
-    An entry serves only the very array object it was made from, while its
-    values are those of the entry's own copy, and goes when that array is
-    freed.  (A matrix's metric called pair by pair on its items gets the
-    same objects again; a cloud's KD-trees are its costly part.)
+    An entry serves only the very array object it was made from (held by a
+    weak reference), while its values are those of the entry's own copy;
+    entries of freed arrays go at the next new entry.  (A matrix's metric
+    called pair by pair on its items gets the same objects again; a cloud's
+    KD-trees are its costly part.)
     """
 
     def __init__(self, size: int):
@@ -816,20 +815,17 @@ class _CloudCache:
                     return cloud
         cloud = _Cloud.of(np.array(points, dtype=np.float64))
         try:
-            ref = weakref.ref(points, functools.partial(self._drop, key))
+            ref = weakref.ref(points)
         except TypeError:                    # a list, say: nothing to know it again by
             return cloud
         with self._lock:
+            for dead in [k for k, (r, _) in self._entries.items() if r() is None]:
+                del self._entries[dead]
             self._entries[key] = (ref, cloud)
             self._entries.move_to_end(key)
             while len(self._entries) > self._size:
                 self._entries.popitem(last=False)
         return cloud
-
-    def _drop(self, key, ref):
-        with self._lock:
-            if key in self._entries and self._entries[key][0] is ref:
-                del self._entries[key]
 
 
 #: Room for the items of a few tiles of :func:`tprl.pairwise.pairwise_matrix` (8 x 8 pairs by default).
@@ -892,14 +888,14 @@ def _strided_icp_hausdorff(left, right, *, normalized, max_distance, icp_points)
     # the moved points exactly as hausdorff_distance computes them
     moved = [a.points @ R.T + t for a, R, t in zip(left, icp.R, icp.t)]
     back = [(b.points - t) @ R for b, R, t in zip(right, icp.R, icp.t)]
-    h2 = np.maximum(_nearest_d2(moved, right), _nearest_d2(back, left))
+    h2 = np.maximum(_largest_nearest_d2(moved, right), _largest_nearest_d2(back, left))
     h = np.sqrt(h2)
     if not normalized:
         return h
     return h / np.array([_diagonal(X, b.points) for X, b in zip(moved, right)])
 
 
-def _nearest_d2(queries, clouds):
+def _largest_nearest_d2(queries, clouds):
     """For each p, the largest squared distance from a point of ``queries[p]`` to its nearest in ``clouds[p]``."""
     forest = _Forest.of(clouds)
     sizes = np.array([len(q) for q in queries], dtype=np.int64)
