@@ -29,7 +29,10 @@ import functools
 import importlib.util
 import io as _io
 import logging
+import threading
 import types
+import weakref
+from collections import OrderedDict
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Sequence
@@ -530,6 +533,46 @@ def _kd_search_kernel(P, perm, lo, hi, dim, split, left, right, roots, tree, X, 
                     index[q, at], d2[q, at] = j, e
 
 
+def _kd_farthest_kernel(P, perm, lo, hi, dim, split, left, right, roots, tree, X, starts, sizes, out):
+    """For each p, the largest squared distance from a point of group p of ``X`` to its nearest in tree ``tree[p]``.
+
+    Group p is ``X[starts[p]:starts[p] + sizes[p]]``.  A point's search stops as soon as it finds a point no farther than the
+    largest so far: its own nearest cannot raise it (Taha and Hanbury's
+    early break).  Every other point gets the full search of
+    :func:`_kd_search_kernel`, so the result is exactly the largest of its
+    distances.
+    """
+    stack_node, stack_bound = np.empty(256, np.int64), np.empty(256)
+    for p in range(starts.shape[0]):
+        largest = 0.0
+        for q in range(starts[p], starts[p] + sizes[p]):
+            x0, x1, x2 = X[q, 0], X[q, 1], X[q, 2]
+            best = np.inf
+            stack_node[0], stack_bound[0] = roots[tree[p]], 0.0
+            top = 1
+            while top > 0 and best > largest:
+                top -= 1
+                node = stack_node[top]
+                if stack_bound[top] >= best:
+                    continue
+                while left[node] >= 0:
+                    offset = X[q, dim[node]] - split[node]
+                    near, other = (left[node], right[node]) if offset < 0 else (right[node], left[node])
+                    if offset * offset < best:
+                        stack_node[top], stack_bound[top] = other, offset * offset
+                        top += 1
+                    node = near
+                for i in range(lo[node], hi[node]):
+                    j = perm[i]
+                    e0, e1, e2 = x0 - P[j, 0], x1 - P[j, 1], x2 - P[j, 2]
+                    e = e0 * e0 + e1 * e1 + e2 * e2
+                    if e < best:
+                        best = e
+            if best > largest:
+                largest = best
+        out[p] = largest
+
+
 def _icp_move_kernel(S, owner, R, t, X):
     """``X[i] = R[p] S[i] + t[p]``, p = owner[i]."""
     for i in range(S.shape[0]):
@@ -628,8 +671,8 @@ def _icp_sums_kernel(S, live, starts, sizes, X, T, nearest, previous, inlier, r2
         out[p, 16], out[p, 17], out[p, 18] = d2_sum, changed, largest
 
 
-_KERNELS = {"build": _kd_build_kernel, "search": _kd_search_kernel, "move": _icp_move_kernel,
-            "resolve": _icp_resolve_kernel, "sums": _icp_sums_kernel}
+_KERNELS = {"build": _kd_build_kernel, "search": _kd_search_kernel, "farthest": _kd_farthest_kernel,
+            "move": _icp_move_kernel, "resolve": _icp_resolve_kernel, "sums": _icp_sums_kernel}
 
 
 @functools.lru_cache(maxsize=None)
@@ -696,9 +739,13 @@ def hausdorff_icp(A, B, *, normalized: bool = False, max_distance: float = ICP_M
     uses an evenly strided subset of at most that many points of each set
     (deterministic), and the Hausdorff distance still uses every point.
     ``icp_backend`` is :func:`icp_align`'s ``backend``.
+
+    The KD-trees of an array given again (the same object, unchanged) are
+    not built again: a matrix of such distances (:mod:`tprl.pairwise`)
+    builds each item's once per tile of pairs, not once per pair.
     """
-    return float(_cloud_distances([_Cloud.of(A)], [_Cloud.of(B)], normalized=normalized, max_distance=max_distance,
-                                  icp_points=icp_points, icp_backend=icp_backend)[0])
+    return float(_cloud_distances([_CLOUDS.of(A)], [_CLOUDS.of(B)], normalized=normalized,
+                                  max_distance=max_distance, icp_points=icp_points, icp_backend=icp_backend)[0])
 
 
 @dataclass(frozen=True, eq=False)
@@ -710,6 +757,7 @@ class _Cloud:
     """
 
     points: np.ndarray
+    _subsets: dict = field(default_factory=dict, repr=False)
 
     @classmethod
     def of(cls, points) -> "_Cloud":
@@ -717,6 +765,15 @@ class _Cloud:
         if len(points) == 0:
             raise TprlError("Hausdorff distance of an empty set")
         return cls(points)
+
+    def strided(self, n: int) -> "_Cloud":
+        """The cloud of :func:`_strided` ``(points, n)``, made once (itself when that is every point)."""
+        step = _stride(len(self.points), n)
+        if step == 1:
+            return self
+        if step not in self._subsets:
+            self._subsets[step] = _Cloud.of(self.points[::step])
+        return self._subsets[step]
 
     @functools.cached_property
     def tree(self) -> cKDTree:
@@ -732,30 +789,76 @@ class _Cloud:
 _KD_LEAF = 16
 
 
+class _CloudCache:
+    """The clouds of the last arrays :func:`hausdorff_icp` was given, by identity, at most ``size`` of them.
+
+    An entry serves only the very array object it was made from (held by a
+    weak reference), while its values are those of the entry's own copy;
+    entries of freed arrays go at the next new entry.  (A matrix's metric
+    called pair by pair on its items gets the same objects again; a cloud's
+    KD-trees are its costly part.)
+    """
+
+    def __init__(self, size: int):
+        self._size = size
+        self._entries = OrderedDict()        # id(array) -> (weak reference to it, cloud)
+        self._lock = threading.Lock()
+
+    def of(self, points) -> _Cloud:
+        key = id(points)
+        with self._lock:
+            entry = self._entries.get(key)
+            if entry is not None and entry[0]() is points:
+                cloud = entry[1]
+                if cloud.points.shape == np.shape(points) and np.array_equal(cloud.points, points):
+                    self._entries.move_to_end(key)
+                    return cloud
+        cloud = _Cloud.of(np.array(points, dtype=np.float64))
+        try:
+            ref = weakref.ref(points)
+        except TypeError:                    # a list, say: nothing to know it again by
+            return cloud
+        with self._lock:
+            for dead in [k for k, (r, _) in self._entries.items() if r() is None]:
+                del self._entries[dead]
+            self._entries[key] = (ref, cloud)
+            self._entries.move_to_end(key)
+            while len(self._entries) > self._size:
+                self._entries.popitem(last=False)
+        return cloud
+
+
+#: Room for the items of a few tiles of :func:`tprl.pairwise.pairwise_matrix` (8 x 8 pairs by default).
+_CLOUDS = _CloudCache(64)
+
+
 def _cloud_distances(left, right, *, normalized=False, max_distance=ICP_MAX_DISTANCE, icp_points=None,
                      icp_backend=None):
     """For each p, ICP-align ``left[p]`` onto ``right[p]`` (clouds), then their symmetric Hausdorff distance.
 
-    With tprl's ICP the pairs are aligned together; each value is the same
-    as for its pair alone.
+    With tprl's ICP the pairs are aligned together (those whose ICP uses
+    ``icp_points`` of each set apart from the others); each value is the
+    same as for its pair alone.
     """
     backend = _backend(icp_backend)
     values = np.empty(len(left))
-    together = []
+    strided = np.array([icp_points is not None and max(len(a.points), len(b.points)) > icp_points
+                        for a, b in zip(left, right)], dtype=bool)
+    if backend == "numba":
+        runs = ((np.flatnonzero(~strided), _icp_hausdorff),
+                (np.flatnonzero(strided), functools.partial(_strided_icp_hausdorff, icp_points=icp_points)))
+        for group, run in runs:
+            if len(group):
+                values[group] = run([left[p] for p in group], [right[p] for p in group], normalized=normalized,
+                                    max_distance=max_distance)
+        return values
     for p, (a, b) in enumerate(zip(left, right)):
-        strided = icp_points is not None and max(len(a.points), len(b.points)) > icp_points
-        if backend == "numba" and not strided:
-            together.append(p)
-            continue
         A, B = a.points, b.points
-        if strided:
+        if strided[p]:
             A, B = _strided(A, icp_points), _strided(B, icp_points)
         R, t = icp_align(A, B, max_distance=max_distance, backend=backend)
         h = hausdorff_distance(a.points, b.points, motion=(R, t), trees=(a.tree, b.tree))
         values[p] = h / _diagonal(a.points @ R.T + t, b.points) if normalized else h
-    if together:
-        values[together] = _icp_hausdorff([left[p] for p in together], [right[p] for p in together],
-                                          normalized=normalized, max_distance=max_distance)
     return values
 
 
@@ -770,6 +873,38 @@ def _icp_hausdorff(left, right, *, normalized, max_distance):
     """:func:`_cloud_distances` of whole clouds with tprl's ICP, all pairs at once."""
     icp = _icp_batch([a.points for a in left], right, max_distance=max_distance, max_iterations=ICP_MAX_ITERATIONS)
     return _hausdorff_after_icp(icp, left, right, normalized=normalized)
+
+
+def _strided_icp_hausdorff(left, right, *, normalized, max_distance, icp_points):
+    """:func:`_cloud_distances` with tprl's ICP on :func:`_strided` subsets, then Hausdorff on every point.
+
+    The ICP of all pairs at once; then, as :func:`hausdorff_distance` under
+    each motion, the largest distance from a point to its exact nearest
+    neighbour in the other set, from the compiled KD-trees of the clouds
+    (each built once per cloud, :func:`_kd_farthest_kernel`).
+    """
+    icp = _icp_batch([a.strided(icp_points).points for a in left], [b.strided(icp_points) for b in right],
+                     max_distance=max_distance, max_iterations=ICP_MAX_ITERATIONS)
+    # the moved points exactly as hausdorff_distance computes them
+    moved = [a.points @ R.T + t for a, R, t in zip(left, icp.R, icp.t)]
+    back = [(b.points - t) @ R for b, R, t in zip(right, icp.R, icp.t)]
+    h2 = np.maximum(_largest_nearest_d2(moved, right), _largest_nearest_d2(back, left))
+    h = np.sqrt(h2)
+    if not normalized:
+        return h
+    return h / np.array([_diagonal(X, b.points) for X, b in zip(moved, right)])
+
+
+def _largest_nearest_d2(queries, clouds):
+    """For each p, the largest squared distance from a point of ``queries[p]`` to its nearest in ``clouds[p]``."""
+    forest = _Forest.of(clouds)
+    sizes = np.array([len(q) for q in queries], dtype=np.int64)
+    starts = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int64)
+    out = np.empty(len(queries))
+    _icp_kernels().farthest(forest.points, forest.perm, forest.lo, forest.hi, forest.dim, forest.split, forest.left,
+                            forest.right, forest.roots, forest.index(clouds), np.concatenate(queries), starts, sizes,
+                            out)
+    return out
 
 
 def _hausdorff_after_icp(icp, left, right, *, normalized):
@@ -815,8 +950,12 @@ def _cloud_distance(a: _Cloud, b: _Cloud, *, normalized=False, max_distance=ICP_
 
 
 def _strided(P, n):
-    step = max(1, int(np.ceil(len(P) / n)))
-    return P[::step]
+    """At most ``n`` points of ``P``, evenly strided."""
+    return P[::_stride(len(P), n)]
+
+
+def _stride(size, n):
+    return max(1, int(np.ceil(size / n)))
 
 
 def _descriptor_cloud(d) -> _Cloud:
