@@ -7,7 +7,7 @@ arguments, and nothing in the library imports it:
 - :mod:`tprl.cli.population`: ``study``, ``benchmark``, ``fit-weights``, ``ablate``;
 - :mod:`tprl.cli.robustness`: ``robustness``;
 - :mod:`tprl.cli.data`: ``data synth``, ``data info``;
-- :mod:`tprl.cli.cache`: ``cache info``, ``cache clear``;
+- :mod:`tprl.cli.cache`: ``cache info``, ``cache verify``, ``cache clear``;
 - :mod:`tprl.cli.options`: the options several commands share.
 
 Every command turns bad input (a :class:`~tprl.errors.TprlError`, or a file
