@@ -9,8 +9,10 @@ package, e.g. ``mkdir /tmp/before && git archive <commit> tprl | tar -x -C
 
 1. heat factorizations per scan (libigl ``heat_geodesics_precompute`` calls)
    and the description time per scan, in the paper's 30-face study;
-2. ``make study`` (``experiments/configs/study_synthetic.toml``) cold (empty
-   cache) and warm (the same run again);
+2. ``make study`` (``experiments/configs/study_synthetic.toml``, run and
+   written in this process: without Python's start, about 1 s) cold (empty
+   cache) and warm (the same run again), with 1 job and with ``--jobs`` (2:
+   as the Makefile runs it);
 3. the full protocol on 100 scans (4 built-in subjects) cold, the same again,
    and on 125 scans (one subject more: 25 new scans), with ``--jobs`` jobs;
 4. ICP + Hausdorff pairs per second with 1 and 2 jobs (the 30 faces' 3PRL
@@ -18,8 +20,8 @@ package, e.g. ``mkdir /tmp/before && git archive <commit> tprl | tar -x -C
 5. the 36 exact radial sections of a 13k-vertex face (median of 31 calls).
 
 Run it on an idle machine: figures taken while other work runs are not
-comparable.  Section 3 takes about 10 minutes for this version (much more
-for an old one): ``--skip-protocol`` leaves it out.
+comparable.  Section 3 takes about 2 minutes for this version (9 for commit
+b03795b, before the pair cache): ``--skip-protocol`` leaves it out.
 """
 
 from __future__ import annotations
@@ -56,13 +58,14 @@ PROGRAMS = {
     "study": """
         import time
         from tprl.study import StudyConfig, run_study, write_study
-        times = []
-        for _ in range(2):  # cold, then warm (the same cache)
-            start = time.perf_counter()
-            result = run_study(StudyConfig.from_options(**STUDY, cache_dir=CACHE))
-            write_study(result, CACHE + "/out")
-            times.append(time.perf_counter() - start)
-        print(json.dumps({"cold_s": times[0], "warm_s": times[1]}))
+        out = {}
+        for jobs in (1, JOBS):
+            for run in ("cold", "warm"):  # an empty cache, then the same run again
+                start = time.perf_counter()
+                result = run_study(StudyConfig.from_options(**STUDY, cache_dir=f"{CACHE}/jobs{jobs}", jobs=jobs))
+                write_study(result, f"{CACHE}/out{jobs}")
+                out[f"{run}_jobs{jobs}_s"] = time.perf_counter() - start
+        print(json.dumps(out))
     """,
     "protocol": """
         import time
@@ -135,8 +138,10 @@ def measure(name: str, package_root: Path, jobs: int) -> dict:
 ROWS = [  # (measurement, field, label, unit, target, higher is better)
     ("factorizations", "per_scan", "heat factorizations per scan (study)", "", 1.0, False),
     ("factorizations", "describe_s", "describe time per scan (study, 1 job)", "s", None, False),
-    ("study", "cold_s", "make study, cold cache", "s", 30.0, False),
-    ("study", "warm_s", "make study, warm cache", "s", None, False),
+    ("study", "cold_jobs1_s", "make study, cold cache, 1 job", "s", None, False),
+    ("study", "warm_jobs1_s", "make study, warm cache, 1 job", "s", None, False),
+    ("study", "cold_jobs2_s", "make study, cold cache, 2 jobs", "s", 30.0, False),
+    ("study", "warm_jobs2_s", "make study, warm cache, 2 jobs", "s", None, False),
     ("protocol", "cold_s", "full protocol, 100 scans, cold", "s", None, False),
     ("protocol", "rerun_s", "full protocol, 100 scans, again", "s", None, False),
     ("protocol", "plus25_s", "full protocol, 125 scans (25 new)", "s", None, False),
@@ -157,13 +162,14 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--baseline", type=Path, help="folder holding an older version's tprl package")
     parser.add_argument("--skip-protocol", action="store_true", help="leave out the 100-scan full protocol")
-    parser.add_argument("--jobs", type=int, default=2, help="jobs of the full-protocol runs")
+    parser.add_argument("--jobs", type=int, default=2, help="jobs of the study's second run and of the full protocol")
+    parser.add_argument("--only", nargs="+", choices=list(PROGRAMS), help="measure only these")
     args = parser.parse_args(argv)
     if args.baseline is not None and not (args.baseline / "tprl" / "__init__.py").is_file():
         sys.exit(f"bench: no tprl package in {args.baseline}")
 
     versions = {"this version": REPO} | ({"baseline": args.baseline} if args.baseline else {})
-    names = [n for n in PROGRAMS if not (args.skip_protocol and n == "protocol")]
+    names = [n for n in (args.only or PROGRAMS) if not (args.skip_protocol and n == "protocol")]
     results = {}
     for name in names:
         for version, root in versions.items():

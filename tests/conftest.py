@@ -83,3 +83,24 @@ def _private_cache(tmp_path_factory):
     mp.setenv("TPRL_CACHE_DIR", str(tmp_path_factory.mktemp("tprl-cache")))
     yield
     mp.undo()
+
+
+@pytest.fixture
+def setup_counts(monkeypatch):
+    """Counts of the geodesic set-ups made from now on in this process (heat factorizations, Dijkstra edge graphs)."""
+    import tprl.geodesics as geodesics
+
+    counts = {"heat": 0, "dijkstra": 0}
+    factorize, graph = geodesics._HeatFactorization.of, geodesics._edge_graph
+
+    def counted_factorize(*args):
+        counts["heat"] += 1
+        return factorize(*args)
+
+    def counted_graph(*args):
+        counts["dijkstra"] += 1
+        return graph(*args)
+
+    monkeypatch.setattr(geodesics._HeatFactorization, "of", counted_factorize)
+    monkeypatch.setattr(geodesics, "_edge_graph", counted_graph)
+    return counts

@@ -88,3 +88,20 @@ def test_each_face_is_refined_and_factorized_once_for_every_reference_set(monkey
     five = GeodesicSolver(mesh.V, mesh.F, points=mesh.landmark_points(faces.inserted))
     np.testing.assert_array_equal(U["three"], five.distances(mesh.landmark_points(REFERENCE_SETS["three"])))
     np.testing.assert_array_equal(U["nose"][0], U["three"][2])
+
+
+def test_the_potentials_follow_the_studys_heat_time_factor():
+    from tprl.ablation import REFERENCE_SETS, _Faces
+    from tprl.geodesics import GeodesicSolver
+    from tprl.study import no_progress
+
+    study = StudyConfig.from_options(subjects=1, expressions=("NE",), target_vertices=3000, baselines=False,
+                                     heat_time_factor=4.0)
+    faces = _Faces(AblationConfig(study=study), no_progress)
+    mesh, names = faces.meshes[0], REFERENCE_SETS["three"]
+    P = mesh.landmark_points(faces.inserted)
+    wide = GeodesicSolver(mesh.V, mesh.F, heat_time_factor=4.0, points=P).distances(mesh.landmark_points(names))
+    narrow = GeodesicSolver(mesh.V, mesh.F, points=P).distances(mesh.landmark_points(names))
+    U = faces.potentials(0, "heat", names)
+    np.testing.assert_array_equal(U, wide)
+    assert np.abs(U - narrow).max() > 0.1  # the factor matters: it was ignored (always 1)

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from damage import flip_bytes, truncate
 
 from tprl import cache as cache_module
 from tprl import surfaces
@@ -307,17 +308,6 @@ def test_stats_from_worker_processes_add_up():
 # ------------------------------------------------------------------ corrupt entries
 
 
-def _flip_bytes(path: Path):
-    data = bytearray(path.read_bytes())
-    middle = len(data) // 2
-    data[middle:middle + 8] = bytes(b ^ 0xFF for b in data[middle:middle + 8])
-    path.write_bytes(bytes(data))
-
-
-def _truncate(path: Path):
-    path.write_bytes(path.read_bytes()[: path.stat().st_size // 3])
-
-
 def _empty(path: Path):
     path.write_bytes(b"")
 
@@ -346,7 +336,7 @@ def _wrong_header(path: Path):
         np.savez(f, **arrays)
 
 
-@pytest.mark.parametrize("damage", [_flip_bytes, _truncate, _empty, _not_an_archive, _other_payload, _wrong_header])
+@pytest.mark.parametrize("damage", [flip_bytes, truncate, _empty, _not_an_archive, _other_payload, _wrong_header])
 def test_a_corrupt_entry_is_detected_reported_recomputed_and_rewritten(cache, face, damage, caplog):
     k = mesh_key(face)
     cache.put_mesh(k, face)
@@ -481,7 +471,7 @@ def test_verify_removes_exactly_the_damaged_files_and_keeps_the_good_ones(cache,
     stale = key("made by other code")
     cache.put_mesh(stale, face)
     monkeypatch.undo()
-    damages = {meshes[0]: (_flip_bytes, ""), meshes[1]: (_truncate, ""), meshes[2]: (_empty, "the file is empty"),
+    damages = {meshes[0]: (flip_bytes, ""), meshes[1]: (truncate, ""), meshes[2]: (_empty, "the file is empty"),
                meshes[3]: (_not_an_archive, "not an npz archive"), meshes[4]: (_other_payload, "checksum mismatch"),
                meshes[5]: (_wrong_header, "header key is")}
     for k, (damage, _) in damages.items():
@@ -518,7 +508,7 @@ def test_verify_records_its_result_and_info_reports_it(cache, face):
     assert cache.info().last_verified is None
     cache.put_mesh(key("a"), face)
     cache.put_mesh(key("b"), face)
-    _truncate(cache.path("preprocess", key("b")))
+    truncate(cache.path("preprocess", key("b")))
     report = cache.verify()
     record = cache.info().last_verified
     assert record == json.loads((cache.root / "verified.json").read_text())
@@ -615,7 +605,7 @@ def test_cache_verify_command_exit_status_and_info_afterwards(tmp_path, face, ca
     assert "the cache is healthy" in out and "removed:" not in out
 
     bad = cache.path("preprocess", key("b"))
-    _flip_bytes(bad)
+    flip_bytes(bad)
     from tprl.cli import main
 
     assert main(["cache", "verify", "--cache-dir", str(root)]) == 1  # found and removed: healthy now

@@ -279,36 +279,16 @@ def test_reference_points_that_coincide_are_named(dome_face):
         describe(dome_face.with_landmarks(marks))
 
 
-def _counting_setups(monkeypatch):
-    """Count the geodesic set-ups made anywhere (heat factorizations, Dijkstra edge graphs), by method."""
-    import tprl.geodesics as geodesics
-
-    counts = {"heat": 0, "dijkstra": 0}
-    factorize, graph = geodesics._HeatFactorization.of, geodesics._edge_graph
-
-    def counted_factorize(*args):
-        counts["heat"] += 1
-        return factorize(*args)
-
-    def counted_graph(*args):
-        counts["dijkstra"] += 1
-        return graph(*args)
-
-    monkeypatch.setattr(geodesics._HeatFactorization, "of", counted_factorize)
-    monkeypatch.setattr(geodesics, "_edge_graph", counted_graph)
-    return counts
-
-
-def test_one_solver_describes_a_face_every_way(flat_face, monkeypatch):
+def test_one_solver_describes_a_face_every_way(flat_face, setup_counts):
     base = DescriptorConfig(levels=8, lines=12)
     configs = [base, DescriptorConfig(levels=8, lines=12, representation="levels"),
                DescriptorConfig(levels=8, lines=12, representation="radial"),
                DescriptorConfig(levels=8, lines=12, reference=("nose_tip",), axis="surface")]
     own = [describe(flat_face, c) for c in configs]
-    counts = _counting_setups(monkeypatch)
+    setup_counts.update(heat=0, dijkstra=0)  # count from here: the shared solver's set-ups only
     solver = landmark_solver(flat_face, base)
     shared = [describe(flat_face, c, solver=solver) for c in configs]
-    assert counts["heat"] == 1 and solver.setups == 1
+    assert setup_counts["heat"] == 1 and solver.setups == 1
     for a, b in zip(own, shared):  # describe alone inserts the same three points: the same descriptors
         np.testing.assert_array_equal(a.points, b.points)
     # the unipolar potential is the three-polar one's nose-tip row: one refined mesh for both
@@ -332,15 +312,14 @@ def test_a_solver_of_another_method_or_mesh_is_refused(flat_face, dome_face):
 
 
 @pytest.mark.parametrize("method", ["heat", "dijkstra"])
-def test_a_study_scan_described_every_way_costs_one_setup(monkeypatch, tmp_path, method):
+def test_a_study_scan_described_every_way_costs_one_setup(setup_counts, tmp_path, method):
     from tprl.study import StudyConfig, _describe_scan, load_source
 
     config = StudyConfig.from_options(subjects=1, expressions=("NE",), target_vertices=3000, geodesic=method,
                                       cache_dir=str(tmp_path))
     data = load_source(config)
-    counts = _counting_setups(monkeypatch)
     _, described, _, _ = _describe_scan(data, 0, config)
     assert set(described) == {"3prl", "baseline_levels", "baseline_radial", "baseline_unipolar"}
-    assert counts == {"heat": int(method == "heat"), "dijkstra": int(method == "dijkstra")}
+    assert setup_counts == {"heat": int(method == "heat"), "dijkstra": int(method == "dijkstra")}
     _describe_scan(data, 0, config)  # again: every potential from the cache, no set-up
-    assert sum(counts.values()) == 1
+    assert sum(setup_counts.values()) == 1

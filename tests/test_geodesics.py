@@ -246,26 +246,6 @@ def test_the_built_in_face_whose_own_numbering_fails_is_described():
     assert described["3prl"].mask.all()
 
 
-def _counting_setups(monkeypatch):
-    """Count the set-ups made anywhere (heat factorizations, Dijkstra edge graphs), by method."""
-    import tprl.geodesics as geodesics
-
-    counts = {"heat": 0, "dijkstra": 0}
-    factorize, graph = geodesics._HeatFactorization.of, geodesics._edge_graph
-
-    def counted_factorize(*args):
-        counts["heat"] += 1
-        return factorize(*args)
-
-    def counted_graph(*args):
-        counts["dijkstra"] += 1
-        return graph(*args)
-
-    monkeypatch.setattr(geodesics._HeatFactorization, "of", counted_factorize)
-    monkeypatch.setattr(geodesics, "_edge_graph", counted_graph)
-    return counts
-
-
 def _disk_points(V, F):
     """Three points inside triangles of the disk (none on a vertex), and their triangles' corners."""
     bary = np.array([[0.2, 0.3, 0.5], [0.6, 0.3, 0.1], [0.25, 0.25, 0.5]])
@@ -273,24 +253,23 @@ def _disk_points(V, F):
 
 
 @pytest.mark.parametrize("method", ["heat", "dijkstra"])
-def test_points_given_at_construction_share_one_setup(disk, monkeypatch, method):
+def test_points_given_at_construction_share_one_setup(disk, setup_counts, method):
     V, F = disk
     P = _disk_points(V, F)
-    counts = _counting_setups(monkeypatch)
     solver = GeodesicSolver(V, F, method=method, points=P)
     together = solver.distances(P)
     apart = [solver.distances(p) for p in P]
     vertices = solver.distances([0, 9])
-    assert counts[method] == 1 and solver.setups == 1
+    assert setup_counts[method] == 1 and solver.setups == 1
     for i in range(3):  # one refined mesh: each point measures the same alone or with the others
         np.testing.assert_array_equal(apart[i][0], together[i])
     assert together.shape == (3, len(V)) and vertices.shape == (2, len(V))
     # the old way, a refinement per call: one set-up per call
-    counts[method] = 0
+    setup_counts[method] = 0
     plain = GeodesicSolver(V, F, method=method)
     for p in P:
         plain.distances(p)
-    assert counts[method] == 3 and plain.setups == 3
+    assert setup_counts[method] == 3 and plain.setups == 3
 
 
 def test_inserted_points_keep_exact_geodesics_exact(disk):

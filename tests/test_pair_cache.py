@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from damage import flip_bytes, truncate
 
 from tprl.cache import Cache, NullCache, PairCounts, key, pairs_key
 from tprl.cli.cache import add_commands as add_cache_command
@@ -196,17 +197,6 @@ def test_bad_arguments(cache):
 # ------------------------------------------------------------------ damaged rows
 
 
-def _flip_bytes(path: Path):
-    data = bytearray(path.read_bytes())
-    middle = len(data) // 2
-    data[middle:middle + 8] = bytes(b ^ 0xFF for b in data[middle:middle + 8])
-    path.write_bytes(bytes(data))
-
-
-def _truncate(path: Path):
-    path.write_bytes(path.read_bytes()[: path.stat().st_size // 3])
-
-
 def _other_values(path: Path):
     """A well-formed archive whose values do not match its checksum."""
     with np.load(path, allow_pickle=False) as data:
@@ -216,7 +206,7 @@ def _other_values(path: Path):
         np.savez(f, **arrays)
 
 
-@pytest.mark.parametrize("damage", [_flip_bytes, _truncate, _other_values])
+@pytest.mark.parametrize("damage", [flip_bytes, truncate, _other_values])
 def test_a_corrupt_row_is_deleted_and_its_pairs_recomputed_and_rewritten(cache, damage, caplog):
     faces = FACES[:5]
     first, _, _ = square(faces, cache)
@@ -234,7 +224,7 @@ def test_a_corrupt_row_is_deleted_and_its_pairs_recomputed_and_rewritten(cache, 
 def test_verify_checks_the_pair_entries_and_counts_their_pairs(cache, capsys):
     square(FACES[:5], cache)
     bad = cache.path("pairs", pairs_key(FACES[0], METRIC))
-    _truncate(bad)
+    truncate(bad)
     unsorted = key("unsorted row")   # checksummed, but its columns are not in order: lookups would fail
     cache.put_arrays("pairs", unsorted, {"columns": np.stack([np.full(32, 2, np.uint8), np.ones(32, np.uint8)]),
                                          "values": np.zeros(2)})

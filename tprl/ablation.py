@@ -195,6 +195,7 @@ class _Faces:
         sets = [REFERENCE_SETS[name] for name in config.reference_sets if self.has(REFERENCE_SETS[name])]
         self.inserted = tuple(dict.fromkeys([*(n for names in sets for n in names), *study.descriptor.reference,
                                              *REFERENCE_LANDMARKS]))
+        self.heat_time_factor = study.descriptor.heat_time_factor
         self._potentials = {}
 
     def potentials(self, index: int, method: str, names) -> np.ndarray:
@@ -202,7 +203,8 @@ class _Faces:
         mesh = self.meshes[index]
         if key not in self._potentials:
             P = mesh.landmark_points(self.inserted)
-            U = GeodesicSolver(mesh.V, mesh.F, method=method, points=P, name=mesh.name).distances(P)
+            U = GeodesicSolver(mesh.V, mesh.F, method=method, heat_time_factor=self.heat_time_factor, points=P,
+                               name=mesh.name).distances(P)
             self._potentials[key] = dict(zip(self.inserted, U))
         cached = self._potentials[key]
         return np.stack([cached[n] for n in names])
