@@ -66,7 +66,7 @@ import numpy as np
 from . import __version__
 from .config import config_options, config_to_dict, flatten_options, nested_configs, option
 from .descriptor import DescriptorConfig, describe_stages, descriptor_from_stages, landmark_solver, solver_landmarks
-from .distances import DistanceMatrix, canonical_points, hausdorff_icp
+from .distances import DistanceMatrix, canonical_points, default_icp_backend, hausdorff_icp
 from .evaluation import recognition_measures
 from .pairwise import cross_indexed_matrix, cross_matrix, indexed_matrix, pairwise_matrix
 from .errors import ConfigError, TprlError
@@ -1107,11 +1107,12 @@ class _PairedMatrices:
 def _pair_metric_key(representation: str, metric) -> str:
     """The key of an ICP metric on a representation: its name, or its function with the options given to it.
 
-    The ICP and Hausdorff settings are constants of the code, in every key's code fingerprint.
+    The ICP and Hausdorff settings are constants of the code, in every key's code fingerprint; the ICP
+    backend (tprl's or open3d's, whose values differ in the last bits) is in the key.
     """
     if isinstance(metric, functools.partial):
         metric = [f"{metric.func.__module__}.{metric.func.__qualname__}", list(metric.args), dict(metric.keywords)]
-    return key("pairs metric", representation, metric)
+    return key("pairs metric", representation, metric, default_icp_backend())
 
 
 def _weights_notes(config: StudyConfig, weights, tasks) -> tuple:
