@@ -51,6 +51,7 @@ __all__ = [
     "hausdorff_distance",
     "ICP_BACKENDS",
     "default_icp_backend",
+    "resolve_icp_backend",
     "icp_align",
     "canonical_points",
     "hausdorff_icp",
@@ -229,7 +230,7 @@ def icp_align(source, target, *, max_distance: float = ICP_MAX_DISTANCE,
     >>> float(np.abs(A @ R.T + t - B).max()) < 1e-9
     True
     """
-    backend = _backend(backend)
+    backend = resolve_icp_backend(backend)
     if backend == "open3d":
         return _icp_open3d(source, target, max_distance=max_distance, max_iterations=max_iterations)
     result = _icp_batch([np.asarray(source, dtype=np.float64)], [_Cloud.of(target)], max_distance=max_distance,
@@ -242,8 +243,8 @@ def default_icp_backend() -> str:
     return "numba" if _numba_installed() else "open3d"
 
 
-def _backend(backend):
-    """The ICP backend to use: ``backend``, or :func:`default_icp_backend`."""
+def resolve_icp_backend(backend: str | None) -> str:
+    """The ICP backend to use: ``backend`` (checked), or :func:`default_icp_backend` for None."""
     if backend is None:
         return default_icp_backend()
     if backend not in ICP_BACKENDS:
@@ -840,7 +841,7 @@ def _cloud_distances(left, right, *, normalized=False, max_distance=ICP_MAX_DIST
     ``icp_points`` of each set apart from the others); each value is the
     same as for its pair alone.
     """
-    backend = _backend(icp_backend)
+    backend = resolve_icp_backend(icp_backend)
     values = np.empty(len(left))
     strided = np.array([icp_points is not None and max(len(a.points), len(b.points)) > icp_points
                         for a, b in zip(left, right)], dtype=bool)

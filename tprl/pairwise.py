@@ -34,7 +34,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from .distances import ICP_BACKENDS, METRICS, PREPARED_METRICS, default_icp_backend, kabsch, open3d_threads
+from .distances import METRICS, PREPARED_METRICS, kabsch, open3d_threads, resolve_icp_backend
 from .errors import ConfigError, ConfigTypeError, TprlError
 
 __all__ = [
@@ -296,7 +296,7 @@ def pairwise_matrix(items: Sequence, metric: str | Callable = "hausdorff", *, jo
     jobs = _check_positive_int("jobs", jobs)
     block = _check_positive_int("block", block)
     dask_local = _check_dask(scheduler, dask_local)
-    icp_backend = _check_backend(icp_backend)
+    icp_backend = resolve_icp_backend(icp_backend)  # named here: workers cap open3d's threads for it
 
     items = list(items)
     n = len(items)
@@ -333,7 +333,7 @@ def cross_matrix(rows: Sequence, cols: Sequence, metric: str | Callable = "hausd
     name = _metric_name(metric)
     jobs, block = _check_positive_int("jobs", jobs), _check_positive_int("block", block)
     dask_local = _check_dask(scheduler, dask_local)
-    icp_backend = _check_backend(icp_backend)
+    icp_backend = resolve_icp_backend(icp_backend)  # named here: workers cap open3d's threads for it
     rows, cols = list(rows), list(cols)
     D = np.zeros((len(rows), len(cols)))
     _fill(D, rows, cols, (metric, icp_backend), _rectangle_tiles(len(rows), len(cols), block), jobs, scheduler,
@@ -351,15 +351,6 @@ def _metric_name(metric) -> str:
     if callable(metric):
         return getattr(metric, "__name__", "custom")
     raise TypeError(f"metric must be a name or a callable, got {type(metric).__name__}")
-
-
-def _check_backend(icp_backend):
-    """``icp_backend``, or the default one (named here: the workers cap open3d's threads when it is open3d)."""
-    if icp_backend is None:
-        return default_icp_backend()
-    if icp_backend not in ICP_BACKENDS:
-        raise ConfigError(f"unknown ICP backend {icp_backend!r}; choose from {', '.join(ICP_BACKENDS)}")
-    return icp_backend
 
 
 def _check_dask(scheduler, dask_local):
