@@ -66,7 +66,7 @@ def prepare_file(path, landmarks=None, *, raw: bool = False, preprocess_config: 
         An unreadable file, a mesh no step can use (:func:`tprl.mesh.check_surface`),
         a bad landmark file, no face found, a pre-processing step that fails; each
         message names the file (the landmark file for an error in it).
-    ValueError
+    ConfigError
         ``raw`` with a ``preprocess_config`` (or ``False``), or an unknown pre-processing option.
     """
     from .io import read_landmarks, read_mesh
