@@ -279,14 +279,14 @@ def test_both_targets_is_an_error():
 @pytest.mark.parametrize("target", [10, 100_000_000])
 def test_absurd_target_is_an_error(clean_disk, target):
     V, F = clean_disk
-    with pytest.raises(PreprocessError, match=rf"target_vertices={target} is absurd"):
-        preprocess(FaceMesh(V, F), target_vertices=target)
+    with pytest.raises(PreprocessError, match=rf"^scan_07.ply: remesh: target_vertices={target} is absurd"):
+        preprocess(FaceMesh(V, F, name="scan_07.ply"), target_vertices=target)
 
 
 def test_absurd_edge_length_is_an_error(clean_disk):
     V, F = clean_disk
-    with pytest.raises(PreprocessError, match="target_edge_length=.* is absurd"):
-        preprocess(FaceMesh(V, F), target_edge_length=100.0)
+    with pytest.raises(PreprocessError, match="^scan_07.ply: remesh: target_edge_length=.* is absurd"):
+        preprocess(FaceMesh(V, F, name="scan_07.ply"), target_edge_length=100.0)
 
 
 def test_crop_without_nose_tip_is_an_error(clean_disk):

@@ -617,8 +617,13 @@ class _Run:
     # -- bookkeeping -------------------------------------------------------
 
     def _step(self, name, function):
-        """Run ``function(V, F) -> (V, F, detail)``, check the result and log it."""
-        V, F, detail = function(self.V, self.F)
+        """Run ``function(V, F) -> (V, F, detail)``, check the result and log it; its errors name the mesh."""
+        try:
+            V, F, detail = function(self.V, self.F)
+        except PreprocessError as exc:
+            if str(exc).startswith(f"{self.mesh.name}:"):
+                raise
+            raise PreprocessError(f"{self.mesh.name}: {exc}") from exc
         if len(F) == 0:
             raise PreprocessError(
                 f"{self.mesh.name}: step {name!r} left the mesh empty "
