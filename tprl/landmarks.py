@@ -77,7 +77,7 @@ __all__ = [
 logger = logging.getLogger(__name__)
 
 #: The detector's revision: part of the cache key of anything built from detected landmarks.
-DETECTOR_REVISION = 1
+DETECTOR_REVISION = 2
 
 
 class LandmarkDetectionError(LandmarkError):
@@ -309,6 +309,10 @@ _PATCH_CENTRES = {
 _PATCH_SCALE = (0.85, 1.18)
 #: Radius (mm) of the nose and eye regions whose coverage is checked.
 _REGION_RADIUS = 12.0
+#: An eye region with less surface than this is refused (cut off); with less than :data:`_REFINE_COVERAGE`,
+#: its corner is the face fit's, not refined on the little there is (a stereo scan's eye is often a hole).
+_MIN_EYE_COVERAGE = 0.1
+_REFINE_COVERAGE = 0.5
 
 
 @dataclass(frozen=True, eq=False)
@@ -380,8 +384,14 @@ def detect(mesh: FaceMesh, config: DetectConfig | None = None, **overrides) -> D
         raise TypeError(f"mesh must be a FaceMesh, got {type(mesh).__name__}")
     config = with_overrides(DetectConfig, config, overrides, what="landmark detection")
     pieces = _face_sized_components(mesh)
-    if len(pieces) <= 1:
+    if not pieces:
         return _Detection(mesh, config).run()
+    if len(pieces) == 1:
+        # one piece as large as a face, with the small ones near it (a cheek cut off by a hole); stray
+        # fragments farther away (hair, a hand, a sensor's spikes hundreds of mm off) would mislead the fit
+        result = _Detection(pieces[0], config).run()
+        vertices = _onto_surface(result.as_array(), mesh.V, mesh.F)[1]
+        return dataclasses.replace(result, vertices=vertices)
     # several pieces as large as a face: each is searched alone, and two faces are refused
     found, reasons = [], []
     for k, piece in enumerate(pieces):
@@ -478,7 +488,7 @@ class _Detection:
         pose = self._face_fit(self._global_fit(self.samples, self.sample_normals))
         residual, coverage = self._fit_quality(pose)
         self._check_fit(pose, residual, coverage)
-        points, refinement = self._refine(pose)
+        points, refinement = self._refine(pose, coverage)
         confidence = self._confidence(residual, coverage)
         if max(refinement.values()) > c.max_refinement:
             worst = max(refinement, key=refinement.get)
@@ -501,24 +511,33 @@ class _Detection:
 
     # -- 1. global fit: many starts, scan samples onto the coarse template ------------------
 
-    def _global_fit(self, samples, normals) -> Similarity:
+    def _global_fit(self, samples, normals) -> list:
+        """Candidate template-to-scan poses, best first.
+
+        Two searches from the same starts (eight "up" directions about each
+        frontal candidate, the template's core centred at a few places about
+        the scan's median point): scan samples onto the template (the face
+        fills most of a cropped scan), and the template's core onto the scan
+        (a whole capture's hair, neck and shoulders cannot pull it, since
+        only the scan surface nearest the template counts).  Each search
+        keeps its best few.
+        """
         c = self.config
         coarse = _template(_COARSE_RESOLUTION)
-        centre = samples.mean(axis=0)
-        starts = []
+        centre = np.median(samples, axis=0)
+        core_centre = coarse.points[coarse.core].mean(axis=0)
+        rotations = []
         for frontal in _frontal_candidates(samples, normals):
             reference = _perpendicular(frontal)
             for k in range(c.turns):
                 angle = 2 * math.pi * k / c.turns
                 up = math.cos(angle) * reference + math.sin(angle) * np.cross(frontal, reference)
-                R = np.column_stack([np.cross(up, frontal), up, frontal])  # template axes in the scan
-                # template to scan: put the template's core centre on the scan's centre
-                t = centre - R @ coarse.points[coarse.core].mean(axis=0)
-                starts.append(_invert(Similarity(1.0, R, t)))
-        # a short refinement of every start on a few samples, a longer one of the best few on all
+                rotations.append(np.column_stack([np.cross(up, frontal), up, frontal]))  # template axes in the scan
+        # scan onto template: the template's core centre on the scan's median point
         few = samples[:_START_SAMPLES]
         scored = []
-        for start in starts:
+        for R in rotations:
+            start = _invert(Similarity(1.0, R, centre - R @ core_centre))
             inverse, cost = self._fit_to_template(few, start, coarse, iterations=8)
             scored.append((cost, inverse))
         scored.sort(key=lambda item: item[0])
@@ -526,7 +545,59 @@ class _Detection:
         for _, inverse in scored[:3]:
             inverse, _ = self._fit_to_template(samples, inverse, coarse, iterations=c.iterations)
             poses.append(_invert(inverse))
-        return poses
+        # template core onto the scan, rigidly, its nose tip (the origin) on each candidate nose tip
+        core = coarse.points[coarse.core][::_CANDIDATE_STRIDE]
+        rigid = []
+        for R in rotations:
+            for tip in self._nose_candidates(samples, R[:, 2]):
+                pose = self._fit_to_scan(core, Similarity(1.0, R, tip), scale=False, iterations=6)
+                rigid.append((self._capped_distance(pose.apply(core)), pose))
+        rigid.sort(key=lambda item: item[0])
+        return poses + [pose for _, pose in rigid[:_RIGID_KEPT]]
+
+    def _nose_candidates(self, samples, frontal) -> np.ndarray:
+        """Up to :data:`_NOSE_CANDIDATES` of ``samples`` that could be the nose tip, seen along ``frontal``.
+
+        A nose tip is the highest point along the frontal direction within
+        :data:`_NOSE_PEAK` mm, and stands out from the surface around it (the
+        samples 20-40 mm away): the candidates are such local peaks, most
+        prominent first.  Cached per direction (the eight turns about one
+        frontal direction share it).
+        """
+        key = (id(samples), *np.round(frontal, 6))
+        cache = self.__dict__.setdefault("_nose_cache", {})
+        if key not in cache:
+            P = samples
+            height = P @ frontal
+            tree = cKDTree(P)
+            near = tree.query_ball_point(P, _NOSE_PEAK)
+            ring = tree.query_ball_point(P, 40.0)
+            peaks = []
+            for i in range(len(P)):
+                if height[i] < height[near[i]].max():
+                    continue
+                around = [j for j in ring[i] if np.linalg.norm(P[j] - P[i]) > 20.0]
+                if len(around) < 10:
+                    continue
+                # surrounded: not a peak on the scan's border (a shoulder's edge, a fragment's rim)
+                offset = P[around].mean(axis=0) - P[i]
+                if np.linalg.norm(offset - (offset @ frontal) * frontal) > 12.0:
+                    continue
+                peaks.append((height[i] - float(np.median(height[around])), i))
+            peaks.sort(reverse=True)
+            cache[key] = P[[i for _, i in peaks[:_NOSE_CANDIDATES]]]
+        return cache[key]
+
+    def _capped_distance(self, points) -> float:
+        """RMS distance of ``points`` to the scan, each capped at :attr:`DetectConfig.near`.
+
+        Unlike a trimmed RMS, a pose cannot leave a part of the template off
+        the scan for free: every point off the surface counts the cap, so
+        only poses covering the template alike compete (a hole at the eyes
+        costs every pose near the right one the same).
+        """
+        d = np.minimum(self.dense_tree.query(points)[0], self.config.near)
+        return float(np.sqrt(np.mean(d**2)))
 
     def _face_fit(self, starts) -> Similarity:
         """The fine template's core fitted from each start; the fit that ends closest to the scan."""
@@ -534,7 +605,10 @@ class _Detection:
         core = fine.points[fine.core]
         few = core[::_CANDIDATE_STRIDE]  # the candidates are told apart on every few points
         fits = [self._fit_to_scan(few, start, scale=True, iterations=8) for start in starts]
-        best = min(fits, key=lambda pose: self._core_residual(pose, fine)[0])
+        # told apart on the whole face (mouth and chin too): a template upside down on the nose fits
+        # the core nearly as well, not the whole face
+        face = fine.points[np.linalg.norm(fine.points, axis=1) < _SELECTION_RADIUS][::_CANDIDATE_STRIDE]
+        best = min(fits, key=lambda pose: self._capped_distance(pose.apply(face)))
         return self._fit_to_scan(core, best, scale=True)
 
     def _fit_to_template(self, samples, inverse: Similarity, template: _Template, *, iterations: int):
@@ -606,9 +680,10 @@ class _Detection:
         c = self.config
         scale = np.broadcast_to(pose.scale, 3)
         lo, hi = _scale_range(c)
-        # the width and height say whether this is a face in millimetres; the depth varies more
-        # (and a frontal range scan loses the steep sides), so it may rest on its bounds
-        if not (lo[:2] * 1.001 < scale[:2]).all() or not (scale[:2] < hi[:2] * 0.999).all():
+        # the width says whether this is a face in millimetres; the height varies with the expression
+        # and the depth more (and a frontal range scan loses the steep sides), so they may rest on
+        # their bounds
+        if not lo[0] * 1.001 < scale[0] < hi[0] * 0.999:
             self._refuse(f"the face template fits only at scales {np.round(scale, 3).tolist()} (width, "
                          f"height, depth), at the edge of their ranges {np.round(lo, 2).tolist()} to "
                          f"{np.round(hi, 2).tolist()}: is the mesh a face, in millimetres?")
@@ -616,7 +691,9 @@ class _Detection:
             self._refuse(f"the face template's eyes, nose and forehead lie {residual:.2f} mm (trimmed RMS) "
                          f"from the surface at best, more than max_residual={c.max_residual:g} mm")
         for key, value in coverage.items():
-            if value < c.min_coverage:
+            # a stereo scan's eye is often a hole (dark, moving): its corner then comes from the face fit,
+            # and only an eye region with next to no surface (cut off) is refused
+            if value < (_MIN_EYE_COVERAGE if key.endswith("_eye") else c.min_coverage):
                 what = {"core": "the upper face", "nose": "the nose", "right_eye": "the right eye corner",
                         "left_eye": "the left eye corner"}[key]
                 self._refuse(f"the scan covers only {value:.0%} of {what} of the fitted face template "
@@ -625,17 +702,23 @@ class _Detection:
     def _confidence(self, residual: float, coverage: dict) -> float:
         c = self.config
         fit = np.clip((c.max_residual - residual) / max(c.max_residual - 1.0, 1e-9), 0.0, 1.0)
-        cover = np.clip((min(coverage.values()) - c.min_coverage) / max(0.8 - c.min_coverage, 1e-9), 0.0, 1.0)
+        least = min(coverage["core"], coverage["nose"])
+        cover = np.clip((least - c.min_coverage) / max(0.8 - c.min_coverage, 1e-9), 0.0, 1.0)
         return float(min(fit, cover))
 
     # -- 3. local refinement ------------------------------------------------------------------
 
-    def _refine(self, pose: Similarity):
+    def _refine(self, pose: Similarity, coverage: dict):
+        """Each point from a local fit of its patch; an eye mostly missing (a hole) keeps the face fit's corner."""
         c = self.config
         fine = _template(_FINE_RESOLUTION)
         points, refinement = {}, {}
+        region = {"right_eye_outer": "right_eye", "left_eye_outer": "left_eye", "nose_tip": "nose"}
         for name in REFERENCE_LANDMARKS:
             mark = fine.landmarks[name]
+            if coverage[region[name]] < _REFINE_COVERAGE:
+                points[name], refinement[name] = pose.apply(mark), 0.0
+                continue
             centre = _PATCH_CENTRES[name](fine.landmarks)
             patch = fine.points[np.linalg.norm(fine.points - centre, axis=1) < c.patch_radius]
             local = self._fit_to_scan(patch, pose, scale=name != "nose_tip", iterations=15, bounds=_PATCH_SCALE)
@@ -692,7 +775,9 @@ class _Detection:
             residual, coverage = other._fit_quality(second)
         except LandmarkDetectionError:
             return
-        if residual <= self.config.max_residual and min(coverage.values()) >= self.config.min_coverage:
+        # as sure of the second face as a detection must be of the first: a whole capture's neck,
+        # shoulders or hair fit the template loosely somewhere
+        if self._confidence(residual, coverage) >= self.config.min_confidence and min(coverage.values()) >= 0.8:
             where = np.round(second.apply(np.zeros(3)), 1).tolist()
             self._refuse(f"it holds two faces (a second nose tip near {where}); crop the scan to one face")
 
@@ -706,20 +791,41 @@ _SPREAD = np.array([[1.0, 0.95, 0.85], [1.0, 1.12, 1.2]])
 _CANDIDATE_STRIDE = 3
 #: Scan samples that score each start of the global fit.
 _START_SAMPLES = 400
+#: A small piece of surface this close (mm) to a face-sized one is part of the face (cut off by a hole).
+_NEAR_PIECE = 10.0
+#: Candidate nose tips tried per frontal direction, and the radius (mm) within which a nose tip is the
+#: highest point along it.
+_NOSE_CANDIDATES = 6
+_NOSE_PEAK = 15.0
+#: Radius (mm, about the nose tip) of the template that tells the candidate face fits apart.
+_SELECTION_RADIUS = 85.0
+#: How many of the rigid starts' best poses go on to the face fit.
+_RIGID_KEPT = 4
 
 
 # -- small array helpers ------------------------------------------------------------------
 
 
 def _face_sized_components(mesh: FaceMesh) -> list:
-    """The connected pieces of ``mesh`` with at least a third of a face's area, largest first."""
+    """The pieces of ``mesh`` with at least a third of a face's area, largest first, each with the small
+    pieces near it (within :data:`_NEAR_PIECE` mm: a part of the face cut off by a hole); none if no
+    piece is that large."""
     n, labels = connected_components(mesh.F, mesh.n_vertices)
     if n == 1:
         return [mesh]
     face_label = labels[mesh.F[:, 0]]
     area = np.bincount(face_label, weights=_triangle_areas(mesh.V, mesh.F), minlength=n)
     big = [k for k in np.argsort(-area) if area[k] >= _TEMPLATE_AREA / 3]
-    return [FaceMesh(mesh.V, mesh.F[face_label == k], {}, mesh.name).remove_unreferenced() for k in big]
+    if not big:
+        return []
+    small = [k for k in range(n) if area[k] > 0 and k not in big]
+    pieces = []
+    for k in big:
+        tree = cKDTree(mesh.V[labels == k])
+        keep = {k} | {j for j in small if tree.query(mesh.V[labels == j], distance_upper_bound=_NEAR_PIECE)[0].min()
+                      < _NEAR_PIECE}
+        pieces.append(FaceMesh(mesh.V, mesh.F[np.isin(face_label, list(keep))], {}, mesh.name).remove_unreferenced())
+    return pieces
 
 
 
