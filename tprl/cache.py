@@ -845,6 +845,8 @@ class Cache:
         points = np.array([mesh.landmarks[n] for n in names], dtype=np.float64).reshape(-1, 3)
         arrays = {"V": mesh.V, "F": mesh.F, "landmark_names": np.array(names, dtype=str),
                   "landmark_points": points}
+        if mesh.synthesized is not None:
+            arrays["synthesized"] = mesh.synthesized
         return self.put_arrays("preprocess", key, arrays, {"name": mesh.name})
 
     def get_potentials(self, key: str):
@@ -1384,7 +1386,7 @@ def _decode_mesh(arrays, meta, *, name=None) -> FaceMesh:
     if points.shape != (len(names), 3):
         raise _CorruptEntry(f"{len(names)} landmark names but points of shape {points.shape}")
     return FaceMesh(arrays["V"], arrays["F"], dict(zip(names, points)),
-                    name if name is not None else str(meta.get("name", "mesh")))
+                    name if name is not None else str(meta.get("name", "mesh")), arrays.get("synthesized"))
 
 
 def _decode_potentials(arrays, meta):
@@ -1395,10 +1397,10 @@ def _decode_potentials(arrays, meta):
 
 
 def _decode_descriptor(arrays, meta):
-    from .descriptor import CURVE_ARRAYS, Descriptor, DescriptorConfig, check_curve_arrays
+    from .descriptor import CURVE_ARRAYS, SYNTHESIZED_ARRAYS, Descriptor, DescriptorConfig, check_curve_arrays
 
     parts = {k: arrays[k] for k in _DESCRIPTOR_ARRAYS}
-    parts.update({k: arrays[k] for k in CURVE_ARRAYS if k in arrays})
+    parts.update({k: arrays[k] for k in (*CURVE_ARRAYS, *SYNTHESIZED_ARRAYS) if k in arrays})
     K, M = parts["mask"].shape
     if parts["points"].shape != (K, M, 3):
         raise _CorruptEntry(f"points of shape {parts['points'].shape} for a mask of {(K, M)}")

@@ -42,6 +42,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import igl
 import numpy as np
 
 from . import __version__
@@ -67,6 +68,8 @@ __all__ = [
     "solver_landmarks",
     "load_descriptor",
     "CURVE_ARRAYS",
+    "SYNTHESIZED_ARRAYS",
+    "synthesized_fraction",
 ]
 
 REPRESENTATIONS = ("3prl", "levels", "radial")
@@ -238,6 +241,15 @@ class Descriptor:
         the mesh (it runs into the boundary).
     level_closed : (K,) bool, optional
         Which levels are closed curves.
+    radial_synthesized : (M,) float64, optional
+        The fraction of each radial curve's samples that lie on surface the
+        pre-processing synthesized (filled holes: ``FaceMesh.synthesized``),
+        0 on a scan without; kept with the curves (None for descriptors saved
+        before tprl measured it, read as 0).  The curve quality filter
+        (:func:`tprl.matching.curve_quality`) leaves out the curves that lie
+        mostly on it.
+    level_synthesized : (K,) float64, optional
+        The same for each closed level curve (0 for a level that is not closed).
     """
 
     points: np.ndarray
@@ -254,6 +266,8 @@ class Descriptor:
     radial_mask: np.ndarray | None = None
     level_curves: np.ndarray | None = None
     level_closed: np.ndarray | None = None
+    radial_synthesized: np.ndarray | None = None
+    level_synthesized: np.ndarray | None = None
 
     @property
     def has_curves(self) -> bool:
@@ -264,7 +278,9 @@ class Descriptor:
         """The curve arrays by name (empty when the descriptor has none)."""
         if not self.has_curves:
             return {}
-        return {name: getattr(self, name) for name in CURVE_ARRAYS}
+        arrays = {name: getattr(self, name) for name in CURVE_ARRAYS}
+        arrays.update({name: getattr(self, name) for name in SYNTHESIZED_ARRAYS if getattr(self, name) is not None})
+        return arrays
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -299,6 +315,8 @@ class Descriptor:
 _ARRAYS = ("points", "mask", "level_values", "angles", "center", "frame", "reference_points")
 #: The optional arrays of a descriptor that keeps its curves (all or none of them).
 CURVE_ARRAYS = ("radial_curves", "radial_mask", "level_curves", "level_closed")
+#: The curves' fractions on synthesized surface: optional beside the curves (older descriptors lack them).
+SYNTHESIZED_ARRAYS = ("radial_synthesized", "level_synthesized")
 
 
 def check_curve_arrays(arrays: dict, shape: tuple) -> str | None:
@@ -318,6 +336,10 @@ def check_curve_arrays(arrays: dict, shape: tuple) -> str | None:
     for name in ("radial_mask", "level_closed"):
         if arrays[name].dtype != bool:
             return f"{name} must be boolean, got {arrays[name].dtype}"
+    for name, want in (("radial_synthesized", (M,)), ("level_synthesized", (K,))):
+        value = arrays.get(name)
+        if value is not None and (value.shape != want or value.dtype != np.float64):
+            return f"{name} has shape {value.shape} ({value.dtype}), expected {want} float64"
     return None
 
 
@@ -330,7 +352,7 @@ def load_descriptor(path) -> Descriptor:
             if missing:
                 raise TprlError(f"{path}: not a tprl descriptor (no {missing[0]!r} array)")
             arrays = {k: data[k] for k in _ARRAYS}
-            arrays.update({k: data[k] for k in CURVE_ARRAYS if k in data})
+            arrays.update({k: data[k] for k in (*CURVE_ARRAYS, *SYNTHESIZED_ARRAYS) if k in data})
             meta = json.loads(str(data["metadata"]))
     except (OSError, ValueError, json.JSONDecodeError) as exc:
         if isinstance(exc, TprlError) or isinstance(exc, FileNotFoundError):
@@ -629,11 +651,46 @@ def descriptor_from_stages(stages: DescriptionStages) -> Descriptor:
         curves["radial_curves"], curves["radial_mask"] = _radial_curve_samples(
             stages.radial, stages.levels.values, config.curve_samples)
         curves["level_curves"], curves["level_closed"] = _closed_level_samples(stages, config.curve_samples)
+        curves["radial_synthesized"] = synthesized_fraction(stages.mesh, curves["radial_curves"],
+                                                            curves["radial_mask"])
+        curves["level_synthesized"] = synthesized_fraction(stages.mesh, curves["level_curves"],
+                                                           curves["level_closed"][:, None]
+                                                           & np.ones(config.curve_samples, dtype=bool))
         stages.seconds["curves"] = time.perf_counter() - start
         meta["seconds"] = dict(stages.seconds)
     return Descriptor(points, mask, stages.levels.values.copy(), stages.angles.copy(),
                       stages.frame.center.copy(), stages.frame.matrix,
                       stages.mesh.landmark_points(REFERENCE_LANDMARKS).copy(), config, __version__, meta, **curves)
+
+
+def synthesized_fraction(mesh: FaceMesh, curves: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """The fraction of each curve's samples that lie on the mesh's synthesized surface.
+
+    Parameters
+    ----------
+    mesh : FaceMesh
+        The described mesh; its ``synthesized`` (m,) flags the triangles that
+        hole filling made.
+    curves : (c, T, 3) float64
+        Samples on the surface (NaN where missing).
+    mask : (c, T) bool
+        Which samples exist.
+
+    Returns
+    -------
+    (c,) float64
+        Each sample takes the flag of its nearest triangle; 0 for a curve with
+        no sample, and everywhere when the mesh has no synthesized surface.
+    """
+    out = np.zeros(len(curves))
+    if mesh.synthesized is None or not mask.any():
+        return out
+    _, faces, _ = igl.point_mesh_squared_distance(curves[mask], mesh.V, mesh.F)
+    on = np.zeros(mask.shape)
+    on[mask] = mesh.synthesized[faces]
+    counts = mask.sum(axis=1)
+    np.divide(on.sum(axis=1), counts, out=out, where=counts > 0)
+    return out
 
 
 def _first_reach(u, s, value):

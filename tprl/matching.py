@@ -53,6 +53,7 @@ from .elastic import COMBINE_RULES, DEFAULT_NEIGHBOURHOOD, batch_distances, chec
 from .errors import ConfigError, TprlError
 
 __all__ = [
+    "MAX_SYNTHESIZED",
     "CURVE_METRICS",
     "FUSABLE",
     "MatchConfig",
@@ -79,6 +80,11 @@ CURVE_METRICS = ("elastic_radial", "elastic_levels", "indexed_weighted", "fusion
 FUSABLE = ("elastic_radial", "elastic_levels", "indexed_weighted", "indexed")
 #: The curve families and the metric that compares each.
 FAMILIES = {"elastic_radial": "radial", "elastic_levels": "levels"}
+#: The curve quality filter leaves out a curve with more than this fraction of its samples on synthesized
+#: (hole-filled) surface: a curve of a scan whose hole was filled, which the hole would have cut.  A
+#: quarter: a radial curve of about 50 samples crossing a 19 mm eye-hole patch keeps it (about 0.2-0.3 of
+#: a 70-100 mm curve lies on it only when the curve runs along it); not tuned on any population.
+MAX_SYNTHESIZED = 0.25
 #: Distance given to a pair of faces with no usable curve in common: the diameter of the
 #: preshape sphere (the largest elastic distance there is).  Counted and logged.
 NO_COMMON_CURVE = math.pi
@@ -112,6 +118,10 @@ class MatchConfig:
     quality : float
         In [0, 1): a curve shorter than this fraction of the face's median
         curve or of its neighbours is left out (0 keeps every complete curve).
+    max_synthesized : float
+        In [0, 1]: a curve with more than this fraction of its samples on
+        surface the pre-processing synthesized (filled holes) is left out
+        (1 keeps them all); :data:`MAX_SYNTHESIZED` by default.
     rotation : bool
         Also optimize a rotation of each curve (the curves are compared in
         each face's own radial frame, :func:`in_face_frame`, so by default no).
@@ -130,9 +140,9 @@ class MatchConfig:
         One per fusion metric (default: equal).
 
     Nested in a :class:`~tprl.study.StudyConfig`, ``combine``, ``trim``,
-    ``quality``, ``rotation``, ``grid``, ``neighbourhood`` and ``seed_window``
+    ``quality``, ``max_synthesized``, ``rotation``, ``grid``, ``neighbourhood`` and ``seed_window``
     are the flat keys (and flags) ``curve_combine``, ``curve_trim``,
-    ``curve_quality``, ``elastic_rotation``, ``elastic_grid``,
+    ``curve_quality``, ``curve_max_synthesized``, ``elastic_rotation``, ``elastic_grid``,
     ``elastic_neighbourhood`` and ``elastic_seed_window``.
     """
 
@@ -142,6 +152,9 @@ class MatchConfig:
                                                      "the trimmed mean drops")
     quality: float = option(0.5, key="curve_quality", help="curve matchers: leave out the curves shorter than this "
                                                            "fraction of the median or of their neighbours")
+    max_synthesized: float = option(MAX_SYNTHESIZED, key="curve_max_synthesized",
+                                    help="curve matchers: leave out the curves with more than this fraction of "
+                                         "their samples on synthesized (hole-filled) surface")
     rotation: bool = option(False, key="elastic_rotation", help="curve matchers: also optimize a rotation of each "
                                                                 "curve")
     grid: int | None = option(None, key="elastic_grid", help="curve matchers: samples per curve in the elastic "
@@ -162,6 +175,9 @@ class MatchConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0.0 <= value < 1.0:
                 raise ConfigError(f"{name} must be a number in [0, 1); got {value!r}")
+        value = self.max_synthesized
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0.0 <= value <= 1.0:
+            raise ConfigError(f"max_synthesized must be a number in [0, 1]; got {value!r}")
         check_options(closed=True, rotation=self.rotation, grid=self.grid, neighbourhood=self.neighbourhood,
                        rotation_iterations=1, seed_step=None, refine=True, seed_window=self.seed_window)
         fusion = tuple(m.strip() for m in self.fusion.split(",")) if isinstance(self.fusion, str) \
@@ -326,7 +342,8 @@ def _require_curves(descriptor) -> None:
                         f"with this tprl and the 3prl representation to use the curve matchers)")
 
 
-def curve_quality(descriptor, threshold: float = 0.5) -> tuple[np.ndarray, np.ndarray]:
+def curve_quality(descriptor, threshold: float = 0.5, *,
+                  max_synthesized: float = MAX_SYNTHESIZED) -> tuple[np.ndarray, np.ndarray]:
     """Which radial and level curves of a descriptor are good enough to compare.
 
     A radial curve is kept when every sample exists (it reaches the last level
@@ -334,7 +351,10 @@ def curve_quality(descriptor, threshold: float = 0.5) -> tuple[np.ndarray, np.nd
     least ``threshold`` times both the median length of the face's complete
     radial curves and the mean length of its two neighbours.  A level curve is
     kept when it is closed and at least ``threshold`` times as long as the
-    closed level inside it.
+    closed level inside it.  Either is left out when more than
+    ``max_synthesized`` of its samples lie on surface the pre-processing
+    synthesized (``Descriptor.radial_synthesized``, ``level_synthesized``: a
+    filled hole the curve crosses, which a curve cut by the hole used to be).
 
     Parameters
     ----------
@@ -342,6 +362,8 @@ def curve_quality(descriptor, threshold: float = 0.5) -> tuple[np.ndarray, np.nd
         One with curves (the ``"3prl"`` representation).
     threshold : float
         In [0, 1); 0 keeps every complete curve.
+    max_synthesized : float
+        In [0, 1]; 1 keeps the curves on synthesized surface.
 
     Returns
     -------
@@ -351,6 +373,8 @@ def curve_quality(descriptor, threshold: float = 0.5) -> tuple[np.ndarray, np.nd
     _require_curves(descriptor)
     if not 0.0 <= threshold < 1.0:
         raise ValueError(f"threshold must be in [0, 1); got {threshold!r}")
+    if not 0.0 <= max_synthesized <= 1.0:
+        raise ValueError(f"max_synthesized must be in [0, 1]; got {max_synthesized!r}")
     complete = descriptor.radial_mask.all(axis=1)
     radial = complete.copy()
     if complete.any():
@@ -370,6 +394,10 @@ def curve_quality(descriptor, threshold: float = 0.5) -> tuple[np.ndarray, np.nd
         with np.errstate(invalid="ignore"):
             levels &= ~(length < threshold * inner)
             levels &= length > 0
+    for kept, fraction in ((radial, getattr(descriptor, "radial_synthesized", None)),
+                           (levels, getattr(descriptor, "level_synthesized", None))):
+        if fraction is not None:
+            kept &= ~(fraction > max_synthesized)
     return radial, levels
 
 
@@ -417,12 +445,13 @@ def _pair_curve_distances(A, PA, B, PB, I, J, opts) -> np.ndarray:
     return out
 
 
-def usable_curves(descriptors: Sequence, metric: str, quality: float) -> np.ndarray:
+def usable_curves(descriptors: Sequence, metric: str, quality: float, *,
+                  max_synthesized: float = MAX_SYNTHESIZED) -> np.ndarray:
     """Which curves of each descriptor pass :func:`curve_quality` (n, c), for a curve metric."""
     if metric not in FAMILIES:
         raise ValueError(f"metric must be one of {', '.join(FAMILIES)}; got {metric!r}")
     index = 0 if FAMILIES[metric] == "radial" else 1
-    return np.stack([curve_quality(d, quality)[index] for d in descriptors])
+    return np.stack([curve_quality(d, quality, max_synthesized=max_synthesized)[index] for d in descriptors])
 
 
 def curve_distances(rows: Sequence, cols: Sequence, metric: str = "elastic_radial",
@@ -651,8 +680,9 @@ def match_matrix(metric: str, rows: Sequence, cols: Sequence | None = None, conf
         D = np.array(compute() if tensors is None else tensors(metric, compute), dtype=np.float64)
         if D.shape != (len(I), rows[0].radial_curves.shape[0] if metric == "elastic_radial" else K):
             raise ValueError(f"per-curve distances of shape {D.shape} for {len(I)} pairs")
-        usable_rows = usable_curves(rows, metric, config.quality)
-        usable_cols = usable_rows if square else usable_curves(cols, metric, config.quality)
+        usable_rows = usable_curves(rows, metric, config.quality, max_synthesized=config.max_synthesized)
+        usable_cols = usable_rows if square else usable_curves(cols, metric, config.quality,
+                                                               max_synthesized=config.max_synthesized)
         D[~(usable_rows[I] & usable_cols[J])] = np.nan
         values = combine_curve_distances(D, w.radial if metric == "elastic_radial" else w.levels, config.combine,
                                          config.trim)
@@ -772,7 +802,7 @@ def fit_weights(descriptors: Sequence, subjects, config: MatchConfig | None = No
     per_curve = {}
     for name in FAMILIES:
         D = curve_distances(descriptors, descriptors, name, config, pairs=(I, J), jobs=jobs)
-        usable = usable_curves(descriptors, name, config.quality)
+        usable = usable_curves(descriptors, name, config.quality, max_synthesized=config.max_synthesized)
         D[~(usable[I] & usable[J])] = np.nan
         per_curve[name] = D
     plain_indexed, residuals = weighted_indexed(descriptors, descriptors, pairs=(I, J), residuals=True)

@@ -253,7 +253,8 @@ def check_landmarks_on_surface(V, F, points, names, *, source: str, mesh_name: s
         return np.zeros(0)
     default = tolerance is None
     tolerance = landmark_tolerance(V, F) if default else float(tolerance)
-    distances = np.sqrt(igl.point_mesh_squared_distance(P, V, F)[0])
+    squared, _, closest = igl.point_mesh_squared_distance(P, V, F)
+    distances = np.sqrt(squared)
     far = np.flatnonzero(~(distances <= tolerance))
     if far.size:
         i = int(far[0])
@@ -261,10 +262,27 @@ def check_landmarks_on_surface(V, F, points, names, *, source: str, mesh_name: s
         surface = f"the surface of {mesh_name}" if mesh_name else "the surface"
         rule = f"{LANDMARK_TOLERANCE:.0%} of the bounding-box diagonal or one mean edge length; " if default else ""
         others = f"; {far.size - 1} more landmarks are too far" if far.size > 1 else ""
+        if _on_border(V, F, closest[i]):
+            why = ("it lies over missing surface (its nearest surface point is on the border of a hole or of "
+                   "the scan): the scan has no surface there to describe it on")
+        else:
+            why = "are the landmarks in the mesh's units and pose?"
         raise LandmarkError(f"{where}: landmark {show(str(names[i]).encode())} is {distances[i]:.3g} from {surface}, "
-                            f"more than the tolerance {tolerance:.3g} ({rule}mesh units, mm for a face){others}; are "
-                            "the landmarks in the mesh's units and pose?")
+                            f"more than the tolerance {tolerance:.3g} ({rule}mesh units, mm for a face){others}; "
+                            f"{why}")
     return distances
+
+
+def _on_border(V, F, point) -> bool:
+    """Whether ``point`` (3,), a closest surface point, lies on a boundary edge of ``(V, F)``."""
+    E = boundary_edges(F)
+    if len(E) == 0:
+        return False
+    A, B = V[E[:, 0]], V[E[:, 1]]
+    AB = B - A
+    t = np.clip(((point - A) * AB).sum(axis=1) / np.maximum((AB * AB).sum(axis=1), 1e-300), 0.0, 1.0)
+    gap = np.linalg.norm(A + t[:, None] * AB - point, axis=1).min()
+    return bool(gap <= 1e-6 * max(_diagonal(V), 1e-300))
 
 
 def mesh_edges(F):
@@ -432,6 +450,12 @@ class FaceMesh:
         Named points on (or near) the surface, e.g. ``"nose_tip"``.
     name : str
         Where the mesh came from (a file path, a generator), for messages.
+    synthesized : (m,) bool, optional
+        The triangles that lie on surface the pre-processing synthesized
+        (hole filling, :func:`tprl.preprocess.preprocess`) rather than on
+        scanned surface; None when nothing was synthesized (or nothing is
+        known).  The description measures how much of each curve crosses them
+        (``Descriptor.radial_synthesized``, ``Descriptor.level_synthesized``).
 
     The arrays are validated and made read-only on construction, so a
     ``FaceMesh`` can be shared freely; every operation returns a new one.
@@ -441,6 +465,7 @@ class FaceMesh:
     F: np.ndarray
     landmarks: Mapping[str, np.ndarray] = field(default_factory=dict)
     name: str = "mesh"
+    synthesized: np.ndarray | None = None
 
     def __post_init__(self):
         V, F = validate_mesh(self.V, self.F, name=self.name)
@@ -460,6 +485,14 @@ class FaceMesh:
         object.__setattr__(self, "V", V)
         object.__setattr__(self, "F", F)
         object.__setattr__(self, "landmarks", marks)
+        if self.synthesized is not None:
+            flags = np.asarray(self.synthesized)
+            if flags.shape != (len(F),) or flags.dtype != bool:
+                raise ValueError(f"{self.name}: synthesized must be a ({len(F)},) bool array (one flag per "
+                                 f"triangle), got {flags.dtype} of shape {flags.shape}")
+            flags = flags.copy()
+            flags.flags.writeable = False
+            object.__setattr__(self, "synthesized", flags if flags.any() else None)
 
     @property
     def n_vertices(self) -> int:
@@ -473,7 +506,7 @@ class FaceMesh:
         """A copy with ``landmarks`` added to (or replacing) the existing ones."""
         merged = dict(self.landmarks)
         merged.update(landmarks)
-        return FaceMesh(self.V, self.F, merged, self.name)
+        return FaceMesh(self.V, self.F, merged, self.name, self.synthesized)
 
     def landmark_points(self, names=REFERENCE_LANDMARKS) -> np.ndarray:
         """The landmarks ``names`` stacked as a (len(names), 3) array."""
@@ -492,4 +525,4 @@ class FaceMesh:
     def remove_unreferenced(self) -> "FaceMesh":
         """A copy without the vertices no face uses (landmarks are kept as points)."""
         V, F, _ = compact(self.V, self.F)
-        return FaceMesh(V, F, self.landmarks, self.name)
+        return FaceMesh(V, F, self.landmarks, self.name, self.synthesized)

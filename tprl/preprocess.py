@@ -24,7 +24,9 @@ The steps run in this order, each one only if the configuration asks for it:
 5. ``keep_component`` -- keep the connected component holding the landmarks
    (or the largest one);
 6. ``close_holes`` -- fill the holes up to a given number of edges or size in
-   mesh units, never the outer border;
+   mesh units, never the outer border; then ``close_holes_near`` -- fill, whatever
+   their size, the holes near the reference points or the level-0 set of the summed
+   potential (the filled faces are flagged as synthesized surface);
 7. (a check, not a step: with ``min_area`` set, a scan left too small by the
    cleaning is a :class:`~tprl.errors.PreprocessError`);
 8. ``crop`` -- keep the surface within a radius of the nose tip;
@@ -103,6 +105,15 @@ MAX_OUTLIER_ROUNDS = 5
 UPSAMPLE_RATIO = 1.5
 #: Most subdivision iterations of ``upsample`` (each one quadruples the faces).
 MAX_UPSAMPLE_ITERATIONS = 3
+#: ``close_holes_near`` of :meth:`PreprocessConfig.for_raw_scans`, in mm: the holes within this distance
+#: of a reference point or of the level-0 set of the summed potential are filled whatever their size.
+NEAR_REFERENCE_DISTANCE = 10.0
+#: The level-0 set ``close_holes_near`` keeps holes away from: the vertices whose summed potential is
+#: within this many mean edge lengths of its minimum (the description's default ``eps``).
+LEVEL_ZERO_EDGES = 2.0
+#: Most rounds of ``close_holes_near`` (each fills the holes near the minimum of the potential, then
+#: measures the potential again on the filled surface).
+MAX_NEAR_ROUNDS = 3
 #: Smallest area of a usable face scan in mm^2 (a face is about 30,000 mm^2, the area inside the
 #: eyes, nose and mouth about 5,000 mm^2): ``min_area`` of :meth:`PreprocessConfig.for_raw_scans`.
 MIN_FACE_AREA = 2000.0
@@ -202,6 +213,27 @@ class PreprocessConfig:
         own *refine hole* was not used: it costs about 2 s a hole and brings
         the patch no closer to the true surface.  None fills no hole by size;
         the step ``close_holes`` is skipped when both criteria are None.
+    close_holes_near : float or None
+        Also fill, whatever their size, the holes (never the outer border)
+        whose boundary comes within this distance (mesh units, mm; straight
+        line) of a reference point or of the level-0 set of the summed
+        potential ``U3`` (edge-Dijkstra distances from the three reference
+        points, summed; the vertices within :data:`LEVEL_ZERO_EDGES` mean
+        edge lengths of its minimum): the holes that
+        would otherwise cut the level-0 set, hold ``C_e`` on their border or
+        distort the potentials at their sources (a hole between the eyes and
+        the nose of a stereo scan).  The potential is measured again after
+        each round of filling (at most :data:`MAX_NEAR_ROUNDS`), since a
+        filled hole moves the minimum.  MeshLab is let fill these holes with
+        triangles that cross the surface (``selfintersection=False``) rather
+        than leave them partly open.  The triangles added (by this or by the
+        other hole criteria) are *synthesized* surface: the result's
+        ``FaceMesh.synthesized`` flags the faces of the final mesh that lie
+        on them, and the descriptor measures how much of each curve crosses
+        them (the curve matchers leave out the curves that mostly do).  The
+        step ``close_holes_near`` runs after ``close_holes``; it needs the
+        three reference landmarks (without them it does nothing).  None
+        skips it.
     min_area : float or None
         Smallest usable scan: after the cleaning steps (up to ``close_holes``),
         a mesh with fewer than :data:`MIN_TARGET_VERTICES` vertices or an area
@@ -287,6 +319,8 @@ class PreprocessConfig:
     >>> config = PreprocessConfig.for_raw_scans(target_vertices=8000)
     >>> config.remove_spikes, config.remove_outliers, config.close_holes_diameter, config.upsample
     (6.0, 3.0, 25.0, True)
+    >>> config.close_holes_near
+    10.0
     """
 
     clean: bool = option(True, help="merge duplicate vertices, remove duplicate and zero-area faces and "
@@ -303,6 +337,9 @@ class PreprocessConfig:
     close_holes: int | None = option(30, help="fill the holes of at most this many boundary edges")
     close_holes_diameter: float | None = option(None, help="also fill the holes at most this large, in mm "
                                                            "(default: by edges only)")
+    close_holes_near: float | None = option(None, help="also fill, whatever their size, the holes within this "
+                                                       "distance (mm) of a reference point or of the level-0 set "
+                                                       "of the summed potential (default: not)")
     min_area: float | None = option(None, help="refuse a cleaned scan smaller than this, in mm^2 (default: no check)")
     remesh: bool = option(True, help="remesh isotropically", flag_help="do not remesh (no remeshing target)")
     upsample: bool = option(False, help="subdivide a scan much coarser than the remeshing target first")
@@ -343,7 +380,7 @@ class PreprocessConfig:
             self, "remesh_iterations", _integer("remesh_iterations", self.remesh_iterations, minimum=1)
         )
         for name in ("target_edge_length", "crop_radius", "remove_outliers", "close_holes_diameter",
-                     "min_area"):
+                     "close_holes_near", "min_area"):
             if getattr(self, name) is not None:
                 object.__setattr__(self, name, _positive(name, getattr(self, name)))
         if self.remove_spikes is not None:
@@ -385,7 +422,8 @@ class PreprocessConfig:
         PreprocessConfig
             The defaults with ``remove_spikes=6.0``, ``remove_outliers=3.0``,
             ``close_holes_diameter=25.0`` (mm: an eye hole of about 30 x 12 mm
-            is 19 mm across), ``upsample=True`` and ``min_area`` =
+            is 19 mm across), ``close_holes_near`` =
+            :data:`NEAR_REFERENCE_DISTANCE` (10 mm), ``upsample=True`` and ``min_area`` =
             :data:`MIN_FACE_AREA` (2,000 mm^2).  Their cleaning steps remove
             no vertex from the built-in synthetic face nor from Surrey faces
             (but the Surrey model's open mouth, 18 mm across, is a hole it
@@ -399,8 +437,8 @@ class PreprocessConfig:
         ValueError
             If an override has a bad value.
         """
-        preset = cls(remove_spikes=6.0, remove_outliers=3.0, close_holes_diameter=25.0, upsample=True,
-                     min_area=MIN_FACE_AREA)
+        preset = cls(remove_spikes=6.0, remove_outliers=3.0, close_holes_diameter=25.0,
+                     close_holes_near=NEAR_REFERENCE_DISTANCE, upsample=True, min_area=MIN_FACE_AREA)
         return _with_overrides(preset, overrides)
 
     def to_dict(self) -> dict:
@@ -576,6 +614,8 @@ class _Run:
         self.log: list[PreprocessStep] = []
         self.tolerance = (landmark_tolerance(mesh.V, mesh.F) if config.landmark_tolerance is None
                           else config.landmark_tolerance)
+        #: (V, F, flags) of the mesh after hole filling, flags marking the faces it added; None if none
+        self.filled = None
 
     def run(self) -> PreprocessResult:
         c = self.config
@@ -594,9 +634,13 @@ class _Run:
             self._step("remove_spikes", lambda V, F: _remove_spikes(
                 V, F, c.remove_spikes, split_non_manifold=c.repair_non_manifold))
         self._step("keep_component", self._keep_component)
+        before_filling = self.F
         if c.close_holes is not None or c.close_holes_diameter is not None:
             self._step("close_holes", lambda V, F: _close_holes(
                 V, F, max_edges=c.close_holes, max_diameter=c.close_holes_diameter))
+        if c.close_holes_near is not None:
+            self._step("close_holes_near", self._close_holes_near)
+        self.filled = _filled_surface(self.V, before_filling, self.F)
         if c.min_area is not None:
             self._check_usable()
         if c.crop_radius is not None:
@@ -612,7 +656,8 @@ class _Run:
             if c.keep_component != "all" and _face_components(self.F, len(self.V))[0] > 1:
                 self._step("keep_component", self._keep_component)
         landmarks = self._carry_landmarks()
-        return PreprocessResult(FaceMesh(self.V, self.F, landmarks, self.mesh.name), tuple(self.log), c)
+        synthesized = _synthesized_faces(self.V, self.F, self.filled)
+        return PreprocessResult(FaceMesh(self.V, self.F, landmarks, self.mesh.name, synthesized), tuple(self.log), c)
 
     # -- bookkeeping -------------------------------------------------------
 
@@ -745,6 +790,13 @@ class _Run:
             how = "the largest component (by area)"
         V, F, _ = compact(V, F[labels == chosen])
         return V, F, f"kept {how} of {n_components}"
+
+    def _close_holes_near(self, V, F):
+        reference = [n for n in REFERENCE_LANDMARKS if n in self.mesh.landmarks]
+        if len(reference) < len(REFERENCE_LANDMARKS):
+            return V, F, "no hole filled: the mesh does not have the three reference landmarks"
+        points = np.stack([self.mesh.landmarks[n] for n in reference])
+        return _close_holes_near(V, F, points, self.config.close_holes_near)
 
     def _crop(self, V, F):
         if "nose_tip" not in self.mesh.landmarks:
@@ -1037,6 +1089,107 @@ def _close_holes(V, F, *, max_edges, max_diameter=None):
     if too_big:
         detail += f"; {too_big} larger holes left open"
     return V_new, F_new, detail
+
+
+def _close_holes_near(V, F, points, distance):
+    """Fill every inner hole within ``distance`` of ``points`` or of the level-0 set of their summed potential.
+
+    See ``PreprocessConfig.close_holes_near``.  ``points`` (3, 3) are the
+    reference points; the potential is the sum of their edge-Dijkstra
+    distances from the vertices nearest to them, and its level-0 set the
+    vertices within :data:`LEVEL_ZERO_EDGES` mean edge lengths of its minimum
+    (the description's default band).  Distances to the holes are straight-line.
+    """
+    outer_before = sum(1 for loop in _boundary_loops(V, F) if loop.outer)
+    filled, rounds, left = [], 0, 0
+    while rounds < MAX_NEAR_ROUNDS:
+        inner = [loop for loop in _boundary_loops(V, F) if not loop.outer]
+        if not inner:
+            break
+        U3 = _summed_edge_potential(V, F, points)
+        zero = V[U3 <= U3.min() + LEVEL_ZERO_EDGES * mean_edge_length(V, F)]
+        near = []
+        for loop in inner:
+            X = V[loop.vertices]
+            to_point = float(np.sqrt(((X[:, None, :] - points[None, :, :]) ** 2).sum(axis=2).min()))
+            to_zero = float(np.sqrt(((X[:, None, :] - zero[None, :, :]) ** 2).sum(axis=2).min()))
+            if to_point <= distance or to_zero <= distance:
+                near.append((loop, to_point, to_zero))
+        if not near:
+            break
+        rounds += 1
+        on_hole = np.zeros(len(V), dtype=bool)
+        for loop, _, _ in near:
+            on_hole[loop.vertices] = True
+        ms = _meshset(V, F, face_flags=on_hole[F].any(axis=1))
+        _apply(ms, "compute_selection_by_condition_per_face", condselect="fq > 0.5")
+        _apply(ms, "meshing_close_holes", maxholesize=max(loop.n_edges for loop, _, _ in near) + 1,
+               selected=True, newfaceselected=False, selfintersection=False, refinehole=False)
+        V_new, F_new = _arrays(ms)
+        if len(F_new) == len(F):
+            left = len(near)
+            break
+        V, F = V_new, F_new
+        filled.extend(near)
+        still = np.zeros(len(V), dtype=bool)
+        for loop in _boundary_loops(V, F):
+            if not loop.outer:
+                still[loop.vertices] = True
+        left = sum(1 for loop, _, _ in near if still[loop.vertices].any())
+        if left:
+            break
+    if sum(1 for loop in _boundary_loops(V, F) if loop.outer) < outer_before:
+        raise PreprocessError(f"close_holes_near: MeshLab closed an outer border (close_holes_near={distance:g}); "
+                              "use a smaller distance")
+    if not filled:
+        return V, F, (f"no hole within {distance:g} of a reference point or of the level-0 set of the summed potential"
+                      + (f" ({left} found could not be filled)" if left else ""))
+    sizes = "; ".join(f"{loop.n_edges} edges, {to_point:.3g} from a reference point, {to_zero:.3g} from the "
+                      "level-0 set" for loop, to_point, to_zero in filled)
+    detail = (f"filled {len(filled)} holes within {distance:g} of a reference point or of the level-0 set of the "
+              f"summed potential, in {rounds} round" + ("s" if rounds > 1 else "") + f" ({sizes})")
+    if left:
+        detail += f"; {left} left partly open (MeshLab could not close them)"
+    return V, F, detail
+
+
+def _summed_edge_potential(V, F, points):
+    """(n,) the sum of the edge-Dijkstra distances from the vertices nearest to ``points`` (inf where unreachable)."""
+    # Imported here, as in the geodesic crop: pre-processing without this step must not depend on it.
+    from tprl.geodesics import geodesic_distances
+
+    sources = _nearest_vertices(points, V, F)
+    return geodesic_distances(V, F, sources, method="dijkstra", on_unreachable="inf").sum(axis=0)
+
+
+def _filled_surface(V, F_before, F_after):
+    """``(V, F_after, flags)``, flags (m,) marking the faces hole filling added to ``F_before``; None if none.
+
+    Hole filling adds faces on the existing vertices (no vertex moves or is
+    added), so a face is new when its three vertices make no face of ``F_before``.
+    """
+    if len(F_after) == len(F_before) and np.array_equal(F_after, F_before):
+        return None
+    old = {tuple(f) for f in np.sort(F_before, axis=1).tolist()}
+    flags = np.array([tuple(f) not in old for f in np.sort(F_after, axis=1).tolist()], dtype=bool)
+    return (V, F_after, flags) if flags.any() else None
+
+
+def _synthesized_faces(V, F, filled):
+    """(m,) bool: the faces of ``(V, F)`` whose centroid lies on a face hole filling added, or None.
+
+    ``filled`` is :func:`_filled_surface`'s snapshot; the steps after it
+    (crop, upsample, remeshing) keep the surface where it was, so each final
+    face takes the flag of the snapshot's face nearest to its centroid.
+    """
+    if filled is None:
+        return None
+    V_fill, F_fill, flags = filled
+    if V is V_fill and F is F_fill:
+        return flags.copy()
+    centroids = V[F].mean(axis=1)
+    _, faces, _ = igl.point_mesh_squared_distance(centroids, V_fill, F_fill)
+    return flags[faces]
 
 
 def _upsample(V, F, target, what):
