@@ -111,9 +111,14 @@ NEAR_REFERENCE_DISTANCE = 10.0
 #: The level-0 set ``close_holes_near`` keeps holes away from: the vertices whose summed potential is
 #: within this many mean edge lengths of its minimum (the description's default ``eps``).
 LEVEL_ZERO_EDGES = 2.0
+#: ``close_holes_near`` bridges the mouth of a notch of the border at most this many times its distance
+#: wide (25 mm for the raw preset's 10 mm) ...
+BRIDGE_EDGES = 2.5
+#: ... when the notch runs along the border at least this many times the mouth's width.
+NOTCH_RATIO = 4.0
 #: Most rounds of ``close_holes_near`` (each fills the holes near the minimum of the potential, then
 #: measures the potential again on the filled surface).
-MAX_NEAR_ROUNDS = 3
+MAX_NEAR_ROUNDS = 4
 #: Smallest area of a usable face scan in mm^2 (a face is about 30,000 mm^2, the area inside the
 #: eyes, nose and mouth about 5,000 mm^2): ``min_area`` of :meth:`PreprocessConfig.for_raw_scans`.
 MIN_FACE_AREA = 2000.0
@@ -1101,13 +1106,29 @@ def _close_holes_near(V, F, points, distance):
     (the description's default band).  Distances to the holes are straight-line.
     """
     outer_before = sum(1 for loop in _boundary_loops(V, F) if loop.outer)
-    filled, rounds, left = [], 0, 0
+    filled, rounds, left, bridges = [], 0, 0, []
     while rounds < MAX_NEAR_ROUNDS:
-        inner = [loop for loop in _boundary_loops(V, F) if not loop.outer]
+        loops = _boundary_loops(V, F)
+        inner = [loop for loop in loops if not loop.outer]
+        U3 = _summed_edge_potential(V, F, points)
+        in_zero = U3 <= U3.min() + LEVEL_ZERO_EDGES * mean_edge_length(V, F)
+        zero = V[in_zero]
+        on_outer = np.zeros(len(V), dtype=bool)
+        for loop in loops:
+            if loop.outer:
+                on_outer[loop.vertices] = True
+        if (in_zero & on_outer).any():
+            # The level-0 set runs into the outer border: a notch of missing surface that opens onto the
+            # border (a gap between the eyes and the nose reaching the side of the scan).  Bridging its
+            # mouth makes it a hole, which the next round fills.
+            bridged = _bridge_notch(V, F, np.flatnonzero(in_zero & on_outer), BRIDGE_EDGES * distance)
+            if bridged is not None:
+                F, chord, arc = bridged
+                bridges.append((chord, arc))
+                rounds += 1
+                continue
         if not inner:
             break
-        U3 = _summed_edge_potential(V, F, points)
-        zero = V[U3 <= U3.min() + LEVEL_ZERO_EDGES * mean_edge_length(V, F)]
         near = []
         for loop in inner:
             X = V[loop.vertices]
@@ -1141,16 +1162,92 @@ def _close_holes_near(V, F, points, distance):
     if sum(1 for loop in _boundary_loops(V, F) if loop.outer) < outer_before:
         raise PreprocessError(f"close_holes_near: MeshLab closed an outer border (close_holes_near={distance:g}); "
                               "use a smaller distance")
+    bridged = "".join(f"; bridged the {chord:.3g}-wide mouth of a notch of the border {arc:.3g} long around, "
+                      "where the level-0 set met the border" for chord, arc in bridges)
     if not filled:
         return V, F, (f"no hole within {distance:g} of a reference point or of the level-0 set of the summed potential"
-                      + (f" ({left} found could not be filled)" if left else ""))
+                      + (f" ({left} found could not be filled)" if left else "") + bridged)
     sizes = "; ".join(f"{loop.n_edges} edges, {to_point:.3g} from a reference point, {to_zero:.3g} from the "
                       "level-0 set" for loop, to_point, to_zero in filled)
     detail = (f"filled {len(filled)} holes within {distance:g} of a reference point or of the level-0 set of the "
               f"summed potential, in {rounds} round" + ("s" if rounds > 1 else "") + f" ({sizes})")
     if left:
         detail += f"; {left} left partly open (MeshLab could not close them)"
-    return V, F, detail
+    return V, F, detail + bridged
+
+
+def _bridge_notch(V, F, contact, max_chord):
+    """Two triangles across the mouth of the border notch holding the ``contact`` vertices, or None.
+
+    The border circuit is walked in the faces' orientation.  A mouth is a pair
+    of its vertices at most ``max_chord`` apart (straight line) whose shorter
+    arc along the border holds a contact vertex, is at least
+    :data:`NOTCH_RATIO` times as long as the chord, and encloses a thin strip
+    (its area over half its length, the strip's mean width, at most
+    ``max_chord``: a gap in the surface, not a part of the face); the longest
+    such arc is bridged.  The quad between the border edges on either side of
+    the mouth splits the border into the outer border and the notch, now a hole.
+
+    Returns
+    -------
+    F : (m + 2, 3) int64, chord : float, arc : float
+    """
+    E = boundary_edges(F)
+    half = {(int(a), int(b)) for f in F.tolist() for a, b in ((f[0], f[1]), (f[1], f[2]), (f[2], f[0]))}
+    following = {}
+    for a, b in E.tolist():
+        u, v = (a, b) if (a, b) in half else (b, a)
+        following.setdefault(u, []).append(v)
+    start = int(contact[0])
+    if start not in following:
+        return None
+    L = [start]  # a circuit: each border edge once (a bow-tie vertex comes twice)
+    while len(L) <= len(E):
+        options = following.get(L[-1])
+        if not options:
+            return None
+        v = options.pop()
+        if v == start and not following[start]:
+            break
+        L.append(v)
+    else:
+        return None
+    L = np.array(L)
+    n = len(L)
+    if n < 8:
+        return None
+    steps = np.linalg.norm(V[np.roll(L, -1)] - V[L], axis=1)
+    s = np.concatenate([[0.0], np.cumsum(steps)])
+    total = s[n]
+    P = V[L]
+    chord = np.sqrt(((P[:, None, :] - P[None, :, :]) ** 2).sum(axis=2))
+    i, j = np.nonzero(np.triu((chord <= max_chord) & (L[:, None] != L[None, :]), k=3))
+    forward = s[j] - s[i]  # the arc L[i] -> L[j]
+    # the notch runs forward from its first vertex p to its last q: L[i..j], or L[j..n-1, 0..i]
+    p = np.where(forward <= total / 2, i, j)
+    q = np.where(forward <= total / 2, j, i)
+    arc = np.minimum(forward, total - forward)
+    keep = arc >= NOTCH_RATIO * chord[i, j]
+    is_contact = np.zeros(len(V), dtype=bool)
+    is_contact[contact] = True
+    for k in np.argsort(-np.where(keep, arc, -np.inf)):
+        if not keep[k]:
+            break
+        notch = np.arange(p[k], p[k] + (q[k] - p[k]) % n + 1) % n
+        if not is_contact[L[notch]].any():
+            continue
+        X = P[notch] - P[notch].mean(axis=0)
+        axes = np.linalg.svd(X, full_matrices=False)[2][:2]
+        x, y = X @ axes[0], X @ axes[1]
+        area = 0.5 * abs(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
+        if area / (arc[k] / 2) > max_chord:
+            continue
+        a, b, c, d = L[(p[k] - 1) % n], L[p[k]], L[q[k]], L[(q[k] + 1) % n]
+        if len({int(a), int(b), int(c), int(d)}) < 4:
+            continue
+        new = np.array([[b, a, d], [b, d, c]], dtype=F.dtype)
+        return np.concatenate([F, new]), float(chord[i[k], j[k]]), float(arc[k])
+    return None
 
 
 def _summed_edge_potential(V, F, points):
