@@ -592,8 +592,9 @@ def test_upsample_brings_a_coarse_remeshing_closer_to_the_surface():
     plain = preprocess(coarse, target_vertices=3000)
     raw = preprocess(coarse, PreprocessConfig.for_raw_scans(target_vertices=3000))
     assert [s.name for s in raw.log] == ["clean", "repair_non_manifold", "remove_outliers", "remove_spikes",
-                                         "keep_component", "close_holes", "upsample", "remesh", "landmarks"]
-    assert raw.log[6].detail.startswith("LS3 Loop subdivision, 1 iteration")
+                                         "keep_component", "close_holes", "close_holes_near", "upsample", "remesh",
+                                         "landmarks"]
+    assert raw.log[7].detail.startswith("LS3 Loop subdivision, 1 iteration")
     for result in (plain, raw):
         assert abs(result.mesh.n_vertices - 3000) <= 0.05 * 3000
     assert z_error(raw.mesh) < 0.5 * z_error(plain.mesh)
@@ -650,8 +651,8 @@ def test_bad_raw_scan_options_are_value_errors(options, message):
 
 def test_the_raw_scan_preset():
     config = PreprocessConfig.for_raw_scans(target_vertices=8000, remove_spikes=None)
-    assert config == PreprocessConfig(remove_outliers=3.0, close_holes_diameter=25.0, upsample=True,
-                                      min_area=2000.0, target_vertices=8000)
+    assert config == PreprocessConfig(remove_outliers=3.0, close_holes_diameter=25.0, close_holes_near=10.0,
+                                      upsample=True, min_area=2000.0, target_vertices=8000)
     with pytest.raises(TypeError, match="unknown pre-processing option 'spikes'"):
         PreprocessConfig.for_raw_scans(spikes=4.0)
 
