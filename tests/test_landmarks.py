@@ -14,6 +14,7 @@ from tprl.data.artifacts import Artifacts, random_pose
 from tprl.data.synthetic import synthetic_face
 from tprl.io import read_landmarks, write_mesh
 from tprl.landmarks import DetectConfig, LandmarkDetectionError, detect, with_detected_landmarks
+from tprl.errors import TprlError
 from tprl.mesh import REFERENCE_LANDMARKS, FaceMesh
 
 #: What the detector reaches on built-in faces (README: median about 1.5 mm, 95th percentile under 6 mm).
@@ -184,3 +185,63 @@ def test_describe_with_auto_landmarks_records_them(tmp_path):
     assert record["source"] == "detected" and record["confidence"] > 0.5
     e = np.linalg.norm(descriptor.reference_points - scan.mesh.landmark_points(), axis=1)
     assert e[:2].max() < EYE_LIMIT + 2.0 and e[2] < NOSE_LIMIT + 2.0  # moved onto the remeshed vertices
+
+
+@pytest.mark.parametrize("unit, size", [("m", 1000.0), ("inch", 25.4)])
+def test_a_face_in_metres_or_inches_is_converted_with_a_logged_line(unit, size, caplog):
+    scan = synthetic_face(expression="HA", intensity=2, seed=5)
+    given = FaceMesh(scan.mesh.V / size, scan.mesh.F, name=f"in_{unit}.obj")
+    with caplog.at_level("WARNING", logger="tprl.landmarks"):
+        mesh, found = with_detected_landmarks(given)
+    assert found.unit == unit and found.record()["unit"] == unit
+    assert f"in_{unit}.obj: no face in millimetres, but a face in {unit}" in caplog.text
+    # the mesh is returned in millimetres, and the points found are those of the face in millimetres
+    np.testing.assert_allclose(mesh.V, scan.mesh.V, rtol=1e-12, atol=1e-9)
+    e = _errors(found, scan.mesh)
+    assert e[:2].max() < EYE_LIMIT and e[2] < NOSE_LIMIT
+
+
+def test_a_face_in_millimetres_is_not_converted():
+    scan = synthetic_face(seed=6)
+    mesh, found = with_detected_landmarks(scan.mesh)
+    assert found.unit == "mm" and np.array_equal(mesh.V, scan.mesh.V)
+
+
+def test_a_sphere_in_metres_is_refused_in_every_unit():
+    V, F = _sphere(0.08)
+    with pytest.raises(TprlError, match=r"^ball\.ply: "):
+        with_detected_landmarks(FaceMesh(V, F, name="ball.ply"))
+
+
+def test_fragments_far_from_the_face_do_not_move_the_points():
+    """A sensor's stray pieces hundreds of mm away (UoY scans): the fit uses the face-sized piece."""
+    scan = synthetic_face(expression="SU", intensity=2, seed=7)
+    face = scan.mesh
+    rng = np.random.default_rng(0)
+    V, F = [face.V], [face.F]
+    offset = face.n_vertices
+    for _ in range(12):
+        centre = face.V.mean(axis=0) + rng.uniform(-400, 400, 3) * [1, 1, 2] + [0, 0, 300]
+        tri = centre + rng.normal(scale=6.0, size=(3, 3))
+        V.append(tri)
+        F.append(np.array([[offset, offset + 1, offset + 2]]))
+        offset += 3
+    mesh = FaceMesh(np.vstack(V), np.vstack(F), name="fragments.obj")
+    found = detect(mesh)
+    e = np.linalg.norm(found.as_array() - face.landmark_points(), axis=1)
+    assert e[:2].max() < EYE_LIMIT and e[2] < NOSE_LIMIT
+    assert found.vertices.max() < face.n_vertices  # on the face, numbered in the whole mesh
+
+
+def test_a_face_above_shoulders_is_not_two_faces():
+    """A whole capture's shoulders are a second large piece; it must not count as a second face."""
+    scan = synthetic_face(seed=8)
+    face = scan.mesh
+    g = np.linspace(-160.0, 160.0, 41)
+    X, Z = np.meshgrid(g, np.linspace(-60.0, 40.0, 13))
+    bottom = face.V[:, 1].min()
+    P = np.stack([X.ravel(), bottom - 90.0 + 0.002 * X.ravel() ** 2, Z.ravel() - 40.0], axis=1)
+    S = Delaunay(P[:, [0, 2]]).simplices.astype(np.int64)
+    mesh = FaceMesh(np.vstack([face.V, P]), np.vstack([face.F, S + face.n_vertices]), name="capture.obj")
+    e = np.linalg.norm(detect(mesh).as_array() - face.landmark_points(), axis=1)
+    assert e[:2].max() < EYE_LIMIT and e[2] < NOSE_LIMIT

@@ -70,14 +70,20 @@ __all__ = [
     "LandmarkDetectionError",
     "Similarity",
     "DETECTOR_REVISION",
+    "UNITS",
     "detect",
     "with_detected_landmarks",
 ]
 
 logger = logging.getLogger(__name__)
 
+#: The units a scan may come in, with their size in millimetres, in the order :func:`with_detected_landmarks`
+#: tries them: a scan that holds no face in millimetres is tried as metres, then inches (centimetres are
+#: not tried: a face in centimetres is also a plausible size in inches).
+UNITS = {"mm": 1.0, "m": 1000.0, "inch": 25.4}
+
 #: The detector's revision: part of the cache key of anything built from detected landmarks.
-DETECTOR_REVISION = 2
+DETECTOR_REVISION = 3
 
 
 class LandmarkDetectionError(LandmarkError):
@@ -256,6 +262,9 @@ class DetectedLandmarks:
     pose : Similarity
         The fitted map from the template (x: subject's left, y: up, z: frontal,
         nose tip at the origin) to the scan.
+    unit : str
+        The scan's unit: ``"mm"``, or (from :func:`with_detected_landmarks`)
+        the unit of :data:`UNITS` it was found to be in and converted from.
     """
 
     points: dict
@@ -265,11 +274,12 @@ class DetectedLandmarks:
     coverage: dict
     refinement: dict
     pose: Similarity = field(repr=False)
+    unit: str = "mm"
 
     def record(self) -> dict:
         """What the outputs keep of a detection (JSON-ready): the points are marked as detected."""
         return {
-            "source": "detected", "detector_revision": DETECTOR_REVISION,
+            "source": "detected", "detector_revision": DETECTOR_REVISION, "unit": self.unit,
             "confidence": round(self.confidence, 4), "residual_mm": round(self.residual, 4),
             "points": {name: [round(float(v), 6) for v in self.points[name]] for name in REFERENCE_LANDMARKS},
         }
@@ -399,6 +409,10 @@ def detect(mesh: FaceMesh, config: DetectConfig | None = None, **overrides) -> D
             found.append((k, _Detection(piece, config).run()))
         except LandmarkDetectionError as error:
             reasons.append(str(error))
+    # a second piece counts as a face only if found as surely as the first (a capture's shoulders fit
+    # the template loosely), as for a second face on the same piece
+    found.sort(key=lambda item: -item[1].confidence)
+    found = found[:1] + [(k, f) for k, f in found[1:] if _sure(f, found[0][1], config)]
     if len(found) > 1:
         raise LandmarkDetectionError(
             f"{mesh.name}: it holds {len(found)} faces (separate pieces of surface around "
@@ -435,16 +449,21 @@ def with_detected_landmarks(mesh: FaceMesh, config: DetectConfig | None = None, 
     Returns
     -------
     mesh : FaceMesh
+        In millimetres: a scan that holds no face in millimetres but one in
+        metres or inches (:data:`UNITS`; its edges and area then those of a
+        face scan) is converted, with a logged warning, and
+        ``found.unit`` names the unit it came in.
     found : DetectedLandmarks
 
     Raises
     ------
     LandmarkDetectionError
-        If no face is found (see :func:`detect`).
+        If no face is found (see :func:`detect`), in any unit; the message is
+        the one for millimetres.
     PreprocessError
         If the cleaning leaves too little of the scan.
     """
-    from tprl.preprocess import PreprocessConfig, preprocess
+    from tprl.preprocess import PreprocessConfig, PreprocessError, preprocess
 
     if not isinstance(mesh, FaceMesh):
         raise TypeError(f"mesh must be a FaceMesh, got {type(mesh).__name__}")
@@ -453,9 +472,26 @@ def with_detected_landmarks(mesh: FaceMesh, config: DetectConfig | None = None, 
         raise TypeError(f"clean must be a PreprocessConfig, got {type(clean).__name__}")
     clean = dataclasses.replace(clean, crop_radius=None, remesh=False, upsample=False, target_vertices=None,
                                 target_edge_length=None, keep_component="all")
-    bare = FaceMesh(mesh.V, mesh.F, {}, mesh.name)
-    found = detect(preprocess(bare, clean).mesh, config)
-    return mesh.with_landmarks(found.points), found
+    failure = None
+    for unit, scale in UNITS.items():
+        # millimetres first; another unit only if the scan is no face in millimetres, and only where its
+        # edges and area would then be those of a face scan
+        if scale != 1.0 and (failure is None or not _plausible_in(mesh, scale)):
+            continue
+        scaled = FaceMesh(mesh.V * scale, mesh.F, {}, mesh.name)
+        try:
+            found = detect(preprocess(scaled, clean).mesh, config)
+        except (LandmarkDetectionError, PreprocessError) as error:
+            failure = failure or error
+            continue
+        if scale == 1.0:
+            return mesh.with_landmarks(found.points), found
+        logger.warning("%s: no face in millimetres, but a face in %s: converted to millimetres (x %g)",
+                       mesh.name, unit, scale)
+        marks = {name: np.asarray(p) * scale for name, p in mesh.landmarks.items()}
+        converted = FaceMesh(mesh.V * scale, mesh.F, marks, mesh.name).with_landmarks(found.points)
+        return converted, dataclasses.replace(found, unit=unit)
+    raise failure
 
 
 # -- the search ---------------------------------------------------------------------------
@@ -827,6 +863,19 @@ def _face_sized_components(mesh: FaceMesh) -> list:
         pieces.append(FaceMesh(mesh.V, mesh.F[np.isin(face_label, list(keep))], {}, mesh.name).remove_unreferenced())
     return pieces
 
+
+
+def _sure(other: DetectedLandmarks, best: DetectedLandmarks, config: DetectConfig) -> bool:
+    """Whether a second detection is as sure a face as the best one: a confidence near the best's, every
+    region covered."""
+    return other.confidence >= max(config.min_confidence, 0.8 * best.confidence) and min(other.coverage.values()) >= 0.8
+
+
+def _plausible_in(mesh: FaceMesh, scale: float) -> bool:
+    """Whether ``mesh`` times ``scale`` has a face scan's median edge (0.05-15 mm) and area (4,000-10^6 mm^2)."""
+    edges = np.linalg.norm(mesh.V[mesh.F] - mesh.V[np.roll(mesh.F, 1, axis=1)], axis=2)
+    area = float(_triangle_areas(mesh.V, mesh.F).sum())
+    return 0.05 <= float(np.median(edges)) * scale <= 15.0 and 4e3 <= area * scale**2 <= 1e6
 
 
 def _triangle_areas(V, F):
