@@ -62,7 +62,7 @@ from tprl.data.bu3dfe import read_bu3dfe_scan
 from tprl.data.frgc import read_abs
 from tprl.errors import PreprocessError
 from tprl.io import read_landmarks
-from tprl.landmarks import DETECTOR_REVISION, LandmarkDetectionError, with_detected_landmarks
+from tprl.landmarks import DETECTOR_REVISION, UNITS, LandmarkDetectionError, with_detected_landmarks
 from tprl.mesh import REFERENCE_LANDMARKS
 
 #: The index file every data folder holds.
@@ -178,7 +178,12 @@ def run_entry(entry: Entry) -> Row:
         return Row(entry.name, entry.source, mesh.n_vertices, time.perf_counter() - start,
                    refused=f"{type(why).__name__}: {why}")
     seconds = time.perf_counter() - start
-    errors = None if truth is None else point_errors(found.as_array(), truth, entry.mm_per_unit)
+    if truth is None:
+        errors = None
+    elif found.unit != "mm":  # the detector converted the scan to millimetres: the truth too
+        errors = point_errors(found.as_array(), truth * UNITS[found.unit])
+    else:
+        errors = point_errors(found.as_array(), truth, entry.mm_per_unit)
     return Row(entry.name, entry.source, mesh.n_vertices, seconds, errors_mm=errors, confidence=found.confidence)
 
 
