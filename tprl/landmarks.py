@@ -7,43 +7,55 @@ whatever its rotation and position, by fitting the built-in average face
 (:func:`tprl.data.synthetic.synthetic_face` with the average identity: the
 only template the package may ship) and refining each point locally:
 
-1. **Global fit.**  The scan is sampled uniformly by area.  Its
-   least-variance principal axis is the face's depth direction, with the
-   sign of the area-weighted mean normal when the surface is consistently
-   oriented (both signs otherwise); eight "up" directions are tried about
-   it.  Each start is refined by a short trimmed similarity ICP of a few
-   scan samples onto a coarse template (only the closest
-   :attr:`DetectConfig.trim` of the pairs count, so hair, neck, ears or a
-   fragment do not pull), and the three best again on more samples.
+1. **Global fit.**  The fit runs on the largest piece of surface as large
+   as a face, with the small pieces within 10 mm of it (a sensor's stray
+   fragments, hundreds of mm away, would move the scan's centre and axes).
+   The scan is sampled uniformly by area.  Its least-variance principal
+   axis is the face's depth direction, with the sign of the area-weighted
+   mean normal when the surface is consistently oriented (both signs
+   otherwise); eight "up" directions are tried about it.  Two searches
+   start from them: a short trimmed similarity ICP of scan samples onto a
+   coarse template (only the closest :attr:`DetectConfig.trim` of the pairs
+   count), its three best refined on more samples; and a rigid fit of the
+   template's core onto the scan with its nose tip on each *candidate nose
+   tip* (the most prominent local peaks along the frontal direction that
+   surface surrounds), its best four kept: on a whole capture (hair, neck,
+   shoulders) only the scan surface near the template counts.
 2. **Face fit.**  The fine template's *core* (eyes, nose, cheeks and
    forehead: the parts expressions move least) is fitted to the scan from
-   each of the three, template to scan this time (the scan's extra parts
-   never pull), with three scales (width, height and depth vary from face
-   to face independently); the fit that ends closest to the scan is refined.
+   each candidate, template to scan (the scan's extra parts never pull),
+   with three scales (width, height and depth vary from face to face
+   independently); the fit whose whole face (mouth and chin too) ends
+   closest to the scan, by an RMS distance capped at :attr:`DetectConfig.near`
+   (no pose leaves part of the template off the scan for free), is refined.
 3. **Local refinement.**  A patch of the template around each eye (its
    socket and eyeball, the eye's most distinctive shape) is fitted to the
    scan on its own, with its own scales, and the nose patch rigidly,
    starting from the face fit, so that each point follows its own anatomy
-   (eye spacing, nose length).  The nose tip is then the most prominent
+   (eye spacing, nose length); an eye region mostly missing (a stereo
+   scan's eye is often a hole) keeps the face fit's corner.  The nose tip is then the most prominent
    point of the scan along the fitted frontal direction near the refined
    template tip (heights smoothed over :attr:`DetectConfig.tip_smoothing`
    mm, so that noise does not decide), as the built-in and FRGC readers
    define it; each eye corner is its refined template corner, moved onto the
    scan surface.
 4. **Checks.**  A mesh is refused (:class:`LandmarkDetectionError`, naming
-   it and why) when the fitted width or height rests on the bounds of a
-   human face's in millimetres (a sphere, a plane, a blob, the back of a
-   head, a mesh in metres), when the template core lies too far from the
+   it and why) when the fitted width rests on the bounds of a
+   human face's width in millimetres (a sphere, a plane, a blob, the back
+   of a head, a mesh in metres: :func:`with_detected_landmarks` converts
+   metres and inches), when the template core lies too far from the
    scan (:attr:`DetectConfig.max_residual`), when the scan does not cover
-   the template's nose or eye regions (a nose cut off), when a refinement
+   the template's nose (a nose cut off) or next to none of an eye region, when a refinement
    moved a point implausibly far, when the eye corners are not near mirror
    images of each other, or when a second face is found (a second piece of
    surface, or beside the first on the same piece).  The
    :attr:`DetectedLandmarks.confidence` summarises the residual and the
    coverage in ``[0, 1]``.
 
-The options were chosen on built-in faces only; the README gives the errors
-on built-in raw scans and on Surrey faces (another population).  Every
+The options were chosen on built-in faces, revision 3's search changes on
+the University of York development scans (people 00024-00119); the README
+gives the errors on built-in raw scans, on Surrey faces and on real scans
+with true landmarks (other populations).  Every
 random choice (the area samples) is seeded by :attr:`DetectConfig.seed`: the
 same mesh gives the same points.
 """
