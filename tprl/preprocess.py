@@ -122,11 +122,6 @@ MAX_NEAR_ROUNDS = 4
 #: Smallest area of a usable face scan in mm^2 (a face is about 30,000 mm^2, the area inside the
 #: eyes, nose and mouth about 5,000 mm^2): ``min_area`` of :meth:`PreprocessConfig.for_raw_scans`.
 MIN_FACE_AREA = 2000.0
-#: ``crop_radius`` of :meth:`PreprocessConfig.for_raw_scans`, in mm (geodesic, about the nose tip): a
-#: whole capture's shoulders and most of its hair and neck go, and the border's lowest ``U3`` above its
-#: minimum stays what it was without the crop (on UoY development scans, within 4 mm; 110 mm lowered it
-#: by up to 57 mm, into the levels of ``alpha=100``): ``experiments/uoy_diagnosis.py``.
-RAW_CROP_RADIUS = 150.0
 
 
 class _DefaultTarget:
@@ -434,10 +429,7 @@ class PreprocessConfig:
             ``close_holes_diameter=25.0`` (mm: an eye hole of about 30 x 12 mm
             is 19 mm across), ``close_holes_near`` =
             :data:`NEAR_REFERENCE_DISTANCE` (10 mm), ``upsample=True`` and ``min_area`` =
-            :data:`MIN_FACE_AREA` (2,000 mm^2), and the face cropped to a
-            geodesic disk of ``crop_radius`` = :data:`RAW_CROP_RADIUS` (150 mm)
-            about the nose tip (a whole capture's hair, neck and shoulders).
-            Their cleaning steps remove
+            :data:`MIN_FACE_AREA` (2,000 mm^2).  Their cleaning steps remove
             no vertex from the built-in synthetic face nor from Surrey faces
             (but the Surrey model's open mouth, 18 mm across, is a hole it
             fills; and see ``remove_spikes`` on synthetic faces with the
@@ -451,8 +443,7 @@ class PreprocessConfig:
             If an override has a bad value.
         """
         preset = cls(remove_spikes=6.0, remove_outliers=3.0, close_holes_diameter=25.0,
-                     close_holes_near=NEAR_REFERENCE_DISTANCE, upsample=True, min_area=MIN_FACE_AREA,
-                     crop_radius=RAW_CROP_RADIUS)
+                     close_holes_near=NEAR_REFERENCE_DISTANCE, upsample=True, min_area=MIN_FACE_AREA)
         return _with_overrides(preset, overrides)
 
     def to_dict(self) -> dict:
