@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from tprl import surfaces
-from tprl.errors import LandmarkError, PreprocessError
+from tprl.errors import ConfigError, LandmarkError, PreprocessError
 from tprl.mesh import FaceMesh, boundary_edges, connected_components, mean_edge_length
 from tprl.preprocess import PreprocessConfig, PreprocessResult, preprocess
 
@@ -295,6 +295,32 @@ def test_crop_without_nose_tip_is_an_error(clean_disk):
     del marks["nose_tip"]
     with pytest.raises(LandmarkError, match="no 'nose_tip' landmark"):
         preprocess(FaceMesh(V, F, marks), crop_radius=30.0, remesh=False)
+
+
+def test_crop_without_nose_tip_can_be_skipped(clean_disk):
+    V, F = clean_disk
+    marks = _landmarks(V, F)
+    del marks["nose_tip"]
+    result = preprocess(FaceMesh(V, F, marks), crop_radius=30.0, crop_without_nose="skip", remesh=False)
+    crop = next(step for step in result.log if step.name == "crop")
+    assert crop.detail == "no crop: the mesh has no 'nose_tip' landmark"
+    assert crop.n_vertices_after == crop.n_vertices_before
+    with pytest.raises(ConfigError, match="crop_without_nose must be one of"):
+        PreprocessConfig(crop_without_nose="ignore")
+
+
+def test_the_raw_preset_crops_a_whole_capture_to_150_mm_about_the_nose():
+    # a flat disk of radius 200 mm (shoulders and all) with the nose tip at its centre: the preset keeps
+    # the surface within 150 mm geodesic distance (Dijkstra on the edges, which errs on the small side)
+    V, F = surfaces.flat_disk(200.0, n_vertices=6000, seed=1)
+    marks = {"nose_tip": np.zeros(3), "right_eye_outer": np.array([-45.0, 35.0, 0.0]),
+             "left_eye_outer": np.array([45.0, 35.0, 0.0])}
+    result = preprocess(FaceMesh(V, F, marks), PreprocessConfig.for_raw_scans(remesh=False, upsample=False))
+    radius = np.linalg.norm(result.mesh.V[:, :2], axis=1)
+    crop = next(step for step in result.log if step.name == "crop")
+    assert crop.detail == "kept the surface within geodesic distance 150 of the nose tip"
+    assert radius.max() <= 150.0 + 1e-9
+    assert radius.max() > 140.0
 
 
 def test_landmarks_on_different_components_are_an_error(raw_scan):
@@ -592,9 +618,11 @@ def test_upsample_brings_a_coarse_remeshing_closer_to_the_surface():
     plain = preprocess(coarse, target_vertices=3000)
     raw = preprocess(coarse, PreprocessConfig.for_raw_scans(target_vertices=3000))
     assert [s.name for s in raw.log] == ["clean", "repair_non_manifold", "remove_outliers", "remove_spikes",
-                                         "keep_component", "close_holes", "close_holes_near", "upsample", "remesh",
-                                         "landmarks"]
-    assert raw.log[7].detail.startswith("LS3 Loop subdivision, 1 iteration")
+                                         "keep_component", "close_holes", "close_holes_near", "crop", "upsample",
+                                         "remesh", "landmarks"]
+    steps = {step.name: step for step in raw.log}
+    assert steps["crop"].detail == "no crop: the mesh has no 'nose_tip' landmark"
+    assert steps["upsample"].detail.startswith("LS3 Loop subdivision, 1 iteration")
     for result in (plain, raw):
         assert abs(result.mesh.n_vertices - 3000) <= 0.05 * 3000
     assert z_error(raw.mesh) < 0.5 * z_error(plain.mesh)
@@ -652,7 +680,8 @@ def test_bad_raw_scan_options_are_value_errors(options, message):
 def test_the_raw_scan_preset():
     config = PreprocessConfig.for_raw_scans(target_vertices=8000, remove_spikes=None)
     assert config == PreprocessConfig(remove_outliers=3.0, close_holes_diameter=25.0, close_holes_near=10.0,
-                                      upsample=True, min_area=2000.0, target_vertices=8000)
+                                      upsample=True, min_area=2000.0, crop_radius=150.0,
+                                      crop_without_nose="skip", target_vertices=8000)
     with pytest.raises(TypeError, match="unknown pre-processing option 'spikes'"):
         PreprocessConfig.for_raw_scans(spikes=4.0)
 

@@ -75,6 +75,8 @@ logger = logging.getLogger(__name__)
 
 KEEP_COMPONENT_MODES = ("landmarks", "largest", "all")
 CROP_METRICS = ("geodesic", "euclidean")
+#: What the crop does on a mesh without a ``"nose_tip"``: refuse it, or skip the step with a logged line.
+CROP_WITHOUT_NOSE = ("raise", "skip")
 
 #: Fewest vertices a remeshing target may ask for.
 MIN_TARGET_VERTICES = 100
@@ -122,6 +124,11 @@ MAX_NEAR_ROUNDS = 4
 #: Smallest area of a usable face scan in mm^2 (a face is about 30,000 mm^2, the area inside the
 #: eyes, nose and mouth about 5,000 mm^2): ``min_area`` of :meth:`PreprocessConfig.for_raw_scans`.
 MIN_FACE_AREA = 2000.0
+#: ``crop_radius`` of :meth:`PreprocessConfig.for_raw_scans`, in mm of geodesic distance from the nose tip:
+#: it drops hair, neck and shoulders of a whole capture and keeps the levels of ``alpha=100`` (measured on
+#: University of York development scans: 110 mm cut into them, 150 mm kept the border margin within 4 mm
+#: of no crop; ``experiments/uoy_diagnosis.py``).
+RAW_CROP_RADIUS = 150.0
 
 
 class _DefaultTarget:
@@ -294,6 +301,11 @@ class PreprocessConfig:
         edges as in the paper (robust on a raw triangulation; it overestimates
         true geodesics by a few percent, so the crop errs on the small side),
         or straight-line distance from the nose tip.
+    crop_without_nose : {"raise", "skip"}
+        A crop asked of a mesh without a ``"nose_tip"`` landmark: refuse the
+        mesh (:class:`~tprl.errors.LandmarkError`), or skip the step and say
+        so in its log line (the raw preset's choice: its cleaning also runs
+        before the reference points are known).
     landmark_tolerance : float or None
         Largest distance allowed between a landmark and the surface, in mesh
         units (mm for faces).  None means :func:`tprl.mesh.landmark_tolerance`
@@ -357,6 +369,8 @@ class PreprocessConfig:
     crop_radius: float | None = option(None, help="keep the surface within this distance of the nose tip, in mm "
                                                   "(default: no crop)")
     crop_metric: str = option("geodesic", choices=CROP_METRICS, help="how the crop distance is measured")
+    crop_without_nose: str = option("raise", choices=CROP_WITHOUT_NOSE,
+                                    help="a crop of a mesh without a nose tip: refuse it, or skip the step")
     landmark_tolerance: float | None = option(None, help="largest landmark distance from the surface, in mm "
                                                          "(default: 2% of the bounding-box diagonal, or one mean edge)")
 
@@ -375,6 +389,10 @@ class PreprocessConfig:
             )
         if self.crop_metric not in CROP_METRICS:
             raise ConfigError(f"crop_metric must be one of {CROP_METRICS}, got {self.crop_metric!r}")
+        if self.crop_without_nose not in CROP_WITHOUT_NOSE:
+            raise ConfigError(
+                f"crop_without_nose must be one of {CROP_WITHOUT_NOSE}, got {self.crop_without_nose!r}"
+            )
         if self.close_holes is not None:
             object.__setattr__(self, "close_holes", _integer("close_holes", self.close_holes, minimum=3))
         if self.target_vertices is not None:
@@ -428,8 +446,11 @@ class PreprocessConfig:
             The defaults with ``remove_spikes=6.0``, ``remove_outliers=3.0``,
             ``close_holes_diameter=25.0`` (mm: an eye hole of about 30 x 12 mm
             is 19 mm across), ``close_holes_near`` =
-            :data:`NEAR_REFERENCE_DISTANCE` (10 mm), ``upsample=True`` and ``min_area`` =
-            :data:`MIN_FACE_AREA` (2,000 mm^2).  Their cleaning steps remove
+            :data:`NEAR_REFERENCE_DISTANCE` (10 mm), ``upsample=True``, ``min_area`` =
+            :data:`MIN_FACE_AREA` (2,000 mm^2) and a geodesic crop of
+            ``crop_radius`` = :data:`RAW_CROP_RADIUS` (150 mm) about the nose
+            tip, skipped on a mesh without one (``crop_without_nose="skip"``).
+            Their cleaning steps remove
             no vertex from the built-in synthetic face nor from Surrey faces
             (but the Surrey model's open mouth, 18 mm across, is a hole it
             fills; and see ``remove_spikes`` on synthetic faces with the
@@ -443,7 +464,8 @@ class PreprocessConfig:
             If an override has a bad value.
         """
         preset = cls(remove_spikes=6.0, remove_outliers=3.0, close_holes_diameter=25.0,
-                     close_holes_near=NEAR_REFERENCE_DISTANCE, upsample=True, min_area=MIN_FACE_AREA)
+                     close_holes_near=NEAR_REFERENCE_DISTANCE, upsample=True, min_area=MIN_FACE_AREA,
+                     crop_radius=RAW_CROP_RADIUS, crop_without_nose="skip")
         return _with_overrides(preset, overrides)
 
     def to_dict(self) -> dict:
@@ -804,6 +826,8 @@ class _Run:
         return _close_holes_near(V, F, points, self.config.close_holes_near)
 
     def _crop(self, V, F):
+        if "nose_tip" not in self.mesh.landmarks and self.config.crop_without_nose == "skip":
+            return V, F, "no crop: the mesh has no 'nose_tip' landmark"
         if "nose_tip" not in self.mesh.landmarks:
             have = ", ".join(sorted(self.mesh.landmarks)) or "none"
             raise LandmarkError(
