@@ -16,6 +16,11 @@ The people are split once and for all:
 - ``heldout``: people 00120 and above, for the project's own evaluation
   only: never read, fitted, plotted or reported while developing.
 
+The development people are split again in two halves, so that what is fitted
+on real scans (curve weights, the span of the levels) is measured on other
+people: ``dev-fit`` (00024 to 00071) to fit or choose, ``dev-test`` (00072 to
+00119) to measure.
+
 Only the file *names* are read here, never a scan.  A person with one capture
 only is left out (named on standard error), since the benchmark needs a
 gallery and a probe capture of each.  Each person's capture ``08`` is listed
@@ -44,7 +49,7 @@ from pathlib import Path
 __all__ = ["UoyCapture", "SPLITS", "CAPTURE_EXPRESSIONS", "list_captures", "split_captures", "write_manifest"]
 
 #: The people of each split: person numbers from ``lo`` to ``hi`` inclusive.
-SPLITS = {"dev": (24, 119), "heldout": (120, 99999)}
+SPLITS = {"dev": (24, 119), "dev-fit": (24, 71), "dev-test": (72, 119), "heldout": (120, 99999)}
 #: The repository's labels of the two captures, as BU-3DFE expression codes.
 CAPTURE_EXPRESSIONS = {"08": "AN", "10": "HA"}
 
@@ -114,7 +119,9 @@ def main(argv=None) -> int:
     parser.add_argument("--uoy-dir", default=os.environ.get("TPRL_UOY_DIR"),
                         help="the folder of UoY OBJ files (default: $TPRL_UOY_DIR)")
     parser.add_argument("--split", choices=sorted(SPLITS), default="dev",
-                        help="dev: people 00024-00119 (development); heldout: 00120 and above (evaluation only)")
+                        help="dev: people 00024-00119 (development), in halves dev-fit (00024-00071, to fit "
+                             "on) and dev-test (00072-00119, to measure on); heldout: 00120 and above "
+                             "(evaluation only)")
     parser.add_argument("--out", default=None, help="the CSV to write (default results/uoy/manifest_SPLIT.csv)")
     args = parser.parse_args(argv)
     if not args.uoy_dir:

@@ -48,7 +48,7 @@ def bridge_hole(face, whole):
 
 def test_a_hole_at_the_level_zero_set_is_refused_without_close_holes_near(bridge_hole):
     mesh = preprocess(bridge_hole, NEAR, close_holes_near=None).mesh
-    with pytest.raises(TprlError, match="level-0 set of the potential .* touches the mesh boundary"):
+    with pytest.raises(TprlError, match="^holed: the level-0 set of the potential .* touches the mesh boundary"):
         describe(mesh, **DESCRIBE)
 
 

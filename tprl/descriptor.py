@@ -547,8 +547,11 @@ def describe_stages(mesh: FaceMesh, config: DescriptorConfig | None = None, *, p
     start = time.perf_counter()
     potential = three_polar_potential(U)
     border = np.unique(boundary_edges(F))
-    levels = level_values(potential, F, levels=config.levels, alpha=config.alpha, boundary_vertices=border)
-    center, face, _ = level_zero_center(V, F, potential, eps, boundary_vertices=border)
+    try:
+        levels = level_values(potential, F, levels=config.levels, alpha=config.alpha, boundary_vertices=border)
+        center, face, _ = level_zero_center(V, F, potential, eps, boundary_vertices=border)
+    except TprlError as exc:  # these name no mesh: say which face it was
+        raise TprlError(f"{mesh.name}: {exc}") from None
     references = mesh.landmark_points(REFERENCE_LANDMARKS)
     up_from = references[2] if config.up == "nose" else None
     frame = radial_frame(center, references, up_from=up_from, name=f"{mesh.name}: reference points")
