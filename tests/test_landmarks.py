@@ -62,6 +62,19 @@ def test_raw_scans_after_cleaning():
         assert mesh.n_vertices == scan.mesh.n_vertices and "right_eye_inner" in mesh.landmarks
 
 
+def test_an_open_mouth_does_not_turn_the_face_upside_down():
+    # built-in seed 0's first subject in fear at intensity 4, as a raw scan: with the mouth open, the
+    # template upside down on the nose matched the whole face about as well as the right pose (both
+    # eye corners 122 mm off, confidence 0.86: silently wrong, detector revision 3)
+    from tprl.data.synthetic import synthetic_population
+
+    scan = synthetic_population(1, seed=0, artifacts=Artifacts.raw())[12]
+    assert scan.key == "M0001_FE04"
+    _, found = with_detected_landmarks(scan.mesh)
+    e = _errors(found, scan.mesh)
+    assert e[:2].max() < EYE_LIMIT and e[2] < NOSE_LIMIT, e
+
+
 def test_surrey_faces(sfm_dir):
     from tprl.data.sfm import sfm_population
 

@@ -95,7 +95,7 @@ logger = logging.getLogger(__name__)
 UNITS = {"mm": 1.0, "m": 1000.0, "inch": 25.4}
 
 #: The detector's revision: part of the cache key of anything built from detected landmarks.
-DETECTOR_REVISION = 3
+DETECTOR_REVISION = 4
 
 
 class LandmarkDetectionError(LandmarkError):
@@ -653,10 +653,12 @@ class _Detection:
         core = fine.points[fine.core]
         few = core[::_CANDIDATE_STRIDE]  # the candidates are told apart on every few points
         fits = [self._fit_to_scan(few, start, scale=True, iterations=8) for start in starts]
-        # told apart on the whole face (mouth and chin too): a template upside down on the nose fits
-        # the core nearly as well, not the whole face
+        # told apart on the core and on the whole face (mouth and chin too) together: on a whole
+        # capture a fit on the neck can match the core alone, not the whole face; with the mouth
+        # open, a template upside down on the nose can match the whole face alone, not the core
         face = fine.points[np.linalg.norm(fine.points, axis=1) < _SELECTION_RADIUS][::_CANDIDATE_STRIDE]
-        best = min(fits, key=lambda pose: self._capped_distance(pose.apply(face)))
+        best = min(fits, key=lambda pose: self._capped_distance(pose.apply(face))
+                   + self._capped_distance(pose.apply(few)))
         return self._fit_to_scan(core, best, scale=True)
 
     def _fit_to_template(self, samples, inverse: Similarity, template: _Template, *, iterations: int):
