@@ -119,6 +119,7 @@ from typing import Callable
 import numpy as np
 
 from . import __version__
+from .config.cache import ENV_VAR, STAGES, STALE_TEMP_SECONDS
 from .errors import ConfigError, TprlError
 from .files import atomic_write, write_text_atomic
 from .mesh import FaceMesh
@@ -158,16 +159,9 @@ CACHE_FORMAT = 1
 #: area, not by their first step); part of every
 #: descriptor key, so descriptors made before are not read (the meshes and potentials still are).
 DESCRIPTOR_REVISION = 4
-#: The stages the cache stores, each in its own sub-folder.
-STAGES = ("preprocess", "potentials", "descriptor", "pairs")
-#: The environment variable that names the cache folder.
-ENV_VAR = "TPRL_CACHE_DIR"
 
 #: What :meth:`Cache.verify` records in the cache folder: when it ran and what it found.
 VERIFIED_FILE = "verified.json"
-#: A temporary file untouched for this long (seconds) was left by a writer that stopped; younger ones may
-#: belong to a writer at work in another process (a write takes well under a minute).
-STALE_TEMP_SECONDS = 3600
 #: :meth:`Cache.pair_values` computes the missing pairs of about this many at a time (whole rows) and writes
 #: their rows before going on: about 2 minutes of ICP on two cores lost at most when a run is stopped, and
 #: few enough calls that starting the workers of each (or scattering the items to Dask) does not count.

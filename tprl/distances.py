@@ -40,6 +40,7 @@ from typing import Callable, Sequence
 import numpy as np
 from scipy.spatial import cKDTree
 
+from .config.matching import CURVE_METRICS
 from .errors import ConfigError, TprlError
 
 log = logging.getLogger(__name__)
@@ -999,12 +1000,13 @@ def _matcher(name):
 
 
 #: The named metrics between two descriptors (the curve matchers with their default options:
-#: uniform weights; ``fusion`` needs fitted impostor statistics, see :func:`tprl.compare`).
+#: uniform weights; ``fusion`` needs fitted impostor statistics, see :func:`tprl.compare`); their
+#: names, in this order, are :data:`tprl.config.distances.DESCRIPTOR_METRICS`.
 METRICS: dict[str, Callable] = {
     "hausdorff": _hausdorff,
     "hausdorff_normalized": functools.partial(_hausdorff, normalized=True),
     "indexed": _indexed,
-    **{name: _matcher(name) for name in ("elastic_radial", "elastic_levels", "indexed_weighted", "fusion")},
+    **{name: _matcher(name) for name in CURVE_METRICS},
 }
 
 #: The metrics that can prepare each item once for many pairs: name -> (prepare, compare_pairs), with
@@ -1060,7 +1062,7 @@ def compare(a, b, metric: str = "hausdorff", *, weights=None, **match_options) -
     a, b = (d if isinstance(d, Descriptor) else load_descriptor(d) for d in (a, b))
     if metric not in METRICS:
         raise ConfigError(f"unknown metric {metric!r}; choose from {', '.join(METRICS)}")
-    from .matching import CURVE_METRICS, MatchConfig, pair_distance
+    from .matching import MatchConfig, pair_distance
 
     if metric in CURVE_METRICS:
         return pair_distance(metric, a, b, MatchConfig(**match_options), weights)

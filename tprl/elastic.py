@@ -116,13 +116,14 @@ from __future__ import annotations
 import functools
 import logging
 import math
-from dataclasses import dataclass
 from fractions import Fraction
 
 import numpy as np
 
+from .config.elastic import (COMBINE_RULES, DEFAULT_NEIGHBOURHOOD, DEFAULT_ROTATION_ITERATIONS, MIN_SAMPLES,
+                             ElasticOptions, check_options)
 from .distances import kabsch_rotation
-from .errors import ConfigError, ConfigTypeError, TprlError
+from .errors import TprlError
 
 __all__ = [
     "DEFAULT_NEIGHBOURHOOD",
@@ -136,15 +137,6 @@ __all__ = [
 
 logger = logging.getLogger("tprl.elastic")
 
-#: Largest step of the DP path along either axis: slopes of gamma from 1/5 to 5 (19 directions).
-DEFAULT_NEIGHBOURHOOD = 5
-#: DP solves alternated with the closed-form rotation when ``rotation=True`` (3 alternations
-#: of the rotation with the Newton refinement follow).
-DEFAULT_ROTATION_ITERATIONS = 1
-#: The ways :func:`face_elastic_distance` combines per-curve distances.
-COMBINE_RULES = ("mean", "trimmed", "median")
-
-_MIN_SAMPLES = 4
 _REFINE_ITERATIONS = 8  # Newton steps on the warp, at most (see the module notes)
 _MIN_STEP = 1e-3  # shortest interval of a refined warp, in samples of q2 per sample of q1
 _REFINED_ROTATIONS = 3  # rotation updates alternated with the refinement, when rotation=True
@@ -164,8 +156,8 @@ def _check_curve_stack(curves, name: str, *, stack: bool) -> np.ndarray:
     ndim = 3 if stack else 2
     if arr.ndim != ndim or arr.shape[-1] != 3:
         raise ValueError(f"{name} must have shape {want}; got shape {arr.shape}")
-    if arr.shape[-2] < _MIN_SAMPLES:
-        raise ValueError(f"{name} must have at least {_MIN_SAMPLES} samples per curve; "
+    if arr.shape[-2] < MIN_SAMPLES:
+        raise ValueError(f"{name} must have at least {MIN_SAMPLES} samples per curve; "
                          f"got shape {arr.shape}")
     return np.ascontiguousarray(arr, dtype=np.float64)
 
@@ -179,27 +171,6 @@ def _check_curve_values(arr: np.ndarray, name: str, closed: bool) -> None:
     if closed and np.any(np.all(arr[..., 0, :] == arr[..., -1, :], axis=-1)):
         raise ValueError(f"{name}: closed curves are given without repeating the first sample, but a "
                          f"last sample equals the first; pass curve[:-1] (or curves[:, :-1])")
-
-
-def check_options(*, closed, rotation, grid, neighbourhood, rotation_iterations, seed_step, refine,
-                   seed_window=None):
-    """The options of a public call, checked, as an :class:`_Options`."""
-    for key, value in (("closed", closed), ("rotation", rotation), ("refine", refine)):
-        if not isinstance(value, (bool, np.bool_)):
-            raise ConfigTypeError(f"{key} must be a bool; got {type(value).__name__} {value!r}")
-    for key, value, low in (("grid", grid, _MIN_SAMPLES), ("neighbourhood", neighbourhood, 1),
-                            ("rotation_iterations", rotation_iterations, 1), ("seed_step", seed_step, 1),
-                            ("seed_window", seed_window, 0)):
-        if value is None and key in ("grid", "seed_step", "seed_window"):
-            continue
-        if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
-            raise ConfigTypeError(f"{key} must be an int; got {type(value).__name__} {value!r}")
-        if value < low:
-            raise ConfigError(f"{key} must be >= {low}; got {value}")
-    return _Options(closed=bool(closed), rotation=bool(rotation), grid=None if grid is None else int(grid),
-                    neighbourhood=int(neighbourhood), rotation_iterations=int(rotation_iterations),
-                    seed_step=None if seed_step is None else int(seed_step), refine=bool(refine),
-                    seed_window=None if seed_window is None else int(seed_window))
 
 
 # ---------------------------------------------------------------------------
@@ -864,7 +835,7 @@ def _refine_both_ways(q1, q2, R, gamma, periodic, rotation):
     return out
 
 
-def _align(q1, q2, opts: "_Options", *, periodic=False):
+def _align(q1, q2, opts: ElasticOptions, *, periodic=False):
     """Best inner products (B,) of SRVs on grids, q1 (B, T1, 3) and q2 (B, T2, 3).
 
     The DP (alternated with the best rotation when ``opts.rotation``), then the Newton
@@ -912,7 +883,7 @@ def _closed_grid(q: np.ndarray, shifts: np.ndarray) -> np.ndarray:
     return q[np.arange(q.shape[0])[:, None], idx]
 
 
-def _align_closed(q1, q2, opts: "_Options"):
+def _align_closed(q1, q2, opts: ElasticOptions):
     """Best inner products (B,) of closed SRVs q1, q2 (B, T, 3), over the seed of q2 too.
 
     One DP per candidate seed: every ``seed_step``-th sample, then the two samples beside
@@ -952,21 +923,7 @@ def _align_closed(q1, q2, opts: "_Options"):
     return np.maximum(scores.max(axis=1), refined)
 
 
-@dataclass(frozen=True)
-class _Options:
-    """The checked options of one call (see :func:`elastic_distances`)."""
-
-    closed: bool
-    rotation: bool
-    grid: int | None
-    neighbourhood: int
-    rotation_iterations: int
-    seed_step: int | None
-    refine: bool
-    seed_window: int | None = None
-
-
-def batch_distances(a: np.ndarray, b: np.ndarray, opts: _Options) -> np.ndarray:
+def batch_distances(a: np.ndarray, b: np.ndarray, opts: ElasticOptions) -> np.ndarray:
     """Elastic distances (n,) between trusted, finite curve stacks (n, Ta, 3) and (n, Tb, 3).
 
     Pairs are processed in chunks of about :data:`_CHUNK_NODES` DP nodes, which bounds the

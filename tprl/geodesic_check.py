@@ -14,7 +14,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from .geodesics import METHODS, GeodesicSolver, parse_sources
+from .config.geodesics import BUILTIN_SURFACES, METHODS
+from .geodesics import GeodesicSolver, parse_sources
 from .mesh import validate_mesh
 
 __all__ = ["MethodCheck", "GeodesicsCheck", "geodesics_check", "relative_errors", "builtin_case", "BUILTIN_SURFACES"]
@@ -156,10 +157,6 @@ def geodesics_check(V, F, sources, *, methods=METHODS, truth=None, truth_name: s
         rows.append(MethodCheck(method, seconds, *vs_exact, *vs_truth))
     return GeodesicsCheck(name, len(V), len(F), tuple(int(s) for s in src),
                           truth_name if truth is not None else None, float(min_fraction), tuple(rows))
-
-
-#: The built-in surfaces with analytic geodesics that the cross-check can run on.
-BUILTIN_SURFACES = ("sphere", "disk")
 
 
 def builtin_case(name: str):

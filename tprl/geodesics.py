@@ -45,15 +45,13 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse import csgraph
 
+from .config.geodesics import METHODS
 from .errors import GeodesicError, LandmarkError, UnreachableVerticesError
 from .mesh import barycentric_coordinates, connected_components, edge_lengths, mesh_edges, validate_mesh
 
 __all__ = ["METHODS", "GeodesicSolver", "geodesic_distances", "SurfacePoints", "locate_on_surface"]
 
 log = logging.getLogger("tprl.geodesics")
-
-#: The geodesic methods, in order of speed.
-METHODS = ("dijkstra", "heat", "exact")
 
 
 @dataclass(frozen=True)

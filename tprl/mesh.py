@@ -12,6 +12,7 @@ from typing import Mapping
 import igl
 import numpy as np
 
+from .config.landmarks import REFERENCE_LANDMARKS
 from .errors import LandmarkError, MeshFormatError, MissingLandmarkError
 from .files import show
 
@@ -34,10 +35,6 @@ __all__ = [
     "compact",
     "barycentric_coordinates",
 ]
-
-#: Names of the paper's three reference points, in the order the CLI and the
-#: landmark files use: right eye outer corner, left eye outer corner, nose tip.
-REFERENCE_LANDMARKS = ("right_eye_outer", "left_eye_outer", "nose_tip")
 
 #: How far from the surface of its mesh a landmark may lie, as a fraction of the bounding-box diagonal
 #: of the vertices the faces use (about 5 mm on a face), or one mean edge length where that is more (a

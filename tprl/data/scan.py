@@ -16,15 +16,9 @@ import numpy as np
 
 from ..errors import ConfigError
 from ..mesh import FaceMesh
+from .expressions import EXPRESSION_NAMES, EXPRESSIONS
 
 __all__ = ["EXPRESSIONS", "EXPRESSION_NAMES", "ScanInfo", "FaceScan", "FaceDataset"]
-
-#: BU-3DFE's expression codes: neutral, then the six prototypic expressions.
-EXPRESSIONS = ("NE", "AN", "DI", "FE", "HA", "SA", "SU")
-EXPRESSION_NAMES = {
-    "NE": "neutral", "AN": "anger", "DI": "disgust", "FE": "fear",
-    "HA": "happiness", "SA": "sadness", "SU": "surprise",
-}
 
 
 @dataclass(frozen=True)

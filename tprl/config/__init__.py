@@ -5,18 +5,26 @@ reads a config tree (a config whose fields hold other configs, such as
 :class:`~tprl.study.StudyConfig`) as one table of flat keys, from which the
 TOML keys are read (:func:`flatten_options`) and the command-line flags made
 (``tprl.cli.options``).
+
+The package's modules hold the configuration of each stage, and the names
+the configurations use (:mod:`tprl.config.preprocess`, :mod:`tprl.config.descriptor`,
+:mod:`tprl.config.matching`, :mod:`tprl.config.study`, ...); each stage's module
+exports its own.  None of them imports numpy or anything heavier, so that the
+command line makes its options, with their defaults, without loading the
+library: a check accepts numpy's numbers through :mod:`numbers` and
+:func:`is_bool`.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import numbers
+import sys
 from collections.abc import Mapping
 
-import numpy as np
+from ..errors import ConfigError, ConfigTypeError
 
-from .errors import ConfigError, ConfigTypeError
-
-__all__ = ["Option", "check_count", "config_from_dict", "config_options", "config_to_dict", "flatten_options",
+__all__ = ["Option", "check_count", "is_bool", "config_from_dict", "config_options", "config_to_dict", "flatten_options",
            "nested_configs", "option", "with_overrides"]
 
 
@@ -42,9 +50,16 @@ def with_overrides(cls, config, overrides: dict, *, what: str):
     return config
 
 
+def is_bool(value) -> bool:
+    """Whether ``value`` is True or False: Python's, or numpy's (without importing numpy: it cannot be numpy's
+    unless numpy is imported)."""
+    numpy = sys.modules.get("numpy")
+    return isinstance(value, bool) or (numpy is not None and isinstance(value, numpy.bool_))
+
+
 def check_count(name: str, value, lo: int, hi: int) -> int:
     """``value`` as an int if it is an integer from ``lo`` to ``hi``; else a ValueError naming ``name``."""
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not lo <= value <= hi:
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or not lo <= value <= hi:
         raise ConfigError(f"{name} must be an integer from {lo} to {hi}, got {value!r}")
     return int(value)
 
