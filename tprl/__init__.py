@@ -15,18 +15,13 @@ The pipeline, one module per stage::
     tprl.data        face populations and database readers
 
 The most used names are available here directly, e.g. ``tprl.describe``;
-they are imported on first use, so ``import tprl`` stays fast.  (The
+they are imported on first use, so ``import tprl`` stays fast; so is
+``__version__`` (the package metadata's, which takes importlib.metadata).  (The
 pre-processing function is ``tprl.preprocess.preprocess``: a top-level
 ``tprl.preprocess`` would be shadowed by its own module once imported.)
 """
 
 from importlib import import_module
-from importlib.metadata import PackageNotFoundError, version as _version
-
-try:
-    __version__ = _version("tprl")
-except PackageNotFoundError:  # running from a source tree that is not installed
-    __version__ = "0.0.0+local"
 
 _PUBLIC = {
     "FaceMesh": "mesh",
@@ -55,13 +50,25 @@ _PUBLIC = {
 __all__ = ["__version__", *_PUBLIC]
 
 
+def _package_version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("tprl")
+    except PackageNotFoundError:  # running from a source tree that is not installed
+        return "0.0.0+local"
+
+
 def __getattr__(name):
-    if name in _PUBLIC:
+    if name == "__version__":
+        value = _package_version()
+    elif name in _PUBLIC:
         value = getattr(import_module(f".{_PUBLIC[name]}", __name__), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module 'tprl' has no attribute {name!r}")
+    else:
+        raise AttributeError(f"module 'tprl' has no attribute {name!r}")
+    globals()[name] = value
+    return value
 
 
 def __dir__():
-    return sorted(set(globals()) | set(_PUBLIC))
+    return sorted(set(globals()) | {"__version__", *_PUBLIC})

@@ -2,6 +2,10 @@
 
 Every public entry of tprl that takes ``(V, F)`` validates them once with
 :func:`validate_mesh`; private helpers trust what they are given.
+
+libigl is imported by the functions that call it, not with the module: the
+mesh record, the file readers (:mod:`tprl.io`) and the command line's
+argument parsing do not need it (its import takes about 0.2 s).
 """
 
 from __future__ import annotations
@@ -9,7 +13,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Mapping
 
-import igl
 import numpy as np
 
 from .config.landmarks import REFERENCE_LANDMARKS
@@ -162,6 +165,8 @@ def check_surface(V, F, *, name: str = "mesh") -> None:
     ...     print(error)  # doctest: +ELLIPSIS
     one.obj: every vertex of its 1 triangle lies on the border: ...
     """
+    import igl
+
     triangles = f"{len(F)} triangle" + ("s" if len(F) > 1 else "")
     # One sort of the half-edges gives both the edges and the border (libigl's edges and
     # boundary_facets sort them once each: this is about 3 times faster on a 190,000-triangle scan).
@@ -245,6 +250,8 @@ def check_landmarks_on_surface(V, F, points, names, *, source: str, mesh_name: s
     LandmarkError
         Naming ``source`` (and line), the first landmark too far, its distance and the tolerance.
     """
+    import igl
+
     P = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     if len(P) == 0:
         return np.zeros(0)
@@ -302,6 +309,8 @@ def mesh_edges(F):
     >>> mesh_edges(np.array([[0, 1, 2], [2, 1, 3]])).tolist()
     [[0, 1], [0, 2], [1, 2], [1, 3], [2, 3]]
     """
+    import igl
+
     if len(F) == 0:  # libigl cannot take an empty F
         return np.zeros((0, 2), dtype=np.int64)
     return _lexicographic(igl.edges(F))
@@ -339,6 +348,8 @@ def connected_components(F, n_vertices):
     >>> n, labels.tolist()
     (4, [0, 0, 1, 0, 2, 2, 2, 3])
     """
+    import igl
+
     # libigl labels the vertices up to max(F) (unused ones included), in index order
     labels = igl.vertex_components(F) if len(F) else np.zeros(0, dtype=np.int64)
     n = int(labels.max()) + 1 if len(labels) else 0
@@ -366,6 +377,8 @@ def boundary_edges(F):
     >>> boundary_edges(np.array([[0, 1, 2], [2, 1, 3]])).tolist()
     [[0, 1], [0, 2], [1, 3], [2, 3]]
     """
+    import igl
+
     return _lexicographic(np.sort(igl.boundary_facets(F)[0], axis=1))
 
 
@@ -389,6 +402,8 @@ def compact(V, F):
     >>> W[:, 0].tolist(), G.tolist(), new_index.tolist()
     ([0.0, 6.0, 12.0], [[0, 1, 2]], [0, -1, 1, -1, 2])
     """
+    import igl
+
     V, F, new_index, _ = igl.remove_unreferenced(V, F)
     return V, F, new_index
 
@@ -422,6 +437,8 @@ def barycentric_coordinates(P, A, B, C, *, clip: bool = False):
     >>> barycentric_coordinates(np.array([[2.0, -1.0, 0.0]]), A, B, C, clip=True).tolist()
     [[1.0, 0.0, 0.0]]
     """
+    import igl
+
     L = igl.barycentric_coordinates(P, A, B, C)
     degenerate = ~np.isfinite(L).all(axis=1)
     if degenerate.any():
