@@ -24,7 +24,6 @@ import logging
 import sys
 import traceback
 
-from .. import __version__
 from ..errors import TprlError
 from . import cache, data, face, population, robustness
 
@@ -36,13 +35,26 @@ def build_parser() -> argparse.ArgumentParser:
         prog="tprl",
         description="Three-polar radial-level (3PRL) description and comparison of 3D faces.",
     )
-    parser.add_argument("--version", action="version", version=f"tprl {__version__}")
+    parser.add_argument("--version", action=_Version, help="show program's version number and exit")
     parser.add_argument("-v", "--verbose", action="count", default=0,
                         help="log what each stage does (-vv for debug)")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for group in (face, data, population, cache, robustness):
         group.add_commands(sub)
     return parser
+
+
+class _Version(argparse.Action):
+    """``--version``: argparse's, with the version looked up when asked for (its metadata is slow to read)."""
+
+    def __init__(self, option_strings, dest=argparse.SUPPRESS, default=argparse.SUPPRESS, help=None):
+        super().__init__(option_strings, dest=dest, default=default, nargs=0, help=help)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        from .. import __version__
+
+        print(f"tprl {__version__}")
+        parser.exit()
 
 
 #: Errors a user can act on: reported as one line. Anything else is a bug and keeps its traceback.
@@ -71,6 +83,8 @@ def main(argv=None) -> int:
         print(f"tprl: error: {_message(exc)}", file=sys.stderr)
         return 2
     except Exception:  # a bug, not bad input: keep the traceback
+        from .. import __version__
+
         traceback.print_exc()
         print(f"tprl: this is a bug in tprl {__version__}, not a problem with your input: please report it "
               "with the command and the traceback above", file=sys.stderr)

@@ -1,11 +1,11 @@
-"""The ``tprl cache`` commands (:mod:`tprl.cache`)."""
+"""The ``tprl cache`` commands (:mod:`tprl.cache`, imported when a command runs)."""
 
 from __future__ import annotations
 
 import json
 from pathlib import Path
 
-from ..cache import ENV_VAR, STAGES, STALE_TEMP_SECONDS, Cache, code_fingerprint, default_cache_dir
+from ..config.cache import ENV_VAR, STAGES, STALE_TEMP_SECONDS
 
 __all__ = ["add_commands"]
 
@@ -63,6 +63,8 @@ def add_commands(subparsers) -> None:
 
 
 def _run_info(args) -> int:
+    from ..cache import Cache, code_fingerprint, default_cache_dir
+
     info = Cache(default_cache_dir(args.cache_dir)).info()
     if args.json:
         print(json.dumps(info.to_dict(), indent=2))
@@ -89,6 +91,8 @@ def _run_info(args) -> int:
 
 
 def _run_verify(args) -> int:
+    from ..cache import Cache, default_cache_dir
+
     report = Cache(default_cache_dir(args.cache_dir)).verify()
     status = 0 if report.healthy else 2 if report.not_removed else 1
     if args.json:
@@ -124,6 +128,8 @@ def _total(counts) -> int:
 
 
 def _run_clear(args) -> int:
+    from ..cache import Cache, default_cache_dir
+
     cache = Cache(default_cache_dir(args.cache_dir))
     before = cache.info()
     removed = cache.clear(args.stage)

@@ -20,7 +20,7 @@ import sys
 from pathlib import Path
 
 from ..errors import ConfigError, MeshFormatError, TprlError
-from ..data.scan import EXPRESSIONS, FaceScan
+from ..data.expressions import EXPRESSIONS
 
 __all__ = ["add_commands"]
 
@@ -237,6 +237,8 @@ def _read_file(path: Path):
 
 def _entry(item) -> dict:
     """The JSON record of a scan (or of a mesh with partial labels)."""
+    from ..data.scan import FaceScan
+
     if isinstance(item, FaceScan):
         mesh = item.mesh
         record = {"path": item.info.source, "database": item.info.meta.get("database", "unknown"),

@@ -7,10 +7,7 @@ import os
 import time
 from pathlib import Path
 
-import numpy as np
-
 from ..errors import ConfigError, TprlError
-from ..mesh import FaceMesh
 from .options import add_option_flags, given_options, int_list, landmarks_argument
 
 __all__ = ["add_commands"]
@@ -26,8 +23,7 @@ def add_commands(sub) -> None:
 
 
 def _add_geodesics_check(sub):
-    from ..geodesic_check import BUILTIN_SURFACES
-    from ..geodesics import METHODS
+    from ..config.geodesics import BUILTIN_SURFACES, METHODS
 
     p = sub.add_parser(
         "geodesics-check",
@@ -54,6 +50,8 @@ def _add_geodesics_check(sub):
 
 def _spread_vertices(V, k: int):
     """k vertices spread over the mesh by farthest-point sampling from vertex 0 (deterministic)."""
+    import numpy as np
+
     chosen = [0]
     d = np.linalg.norm(V - V[0], axis=1)
     for _ in range(k - 1):
@@ -63,6 +61,8 @@ def _spread_vertices(V, k: int):
 
 
 def _run_geodesics_check(args):
+    import numpy as np
+
     from ..geodesic_check import builtin_case, geodesics_check
 
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
@@ -102,7 +102,7 @@ _PREPROCESS_FLAGS = ("target_vertices", "target_edge_length", "remesh", "remesh_
 
 def _add_preprocess(sub):
     from ..config import config_options
-    from ..preprocess import PreprocessConfig
+    from ..config.preprocess import PreprocessConfig
 
     p = sub.add_parser(
         "preprocess",
@@ -170,6 +170,7 @@ def _run_landmarks(args):
     config = DetectConfig() if args.min_confidence is None else DetectConfig(min_confidence=args.min_confidence)
     mesh, found = with_detected_landmarks(read_mesh(args.mesh), config)
     def draw():
+        from ..mesh import FaceMesh
         from ..viz import plot_mesh
 
         shown = FaceMesh(mesh.V, mesh.F, found.points, mesh.name)
@@ -187,8 +188,8 @@ _DESCRIBE_FLAGS = ("levels", "lines", "geodesic", "extract", "alpha", "represent
 
 def _add_describe(sub):
     from ..config import config_options
-    from ..descriptor import DescriptorConfig
-    from ..preprocess import RAW_OPTION, PreprocessConfig
+    from ..config.descriptor import DescriptorConfig
+    from ..config.preprocess import RAW_OPTION, PreprocessConfig
 
     p = sub.add_parser(
         "describe",
@@ -278,7 +279,7 @@ def _write_with_figure(write, output: Path, draw, figure: Path | None) -> None:
 
 
 def _add_compare(sub):
-    from ..distances import METRICS
+    from ..config.distances import DESCRIPTOR_METRICS
 
     p = sub.add_parser(
         "compare",
@@ -289,7 +290,7 @@ def _add_compare(sub):
     )
     p.add_argument("a", type=Path, help="a descriptor (.npz)")
     p.add_argument("b", type=Path, help="another descriptor (.npz)")
-    p.add_argument("--metric", default="hausdorff", choices=tuple(METRICS), help="default hausdorff")
+    p.add_argument("--metric", default="hausdorff", choices=DESCRIPTOR_METRICS, help="default hausdorff")
     p.add_argument("--weights", help="curve matchers: weights fitted by tprl fit-weights (W.npz), or 'upper'")
     p.set_defaults(run=_run_compare)
 

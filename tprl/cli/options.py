@@ -4,7 +4,7 @@ Every option of a config has one flag, made from its field by
 :func:`add_option_flags`: ``--levels`` from ``DescriptorConfig.levels``,
 ``--curve-trim`` from ``MatchConfig.trim`` (keyed ``curve_trim`` in a study),
 with the field's help and default.  The study's options
-(:data:`tprl.study.STUDY_OPTIONS`) are shared by ``study``, ``benchmark``,
+(:data:`tprl.config.study.STUDY_OPTIONS`) are shared by ``study``, ``benchmark``,
 ``fit-weights``, ``ablate`` and ``robustness``; a TOML file (``--config``)
 gives defaults that the flags override (:func:`study_options`).
 """
@@ -61,7 +61,7 @@ def add_option_flags(p, options: dict, keys, *, help: dict | None = None) -> Non
     ----------
     p : argparse.ArgumentParser or argument group
     options : dict of str to Option
-        E.g. :data:`tprl.study.STUDY_OPTIONS`, or ``tprl.config.config_options(DescriptorConfig)``.
+        E.g. :data:`tprl.config.study.STUDY_OPTIONS`, or ``tprl.config.config_options(DescriptorConfig)``.
     keys : iterable of str
         Which options get a flag, in order.
     help : dict of str to str, optional
@@ -100,7 +100,7 @@ def given_options(args, keys) -> dict:
 
 def add_study_options(p, out_help: str = "output folder"):
     """``--config``, the options that choose the faces and the base description (:data:`FACE_FLAGS`), ``--out``."""
-    from ..study import STUDY_OPTIONS
+    from ..config.study import STUDY_OPTIONS
 
     p.add_argument("--config", type=Path, help="a TOML file of options (see experiments/configs/)")
     add_option_flags(p, STUDY_OPTIONS, FACE_FLAGS)
@@ -109,14 +109,14 @@ def add_study_options(p, out_help: str = "output folder"):
 
 def match_flags() -> tuple:
     """The curve matchers' options: ``weights`` and every option of the study's ``match`` config."""
-    from ..study import STUDY_OPTIONS
+    from ..config.study import STUDY_OPTIONS
 
     return ("weights", *(key for key, o in STUDY_OPTIONS.items() if o.section == "match"))
 
 
 def add_match_options(p):
     """The options of the curve matchers (elastic_radial, elastic_levels, indexed_weighted, fusion)."""
-    from ..study import STUDY_OPTIONS
+    from ..config.study import STUDY_OPTIONS
 
     add_option_flags(p, STUDY_OPTIONS, match_flags())
 
@@ -138,9 +138,9 @@ def study_options(args, *tables) -> dict:
     """The study options of ``tables`` (a config file's; later ones win), the flags given laid over, by flat key.
 
     Each table may give options flat or in nested tables (``[study.descriptor]``):
-    see :func:`tprl.study.flat_study_options`.
+    see :func:`tprl.config.study.flat_study_options`.
     """
-    from ..study import STUDY_OPTIONS, flat_study_options
+    from ..config.study import STUDY_OPTIONS, flat_study_options
 
     options = {}
     for table in tables:

@@ -6,8 +6,6 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
 from ..errors import ConfigError
 from .options import (add_match_options, add_option_flags, add_study_options, int_list, progress_bars, read_toml,
                       study_options)
@@ -24,7 +22,7 @@ def add_commands(sub) -> None:
 
 
 def _add_study(sub):
-    from ..study import STUDY_OPTIONS
+    from ..config.study import STUDY_OPTIONS
 
     p = sub.add_parser(
         "study",
@@ -43,13 +41,13 @@ def _add_study(sub):
 
 
 def _study_config(args):
-    from ..study import StudyConfig
+    from ..config.study import StudyConfig
 
     return StudyConfig.from_options(**study_options(args, read_toml(args.config, "study")))
 
 
 def _run_study(args):
-    from ..matching import CURVE_METRICS
+    from ..config.matching import CURVE_METRICS
     from ..study import format_interval, run_study, write_study
 
     config = _study_config(args)
@@ -84,7 +82,7 @@ def _run_study(args):
 
 
 def _add_benchmark(sub):
-    from ..study import STUDY_OPTIONS
+    from ..config.study import STUDY_OPTIONS
 
     p = sub.add_parser(
         "benchmark",
@@ -129,7 +127,7 @@ def _run_benchmark(args):
 
 
 def _add_fit_weights(sub):
-    from ..study import STUDY_OPTIONS
+    from ..config.study import STUDY_OPTIONS
 
     p = sub.add_parser(
         "fit-weights",
@@ -153,7 +151,10 @@ def _add_fit_weights(sub):
 
 
 def _run_fit_weights(args):
-    from ..study import StudyConfig, fit_population_weights
+    import numpy as np
+
+    from ..config.study import StudyConfig
+    from ..study import fit_population_weights
 
     options = study_options(args, read_toml(args.config, "study"))
     options.setdefault("protocol", "identification")

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from ..robustness import QUICK_OPTIONS, QUICK_STUDY, RobustnessConfig, run_robustness, write_robustness
 from .options import add_study_options, progress_bars, read_toml, study_options
 
 __all__ = ["add_commands", "robustness_config"]
@@ -31,8 +30,10 @@ def add_commands(subparsers) -> None:
     p.set_defaults(run=_run_robustness)
 
 
-def robustness_config(args) -> RobustnessConfig:
+def robustness_config(args):
     """The :class:`~tprl.robustness.RobustnessConfig` of the parsed arguments (flags over --config over defaults)."""
+    from ..robustness import QUICK_OPTIONS, QUICK_STUDY, RobustnessConfig
+
     options = read_toml(args.config, "robustness")
     tables = [read_toml(args.config, "study"), options.pop("study", {})]
     if args.quick:
@@ -48,6 +49,8 @@ def robustness_config(args) -> RobustnessConfig:
 
 
 def _run_robustness(args):
+    from ..robustness import run_robustness, write_robustness
+
     config = robustness_config(args)
     result = run_robustness(config, progress=progress_bars)
     written = write_robustness(result, args.out)
