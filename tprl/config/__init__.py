@@ -24,8 +24,8 @@ from collections.abc import Mapping
 
 from ..errors import ConfigError, ConfigTypeError
 
-__all__ = ["Option", "check_count", "is_bool", "config_from_dict", "config_options", "config_to_dict", "flatten_options",
-           "nested_configs", "option", "with_overrides"]
+__all__ = ["Option", "check_count", "config_from_dict", "config_options", "config_to_dict", "flatten_options",
+           "is_bool", "nested_configs", "option", "with_overrides"]
 
 
 def with_overrides(cls, config, overrides: dict, *, what: str):
@@ -51,8 +51,10 @@ def with_overrides(cls, config, overrides: dict, *, what: str):
 
 
 def is_bool(value) -> bool:
-    """Whether ``value`` is True or False: Python's, or numpy's (without importing numpy: it cannot be numpy's
-    unless numpy is imported)."""
+    """Whether ``value`` is True or False, Python's or numpy's.
+
+    numpy is not imported for the check: a value cannot be numpy's unless numpy is.
+    """
     numpy = sys.modules.get("numpy")
     return isinstance(value, bool) or (numpy is not None and isinstance(value, numpy.bool_))
 
