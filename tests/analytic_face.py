@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import minimize
 
-from tprl.data.rangegrid import grid_mesh
+from tprl.io.rangegrid import grid_mesh
 from tprl.mesh import FaceMesh
 
 

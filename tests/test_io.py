@@ -91,6 +91,32 @@ def test_unknown_extension_names_the_file_and_the_known_ones(tmp_path, sphere):
     assert set(MESH_EXTENSIONS) == {".obj", ".ply", ".off", ".stl", ".wrl", ".vrml"}
 
 
+def test_range_images_are_read_by_their_readers_and_not_written(tmp_path, sphere):
+    import gzip
+
+    from test_bosphorus import bnt_bytes, face_grid
+    from test_frgc import abs_text, face_grid as abs_grid
+
+    from tprl.io import RANGE_IMAGE_EXTENSIONS
+    from tprl.io.abs import read_abs
+    from tprl.io.bnt import read_bnt
+
+    assert RANGE_IMAGE_EXTENSIONS == (".bnt", ".abs", ".abs.gz")
+    (tmp_path / "1.BNT").write_bytes(bnt_bytes(*face_grid()))
+    (tmp_path / "1.abs").write_text(abs_text(*abs_grid()))
+    (tmp_path / "1.abs.gz").write_bytes(gzip.compress((tmp_path / "1.abs").read_bytes()))
+    for name, reader in (("1.BNT", read_bnt), ("1.abs", read_abs), ("1.abs.gz", read_abs)):
+        mesh, truth = read_mesh(tmp_path / name), reader(tmp_path / name)
+        np.testing.assert_array_equal(mesh.V, truth.V)
+        np.testing.assert_array_equal(mesh.F, truth.F)
+        assert mesh.name == str(tmp_path / name) and mesh.n_faces > 1000
+    with pytest.raises(MeshFormatError, match=r"out\.bnt: tprl reads \.bnt range images but does not write them"):
+        write_mesh(tmp_path / "out.bnt", sphere)
+    with pytest.raises(MeshFormatError, match=r"and the range images \.bnt, \.abs, \.abs\.gz \(read only\)"):
+        read_mesh(tmp_path / "mesh.xyz")
+    assert not (tmp_path / "out.bnt").exists()
+
+
 # ---------------------------------------------------------------- VRML
 
 

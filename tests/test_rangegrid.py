@@ -1,4 +1,4 @@
-"""Tests of tprl.data.rangegrid: triangulating a range image over its valid points."""
+"""Tests of tprl.io.rangegrid: triangulating a range image over its valid points."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-from tprl.data.rangegrid import grid_mesh
+from tprl.io.rangegrid import grid_mesh
 from tprl.errors import MeshFormatError
 from tprl.mesh import mesh_edges
 

@@ -143,8 +143,6 @@ def _import(module: str, what: str):
 
 # ---------------------------------------------------------------- info
 
-_MESH_SUFFIXES = (".obj", ".ply", ".off", ".stl", ".wrl", ".vrml")
-
 
 def _run_info(args) -> int:
     path = args.path
@@ -228,9 +226,9 @@ def _read_file(path: Path):
         from ..data.bu3dfe import read_bu3dfe_scan
 
         return read_bu3dfe_scan(path)
-    if name.endswith(_MESH_SUFFIXES):
-        from ..io import read_mesh
+    from ..io import MESH_EXTENSIONS, read_mesh
 
+    if name.endswith(MESH_EXTENSIONS):
         return read_mesh(path), {"subject": None, "database": "mesh"}
     raise MeshFormatError(path, "not a scan file tprl knows (.wrl + .bnd, .bnt, .abs, or a mesh file)")
 

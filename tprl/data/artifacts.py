@@ -58,9 +58,9 @@ from scipy.spatial import cKDTree
 
 from ..errors import ConfigError, ConfigTypeError, MissingLandmarkError, TprlError
 from ..geodesics import locate_on_surface
+from ..io.rangegrid import grid_mesh
 from ..mesh import (FaceMesh, barycentric_coordinates, boundary_edges, compact, connected_components, mean_edge_length,
                     mesh_edges)
-from .rangegrid import grid_mesh
 
 __all__ = [
     "Artifacts",
@@ -800,7 +800,7 @@ def range_resample(V, F, count: int, rng: np.random.Generator, *, max_edge_ratio
     (barycentric interpolation in the triangle it falls in; where the
     surface folds over, the layer nearest the viewer, the largest z), grid
     points with no surface under them are dropped, and the rest are
-    triangulated by :func:`tprl.data.rangegrid.grid_mesh`, which drops
+    triangulated by :func:`tprl.io.rangegrid.grid_mesh`, which drops
     triangles across depth jumps and orients the normals to +z.
 
     Parameters
@@ -812,7 +812,7 @@ def range_resample(V, F, count: int, rng: np.random.Generator, *, max_edge_ratio
     rng : numpy.random.Generator
         Draws the grid's offset.
     max_edge_ratio : float
-        Passed to :func:`~tprl.data.rangegrid.grid_mesh`.
+        Passed to :func:`~tprl.io.rangegrid.grid_mesh`.
 
     Returns
     -------

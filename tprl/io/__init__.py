@@ -9,7 +9,14 @@ extension (case-insensitive):
 ``.off``                  Object File Format (:mod:`tprl.io.off`)
 ``.stl``                  STL, ascii or binary (:mod:`tprl.io.stl`)
 ``.wrl``, ``.vrml``       VRML 2.0 IndexedFaceSet, as BU-3DFE (:mod:`tprl.io.vrml`)
+``.bnt``                  Bosphorus range image, read only (:mod:`tprl.io.bnt`)
+``.abs``, ``.abs.gz``     FRGC range image, read only (:mod:`tprl.io.abs`)
 ========================  ==========================================================
+
+The range images are triangulated over their valid points (:mod:`tprl.io.rangegrid`).
+Landmark files are read by :func:`read_landmarks` (tprl's text format); a
+database's own (BU-3DFE ``.bnd``, Bosphorus ``.lm3``), whose reference points
+follow the database's rules, by :func:`tprl.data.landmark_files.read_scan_landmarks`.
 
 Every reader returns a :class:`~tprl.mesh.FaceMesh` named after the file and
 raises :class:`~tprl.errors.MeshFormatError` (naming the file and, for text
@@ -27,6 +34,8 @@ from pathlib import Path
 from ..errors import MeshFormatError
 from ..files import atomic_write, staged_folder, write_bytes_atomic, write_text_atomic
 from ..mesh import FaceMesh
+from .abs import read_abs
+from .bnt import read_bnt
 from .checks import writable_mesh
 from .landmarks import read_landmarks, write_landmarks
 from .obj import read_obj, write_obj
@@ -35,7 +44,7 @@ from .ply import read_ply, write_ply
 from .stl import read_stl, write_stl
 from .vrml import read_vrml, write_vrml
 
-__all__ = ["MESH_EXTENSIONS", "read_mesh", "write_mesh", "read_landmarks", "write_landmarks",
+__all__ = ["MESH_EXTENSIONS", "RANGE_IMAGE_EXTENSIONS", "read_mesh", "write_mesh", "read_landmarks", "write_landmarks",
            "atomic_write", "write_bytes_atomic", "write_text_atomic", "staged_folder"]
 
 _FORMATS = {  # extension: (reader, writer)
@@ -47,18 +56,32 @@ _FORMATS = {  # extension: (reader, writer)
     ".vrml": (read_vrml, write_vrml),
 }
 
+_RANGE_IMAGES = {  # extension: reader (the range images are read, not written)
+    ".bnt": read_bnt,
+    ".abs": read_abs,
+    ".abs.gz": read_abs,
+}
+
 #: File extensions :func:`read_mesh` and :func:`write_mesh` understand (lower case).
 MESH_EXTENSIONS = tuple(_FORMATS)
+#: File extensions of the range images :func:`read_mesh` also reads (lower case; not written).
+RANGE_IMAGE_EXTENSIONS = tuple(_RANGE_IMAGES)
 
 
-def _format(path):
+def _extension(path) -> str:
+    """The file's extension in lower case, ``.abs.gz`` whole."""
     if not isinstance(path, (str, Path)) and not hasattr(path, "__fspath__"):
         raise TypeError(f"path must be a str or path-like, got {type(path).__name__}")
-    suffix = Path(path).suffix.lower()
-    if suffix not in _FORMATS:
-        what = f"extension {suffix!r}" if suffix else "no extension"
-        raise MeshFormatError(path, f"unknown mesh format ({what}); supported extensions: {', '.join(MESH_EXTENSIONS)}")
-    return _FORMATS[suffix]
+    path = Path(path)
+    if path.name.lower().endswith(".abs.gz"):
+        return ".abs.gz"
+    return path.suffix.lower()
+
+
+def _unknown(path, extension: str) -> MeshFormatError:
+    what = f"extension {extension!r}" if extension else "no extension"
+    return MeshFormatError(path, f"unknown mesh format ({what}); supported extensions: {', '.join(MESH_EXTENSIONS)}, "
+                                 f"and the range images {', '.join(RANGE_IMAGE_EXTENSIONS)} (read only)")
 
 
 def read_mesh(path) -> FaceMesh:
@@ -67,14 +90,16 @@ def read_mesh(path) -> FaceMesh:
     Parameters
     ----------
     path : str or path-like
-        A ``.obj``, ``.ply``, ``.off``, ``.stl``, ``.wrl`` or ``.vrml`` file
+        A ``.obj``, ``.ply``, ``.off``, ``.stl``, ``.wrl`` or ``.vrml`` file, or
+        a range image: Bosphorus ``.bnt``, FRGC ``.abs`` or ``.abs.gz``
         (extension case-insensitive).  Polygons are split into triangle fans.
 
     Returns
     -------
     mesh : FaceMesh
-        ``V`` (n, 3) float64 in the file's vertex order (STL: distinct corners, sorted),
-        ``F`` (m, 3) int64, no landmarks, ``name=str(path)``.
+        ``V`` (n, 3) float64 in the file's vertex order (STL: distinct corners, sorted;
+        a range image: the valid points a triangle uses, in grid order), ``F`` (m, 3)
+        int64, no landmarks, ``name=str(path)``.
 
     Raises
     ------
@@ -93,7 +118,12 @@ def read_mesh(path) -> FaceMesh:
     >>> mesh.V.shape, mesh.F.tolist()
     ((3, 3), [[0, 1, 2]])
     """
-    return _format(path)[0](path)
+    extension = _extension(path)
+    if extension in _FORMATS:
+        return _FORMATS[extension][0](path)
+    if extension in _RANGE_IMAGES:
+        return _RANGE_IMAGES[extension](path)
+    raise _unknown(path, extension)
 
 
 def write_mesh(path, mesh, F=None) -> None:
@@ -115,6 +145,12 @@ def write_mesh(path, mesh, F=None) -> None:
     Raises
     ------
     MeshFormatError
-        On an unknown extension (``ValueError`` / ``TypeError`` on an invalid mesh).
+        On an unknown extension or a range image's (``ValueError`` / ``TypeError`` on an invalid mesh).
     """
-    _format(path)[1](path, writable_mesh(path, mesh, F))
+    extension = _extension(path)
+    if extension in _RANGE_IMAGES:
+        raise MeshFormatError(path, f"tprl reads {extension} range images but does not write them; write one of "
+                                    f"{', '.join(MESH_EXTENSIONS)}")
+    if extension not in _FORMATS:
+        raise _unknown(path, extension)
+    _FORMATS[extension][1](path, writable_mesh(path, mesh, F))
