@@ -151,3 +151,13 @@ def test_the_metric_names_are_the_metrics():
 
     assert tuple(METRICS) == DESCRIPTOR_METRICS
     assert _subparser("compare")._option_string_actions["--metric"].choices == DESCRIPTOR_METRICS
+
+
+def test_the_help_names_every_mesh_format():
+    from tprl.io import MESH_EXTENSIONS, RANGE_IMAGE_EXTENSIONS
+
+    for command in (["describe"], ["preprocess"], ["landmarks"], ["geodesics-check"]):
+        text = next(a.help for a in _subparser(*command)._actions if a.dest == "mesh")
+        missing = [e for e in (*MESH_EXTENSIONS, *RANGE_IMAGE_EXTENSIONS)
+                   if e != ".vrml" and not re.search(rf"{re.escape(e)}(?![\w.])", text)]  # .vrml: .wrl's other spelling
+        assert missing == [], (command, text)

@@ -5,7 +5,10 @@
     >>> import tprl
     >>> a = tprl.describe_file("F0001_NE00.obj", landmarks="F0001_NE00.lmk")  # doctest: +SKIP
     >>> b = tprl.describe_file("F0001_HA04.obj", landmarks="auto")            # doctest: +SKIP
+    >>> c = tprl.describe_file("F0002_NE00WH_F3D.wrl")                        # doctest: +SKIP
     >>> tprl.compare(a, b, metric="indexed")                                  # doctest: +SKIP
+
+(``c``: a BU-3DFE scan, whose ``.bnd`` beside it gives the reference points.)
 
 :func:`prepare_file` stops before the description (``tprl describe`` uses it
 to keep the stages for its figure); :func:`describe_file` goes on to the
@@ -16,15 +19,19 @@ in the descriptor's ``meta["landmarks"]`` (:func:`with_detection_record`).
 from __future__ import annotations
 
 import dataclasses
+import logging
 from collections.abc import Mapping
 from pathlib import Path
 
+from .data.landmark_files import landmark_file_beside, read_scan_landmarks
 from .descriptor import Descriptor, DescriptorConfig, check_reference_points_apart, describe
 from .errors import ConfigError, ConfigTypeError, MissingLandmarkError
 from .mesh import REFERENCE_LANDMARKS, check_landmarks_on_surface, check_surface, mean_edge_length
 from .preprocess import PreprocessConfig, preprocess
 
 __all__ = ["describe_file", "prepare_file", "with_detection_record"]
+
+log = logging.getLogger("tprl.pipeline")
 
 
 def prepare_file(path, landmarks=None, *, raw: bool = False, preprocess_config: PreprocessConfig | None = None,
@@ -34,12 +41,18 @@ def prepare_file(path, landmarks=None, *, raw: bool = False, preprocess_config: 
     Parameters
     ----------
     path : str or path-like
-        A mesh file (``.obj .ply .off .stl .wrl``), in millimetres.
+        A mesh file (``.obj .ply .off .stl .wrl``) or a range image (Bosphorus
+        ``.bnt``, FRGC ``.abs``, ``.abs.gz``), in millimetres (:func:`tprl.io.read_mesh`).
     landmarks : path, "auto", mapping or None
-        A landmark file (``tprl.io.read_landmarks``: right eye outer corner,
-        left eye outer corner, nose tip), ``"auto"`` to detect the points from
-        the geometry (:func:`tprl.landmarks.with_detected_landmarks`), a
-        mapping of landmark name to point, or None when the file carries them.
+        A landmark file: BU-3DFE ``.bnd``, Bosphorus ``.lm3`` (the reference
+        points as the database's reader finds them) or tprl's text format
+        (``tprl.io.read_landmarks``: right eye outer corner, left eye outer
+        corner, nose tip), see :func:`tprl.data.landmark_files.read_scan_landmarks`;
+        ``"auto"`` to detect the points from the geometry
+        (:func:`tprl.landmarks.with_detected_landmarks`); a mapping of landmark
+        name to point; or None (the default) for the database's landmark file
+        beside the scan (:func:`tprl.data.landmark_files.landmark_file_beside`:
+        the ``.bnd`` beside a ``.wrl``, the ``.lm3`` beside a ``.bnt``; logged).
         A file or mapping must hold the three, on the surface (within
         ``landmark_tolerance`` of the pre-processing, by default
         :func:`tprl.mesh.landmark_tolerance`) and apart
@@ -64,12 +77,13 @@ def prepare_file(path, landmarks=None, *, raw: bool = False, preprocess_config: 
     ------
     TprlError
         An unreadable file, a mesh no step can use (:func:`tprl.mesh.check_surface`),
-        a bad landmark file, no face found, a pre-processing step that fails; each
+        a bad landmark file, no landmarks given and none beside the scan (a
+        MissingLandmarkError), no face found, a pre-processing step that fails; each
         message names the file (the landmark file for an error in it).
     ConfigError
         ``raw`` with a ``preprocess_config`` (or ``False``), or an unknown pre-processing option.
     """
-    from .io import read_landmarks, read_mesh
+    from .io import read_mesh
 
     skip = preprocess_config is False
     if skip and (raw or preprocess_options):
@@ -82,6 +96,10 @@ def prepare_file(path, landmarks=None, *, raw: bool = False, preprocess_config: 
                           "is the raw-scan config)")
     mesh = read_mesh(path)
     check_surface(mesh.V, mesh.F, name=mesh.name)
+    if landmarks is None:
+        found = landmark_file_beside(path, required=True)
+        log.info("%s: landmarks from %s (%s)", path, found.path, found.what)
+        landmarks = found.path
     tolerance = None if skip else preprocess_options.get(
         "landmark_tolerance", preprocess_config.landmark_tolerance if preprocess_config else None)
     detected = None
@@ -99,9 +117,9 @@ def prepare_file(path, landmarks=None, *, raw: bool = False, preprocess_config: 
         check_landmarks_on_surface(mesh.V, mesh.F, [mesh.landmarks[n] for n in given], given, source=source,
                                    tolerance=tolerance)
         _check_apart(mesh, source)
-    elif landmarks is not None:
-        mesh = mesh.with_landmarks(read_landmarks(Path(landmarks), mesh=mesh, names=REFERENCE_LANDMARKS,
-                                                  tolerance=tolerance))
+    else:
+        mesh = mesh.with_landmarks(read_scan_landmarks(Path(landmarks), mesh, names=REFERENCE_LANDMARKS,
+                                                       tolerance=tolerance))
         _check_apart(mesh, str(landmarks))
     if not skip:
         base = preprocess_config or (PreprocessConfig.for_raw_scans() if raw else PreprocessConfig())

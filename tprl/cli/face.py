@@ -12,6 +12,12 @@ from .options import add_option_flags, given_options, int_list, landmarks_argume
 
 __all__ = ["add_commands"]
 
+#: The files ``tprl.io.read_mesh`` reads, for the help texts (written out: importing tprl.io takes numpy).
+_MESH_FILES = ".obj .ply .off .stl .wrl, or a range image: Bosphorus .bnt, FRGC .abs .abs.gz"
+#: Where a command finds the landmarks of a scan without --landmarks.
+_BESIDE_HELP = ("by default the database's own file beside the scan, if there is one (F.bnd beside F.wrl, F.lm3 "
+                "beside F.bnt)")
+
 
 def add_commands(sub) -> None:
     """Register the single-face commands on the CLI's sub-parsers."""
@@ -33,7 +39,7 @@ def _add_geodesics_check(sub):
                     "analytic truth on a built-in surface), with the time of each.",
     )
     where = p.add_mutually_exclusive_group(required=True)
-    where.add_argument("mesh", nargs="?", type=Path, help="mesh file (.obj .ply .off .stl .wrl)")
+    where.add_argument("mesh", nargs="?", type=Path, help=f"mesh file ({_MESH_FILES})")
     where.add_argument("--builtin", choices=BUILTIN_SURFACES,
                        help="a built-in surface with known geodesics instead of a file")
     src = p.add_mutually_exclusive_group()
@@ -111,9 +117,11 @@ def _add_preprocess(sub):
                     "component, close small holes and remesh it to a target vertex count "
                     "(the pre-processing of tprl describe and tprl study, whose defaults it has).",
     )
-    p.add_argument("mesh", type=Path, help="input mesh file")
+    p.add_argument("mesh", type=Path, help=f"input mesh file ({_MESH_FILES})")
     p.add_argument("-o", "--output", type=Path, required=True, help="output mesh file")
-    p.add_argument("--landmarks", type=Path, help="landmark file (right eye outer, left eye outer, nose tip)")
+    p.add_argument("--landmarks", type=Path,
+                   help=f"landmark file: BU-3DFE .bnd, Bosphorus .lm3, or rows '[name] x y z' (right eye outer, left "
+                        f"eye outer, nose tip); {_BESIDE_HELP}")
     p.add_argument("--landmarks-out", type=Path, help="write the carried-over landmarks here")
     add_option_flags(p, config_options(PreprocessConfig), _PREPROCESS_FLAGS)
     p.add_argument("--close-holes", type=int,
@@ -122,14 +130,27 @@ def _add_preprocess(sub):
     p.set_defaults(run=_run_preprocess)
 
 
+def _landmarks_beside(mesh_path):
+    """The database's landmark file beside the scan (printing which), or None."""
+    from ..data.landmark_files import landmark_file_beside
+
+    found = landmark_file_beside(mesh_path)
+    if found is None:
+        return None
+    print(f"landmarks: {found.path} ({found.what})")
+    return found.path
+
+
 def _run_preprocess(args):
-    from ..io import read_landmarks, read_mesh, write_landmarks, write_mesh
+    from ..data.landmark_files import read_scan_landmarks
+    from ..io import read_mesh, write_landmarks, write_mesh
     from ..preprocess import PreprocessConfig, preprocess
 
     start = time.perf_counter()
     mesh = read_mesh(args.mesh)
-    if args.landmarks:
-        mesh = mesh.with_landmarks(read_landmarks(args.landmarks, mesh=mesh))
+    landmarks = args.landmarks if args.landmarks is not None else _landmarks_beside(args.mesh)
+    if landmarks is not None:
+        mesh = mesh.with_landmarks(read_scan_landmarks(landmarks, mesh))
     options = given_options(args, _PREPROCESS_FLAGS)
     if args.close_holes is not None:
         options["close_holes"] = args.close_holes or None
@@ -153,7 +174,7 @@ def _add_landmarks(sub):
                     "landmark file ('name x y z' rows) that --landmarks reads.  A mesh with no face, two faces, "
                     "or a face too incomplete to trust is refused with the reason.",
     )
-    p.add_argument("mesh", type=Path, help="face mesh file (.obj .ply .off .stl .wrl), in millimetres")
+    p.add_argument("mesh", type=Path, help=f"face mesh file ({_MESH_FILES}), in millimetres")
     p.add_argument("-o", "--output", type=Path, required=True, help="output landmark file (.txt)")
     p.add_argument("--figure", type=Path, help="also draw the face and the points found (.png, .svg or .pdf)")
     p.add_argument("--min-confidence", type=float, help="refuse detections below this confidence (default 0.5)")
@@ -200,11 +221,12 @@ def _add_describe(sub):
                     "curve matchers compare: radial_curves (M, T, 3), radial_mask, level_curves (K, T, 3), "
                     "level_closed.  The defaults are tprl study's: the same file gives the same points.",
     )
-    p.add_argument("mesh", type=Path, help="face mesh file (.obj .ply .off .stl .wrl)")
-    p.add_argument("--landmarks", type=landmarks_argument, required=True,
-                   help="landmark file: three rows 'x y z' (optionally preceded by a name): "
-                        "right eye outer corner, left eye outer corner, nose tip; or 'auto' to detect "
-                        "them from the geometry (recorded in the .npz's metadata as detected)")
+    p.add_argument("mesh", type=Path, help=f"face mesh file ({_MESH_FILES})")
+    p.add_argument("--landmarks", type=landmarks_argument,
+                   help="landmark file: a BU-3DFE .bnd or Bosphorus .lm3 (the reference points as the study reads "
+                        "them), or three rows 'x y z' (optionally preceded by a name): right eye outer corner, left "
+                        f"eye outer corner, nose tip; {_BESIDE_HELP}; or 'auto' to detect them from the geometry "
+                        "(recorded in the .npz's metadata as detected)")
     add_option_flags(p, {"raw": RAW_OPTION}, ("raw",))
     p.add_argument("-o", "--output", type=Path, required=True, help="output .npz")
     add_option_flags(p, config_options(DescriptorConfig), _DESCRIBE_FLAGS)
@@ -234,10 +256,11 @@ def _run_describe(args):
     if args.no_preprocess and (raw or remeshing):
         raise ConfigError("--raw and --target-vertices are pre-processing options: they cannot go with "
                           "--no-preprocess")
-    if args.no_preprocess:
-        mesh, detected = prepare_file(args.mesh, args.landmarks, preprocess_config=False)
+    landmarks = args.landmarks if args.landmarks is not None else _landmarks_beside(args.mesh)
+    if args.no_preprocess:  # without landmarks, prepare_file says what it looked for and what to give
+        mesh, detected = prepare_file(args.mesh, landmarks, preprocess_config=False)
     else:
-        mesh, detected = prepare_file(args.mesh, args.landmarks, raw=raw, **remeshing)
+        mesh, detected = prepare_file(args.mesh, landmarks, raw=raw, **remeshing)
     if detected is not None:
         print(f"{args.mesh}: landmarks detected, {detected.summary()}")
     stages = describe_stages(mesh, config)

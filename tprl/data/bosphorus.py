@@ -67,6 +67,7 @@ __all__ = [
     "read_lm3",
     "parse_bosphorus_name",
     "read_bosphorus_scan",
+    "lm3_landmarks",
     "bosphorus_dataset",
 ]
 
@@ -238,14 +239,44 @@ def read_bosphorus_scan(path, *, lm3=None, max_edge_ratio: float | None = 5.0) -
         raise MeshFormatError(path, f"cannot be a FaceScan: it is {why}") from None
     lm3 = Path(lm3) if lm3 is not None else path.with_suffix(".lm3")
     mesh = read_bnt(path, max_edge_ratio=max_edge_ratio)
+    return FaceScan(info, mesh.with_landmarks(lm3_landmarks(lm3, mesh)))
+
+
+def lm3_landmarks(lm3, mesh, *, tolerance: float | None = None) -> dict[str, np.ndarray]:
+    """The named landmarks of a mesh from its Bosphorus ``.lm3`` file, as :func:`read_bosphorus_scan` reads them.
+
+    Parameters
+    ----------
+    lm3 : str or path-like
+        The landmark file of ``mesh``.
+    mesh : FaceMesh
+        The face, named after its file (for messages); any file name.
+    tolerance : float, optional
+        The largest distance of a landmark from the surface, in mesh units; by
+        default :func:`tprl.mesh.landmark_tolerance`.
+
+    Returns
+    -------
+    landmarks : dict of str to (3,) float64
+        Every landmark of the file (:func:`read_lm3`), the eye corners' sides
+        checked by position (see the module docstring).
+
+    Raises
+    ------
+    MeshFormatError
+        On a bad ``.lm3`` file.
+    LandmarkError
+        If the file lacks a reference point (a MissingLandmarkError) or a
+        landmark lies off the surface; the message names the ``.lm3`` file.
+    """
     marks = read_lm3(lm3)
     missing = [n for n in REFERENCE_LANDMARKS if n not in marks]
     if missing:
         raise MissingLandmarkError(f"{lm3}: no landmark {missing[0]!r} among its {len(marks)} (occluded?); a scan "
                                    f"needs {', '.join(REFERENCE_LANDMARKS)}")
     check_landmarks_on_surface(mesh.V, mesh.F, list(marks.values()), list(marks), source=str(lm3),
-                               mesh_name=str(path))
-    return FaceScan(info, mesh.with_landmarks(_checked_sides(marks, str(lm3))))
+                               mesh_name=mesh.name, tolerance=tolerance)
+    return _checked_sides(marks, str(lm3))
 
 
 def _checked_sides(marks: dict, name: str) -> dict:

@@ -87,6 +87,7 @@ __all__ = [
     "bu3dfe_frame",
     "bu3dfe_landmarks",
     "read_bu3dfe_scan",
+    "bnd_landmarks",
     "bu3dfe_dataset",
     "write_bu3dfe",
 ]
@@ -379,11 +380,39 @@ def read_bu3dfe_scan(path, *, bnd=None) -> FaceScan:
     info = _info(path)
     bnd = Path(bnd) if bnd is not None else path.with_suffix(".bnd")
     mesh = read_mesh(path)
-    _, points = read_bnd(bnd, n_vertices=mesh.n_vertices, mesh_name=str(path))
-    check_landmarks_on_surface(mesh.V, mesh.F, points, [f"row {k}" for k in range(BND_ROWS)], source=str(bnd),
-                               mesh_name=str(path))
-    marks = bu3dfe_landmarks(points, mesh.V, name=str(bnd))
+    marks, points = bnd_landmarks(bnd, mesh)
     return FaceScan(info, mesh.with_landmarks(marks), points)
+
+
+def bnd_landmarks(bnd, mesh, *, tolerance: float | None = None) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    """The named landmarks of a mesh from its BU-3DFE ``.bnd`` file, as :func:`read_bu3dfe_scan` reads them.
+
+    Parameters
+    ----------
+    bnd : str or path-like
+        The landmark file of ``mesh`` (its indices must be vertices of ``mesh``).
+    mesh : FaceMesh
+        The face, named after its file (for messages); any file name.
+    tolerance : float, optional
+        The largest distance of a row from the surface, in mesh units; by
+        default :func:`tprl.mesh.landmark_tolerance`.
+
+    Returns
+    -------
+    landmarks : dict of str to (3,) float64
+        :func:`bu3dfe_landmarks`: the eye corners by side and the nose tip.
+    points : (83, 3) float64
+        The file's rows, in order.
+
+    Raises
+    ------
+    MeshFormatError, LandmarkError
+        As :func:`read_bu3dfe_scan`; the message names the ``.bnd`` file.
+    """
+    _, points = read_bnd(bnd, n_vertices=mesh.n_vertices, mesh_name=mesh.name)
+    check_landmarks_on_surface(mesh.V, mesh.F, points, [f"row {k}" for k in range(BND_ROWS)], source=str(bnd),
+                               mesh_name=mesh.name, tolerance=tolerance)
+    return bu3dfe_landmarks(points, mesh.V, name=str(bnd)), points
 
 
 def _info(path: Path) -> ScanInfo:
