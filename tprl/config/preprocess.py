@@ -31,11 +31,6 @@ MIN_TARGET_VERTICES = 100
 DEFAULT_TARGET_VERTICES = 8000
 #: The remeshing options, which an override replaces together (see :class:`PreprocessConfig`).
 REMESH_OPTIONS = ("remesh", "target_vertices", "target_edge_length")
-#: The flat option ``raw`` of a study and of ``tprl describe``: the pre-processing starts from
-#: :meth:`PreprocessConfig.for_raw_scans`, the other pre-processing options laid over it.
-RAW_OPTION = Option("raw", None, None, False, "bool", "pre-process as raw scans: remove spikes and outliers, fill "
-                                                      "eye and brow holes, upsample coarse scans "
-                                                      "(PreprocessConfig.for_raw_scans)")
 #: ``close_holes_near`` of :meth:`PreprocessConfig.for_raw_scans`, in mm: the holes within this distance
 #: of a reference point or of the level-0 set of the summed potential are filled whatever their size.
 NEAR_REFERENCE_DISTANCE = 10.0
@@ -47,6 +42,11 @@ MIN_FACE_AREA = 2000.0
 #: University of York development scans: 110 mm cut into them, 150 mm kept the border margin within 4 mm
 #: of no crop; ``experiments/uoy_diagnosis.py``).
 RAW_CROP_RADIUS = 150.0
+#: The flat option ``raw`` of a study and of ``tprl describe``: the pre-processing starts from
+#: :meth:`PreprocessConfig.for_raw_scans`, the other pre-processing options laid over it.
+RAW_OPTION = Option("raw", None, None, False, "bool",
+                    "pre-process as raw scans: remove spikes and outliers, fill eye and brow holes, crop to "
+                    f"{RAW_CROP_RADIUS:g} mm about the nose tip, upsample coarse scans (PreprocessConfig.for_raw_scans)")
 
 
 class _DefaultTarget:
