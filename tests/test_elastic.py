@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import tprl.elastic as elastic
-from tprl.elastic import elastic_distance, elastic_distances, face_elastic_distance, srv
+from tprl.elastic import elastic_alignment, elastic_distance, elastic_distances, face_elastic_distance, srv
 from tprl.errors import TprlError
 
 
@@ -123,6 +123,30 @@ def test_a_reparametrization_is_at_a_small_distance(T, gamma):
     assert elastic_distance(c, cg, refine=False) < 0.05
     # resampling c(gamma(t)) from the samples of c only adds O(1/T^2)
     assert elastic_distance(c, _warp(c, gamma)) < 0.01
+
+
+@pytest.mark.parametrize("gamma", [_exp_warp(0.6), _exp_warp(-1.2)], ids=["exp0.6", "exp-1.2"])
+def test_the_alignment_finds_the_reparametrization(gamma):
+    t = np.linspace(0.0, 1.0, 60)
+    f = lambda s: np.stack([s, np.sin(3 * s), s ** 2 + 0.3 * np.cos(5 * s)], axis=1)  # noqa: E731
+    c, cg = f(t), f(gamma(t))  # c(t) = cg(gamma^-1(t)): the warp found is gamma's inverse
+    a = elastic_alignment(c, cg)
+    inverse = np.interp(t, gamma(t), t)
+    assert np.abs(a.gamma - inverse).max() < 0.02
+    assert a.gamma[0] == 0.0 and a.gamma[-1] == 1.0 and np.all(np.diff(a.gamma) > 0)
+    np.testing.assert_allclose(a.matched(cg), c, atol=0.02)
+    np.testing.assert_array_equal(a.t, t)
+
+
+def test_the_alignment_reaches_the_distance(rng):
+    for _ in range(5):
+        c1 = _open_curve(rng, 50)
+        c2 = _similar(rng, c1)
+        a = elastic_alignment(c1, c2)
+        assert a.distance == pytest.approx(elastic_distance(c1, c2), abs=1e-12)
+        assert a.distance == pytest.approx(elastic_distance(c2, c1), abs=1e-12)
+    with pytest.raises(ValueError, match=r"c2 must have shape \(T, 3\)"):
+        elastic_alignment(c1, c2[None])
 
 
 def test_distance_is_symmetric(rng):

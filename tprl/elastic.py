@@ -20,6 +20,7 @@ Public functions
 ``srv``                    the SRV function of one curve and its length
 ``elastic_distance``       the distance between two curves
 ``elastic_distances``      the distances between two aligned stacks of curves (the fast path)
+``elastic_alignment``      the distance between two open curves and the reparametrization that reaches it
 ``face_elastic_distance``  per-curve distances combined over the curves two faces share
 
 Discretization and algorithm (every choice, and why)
@@ -116,6 +117,7 @@ from __future__ import annotations
 import functools
 import logging
 import math
+from dataclasses import dataclass
 from fractions import Fraction
 
 import numpy as np
@@ -132,6 +134,8 @@ __all__ = [
     "srv",
     "elastic_distance",
     "elastic_distances",
+    "elastic_alignment",
+    "ElasticAlignment",
     "face_elastic_distance",
 ]
 
@@ -1094,6 +1098,81 @@ def elastic_distance(c1, c2, *, closed: bool = False, rotation: bool = False, gr
     _check_curve_values(a, "c1", opts.closed)
     _check_curve_values(b, "c2", opts.closed)
     return float(batch_distances(a[None], b[None], opts)[0])
+
+
+@dataclass(frozen=True, eq=False)
+class ElasticAlignment:
+    """How two open curves match: :func:`elastic_alignment`'s result.
+
+    Attributes
+    ----------
+    distance : float
+        Radians, as :func:`elastic_distance` gives it (no rotation).
+    t : (T,) float64
+        The parameter of the first curve's samples, ``i / (T - 1)``.
+    gamma : (T,) float64
+        The parameter of the second curve matched to each: increasing, from 0 to 1.
+    """
+
+    distance: float
+    t: np.ndarray
+    gamma: np.ndarray
+
+    def matched(self, c2) -> np.ndarray:
+        """The points (T, 3) of ``c2`` (sampled on a uniform parameter) matched to the first curve's samples."""
+        c2 = _check_curve_stack(c2, "c2", stack=False)
+        u = np.linspace(0.0, 1.0, len(c2))
+        return np.stack([np.interp(self.gamma, u, c2[:, k]) for k in range(3)], axis=1)
+
+
+def elastic_alignment(c1, c2, *, grid=None, neighbourhood: int = DEFAULT_NEIGHBOURHOOD) -> ElasticAlignment:
+    """The elastic distance between two open curves and the reparametrization ``gamma*`` of ``c2`` that reaches it.
+
+    The same alignment as :func:`elastic_distance` (without rotation): the DP, then
+    the Newton refinement both ways, the better kept; ``gamma`` is that warp, from
+    the samples of ``c1`` to the parameter of ``c2``.  For drawing which point of one
+    curve matches which of the other (``notebooks/04_curve_matchers.ipynb``).
+
+    Parameters
+    ----------
+    c1, c2 : (T1, 3), (T2, 3) float64
+        Open curves, ``T >= 4``.
+    grid, neighbourhood
+        As in :func:`elastic_distances`.
+
+    Returns
+    -------
+    ElasticAlignment
+        ``distance``, ``t`` and ``gamma`` of length ``grid`` (default ``max(T1, T2)``).
+
+    Examples
+    --------
+    A curve against itself run at another speed, ``c2(u) = c1(u^2)``: a distance of
+    nearly 0 (the discretization's), and ``gamma`` undoes the speed, ``gamma(t) = sqrt(t)``.
+
+    >>> t = np.linspace(0.0, 1.0, 40)
+    >>> arc = np.stack([np.cos(t), np.sin(t), 0 * t], axis=1)
+    >>> fast = np.stack([np.cos(t ** 2), np.sin(t ** 2), 0 * t], axis=1)
+    >>> a = elastic_alignment(arc, fast)
+    >>> bool(a.distance < 0.02), bool(np.abs(a.gamma - np.sqrt(a.t)).max() < 0.005)
+    (True, True)
+    """
+    opts = check_options(closed=False, rotation=False, grid=grid, neighbourhood=neighbourhood,
+                         rotation_iterations=DEFAULT_ROTATION_ITERATIONS, seed_step=None, refine=True)
+    a = _check_curve_stack(c1, "c1", stack=False)
+    b = _check_curve_stack(c2, "c2", stack=False)
+    _check_curve_values(a, "c1", False)
+    _check_curve_values(b, "c2", False)
+    size = opts.grid if opts.grid is not None else max(len(a), len(b))
+    q1, _ = _srv_batch(_resample(a[None], size, False), False)
+    q2, _ = _srv_batch(_resample(b[None], size, False), False)
+    value, _, gamma = _solve_dp(_gram(q1, q2), q1, q2, opts.neighbourhood)
+    forward, _, onto_q1 = _refine(q1, q2, gamma, False)
+    backward, _, onto_q2 = _refine(q2, q1, _inverse_warp(gamma, size), False)
+    candidates = [(value[0], gamma), (forward[0], onto_q1), (backward[0], _inverse_warp(onto_q2, size))]
+    best, warp = max(candidates, key=lambda c: c[0])
+    return ElasticAlignment(float(np.arccos(np.clip(best, -1.0, 1.0))), np.linspace(0.0, 1.0, size),
+                            warp[0] / (size - 1.0))
 
 
 def _combine(d: np.ndarray, combine: str, trim: float) -> float:
