@@ -6,7 +6,7 @@ OUT    ?= out
 # worker processes of the study (describing the faces, the distance matrices); the numbers do not depend on it
 JOBS   ?= 2
 
-.PHONY: study benchmark weights benchmark-curves benchmark-raw bench-matching bench-landmarks geodesics-check figures test test-all bench bench-scale bench-recognition setup clean
+.PHONY: study benchmark builtin-weights weights benchmark-curves benchmark-raw bench-matching bench-landmarks geodesics-check figures test test-all bench bench-scale bench-recognition setup clean
 
 $(STAMP): pyproject.toml tools/setup.sh
 	bash tools/setup.sh
@@ -34,16 +34,20 @@ benchmark: $(STAMP)
 	$(VENV)/bin/tprl benchmark --config experiments/configs/benchmark_sfm.toml --jobs 2 --out $(OUT)/benchmark_sfm
 
 ## Curve weights learned on training populations (seed 100, other subjects than any benchmark's), for the curve matchers.
+## Those of the built-in faces are shipped (tprl/data/weights/builtin.npz, --weights builtin): builtin-weights refits them
+## (about 6 min on two cores); weights fits those of the Surrey faces.
 TRAIN := --seed 100 --subjects 30 --expressions NE,AN,DI,FE,HA,SA,SU --intensity 2,4 --jobs 2
+builtin-weights: $(STAMP)
+	$(VENV)/bin/tprl fit-weights --source synthetic $(TRAIN) --out tprl/data/weights/builtin.npz
+
 weights: $(STAMP)
-	$(VENV)/bin/tprl fit-weights --source synthetic $(TRAIN) --out results/weights/synthetic_seed100.npz
 	$(VENV)/bin/tprl fit-weights --source sfm $(TRAIN) --out results/weights/sfm_seed100.npz
 
 ## Issue 12's evaluation: the curve matchers on the recognition benchmark, weights from the other population.
 benchmark-curves: weights
 	$(VENV)/bin/tprl benchmark --config experiments/configs/benchmark_curves_sfm.toml --jobs 2 --out $(OUT)/benchmark_curves_sfm
 	$(VENV)/bin/tprl benchmark --config experiments/configs/benchmark_curves_synthetic.toml --jobs 2 --out $(OUT)/benchmark_curves_synthetic
-	$(PY) experiments/paper_seeds.py --source sfm --seeds 0-9 --weights results/weights/synthetic_seed100.npz --jobs 2 --out $(OUT)/paper_seeds_sfm
+	$(PY) experiments/paper_seeds.py --source sfm --seeds 0-9 --weights builtin --jobs 2 --out $(OUT)/paper_seeds_sfm
 
 ## The speed of the curve matchers on the 30 faces of the paper's protocol (prints a table).
 bench-matching: $(STAMP)

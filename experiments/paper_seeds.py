@@ -1,7 +1,7 @@
 """The paper's retrieval protocol over several populations: wrong retrievals of 24, per seed and on average.
 
     python experiments/paper_seeds.py --source sfm --data-dir ../shared/data/sfm --seeds 0-9 \
-        [--weights results/weights/synthetic_seed100.npz] [--metrics indexed,elastic_radial,...] \
+        [--weights builtin] [--metrics indexed,elastic_radial,...] \
         [--out results/paper_seeds_sfm]
 
 Each seed is one study of the paper's protocol (6 subjects x 5 expressions at
@@ -48,7 +48,7 @@ def main(argv=None) -> int:
     parser.add_argument("--data-dir", help="the SFM folder (else TPRL_SFM_DIR)")
     parser.add_argument("--seeds", default="0-9", help="e.g. 0-9 or 0,1,2 (default 0-9)")
     parser.add_argument("--metrics", default=",".join(METRICS))
-    parser.add_argument("--weights", help="curve weights (tprl fit-weights), 'upper', or none (uniform)")
+    parser.add_argument("--weights", help="curve weights (tprl fit-weights), 'builtin', 'upper', or none (uniform)")
     parser.add_argument("--jobs", type=int, default=1)
     parser.add_argument("--cache-dir")
     parser.add_argument("--out", type=Path, default=Path("results") / "paper_seeds")

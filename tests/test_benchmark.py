@@ -158,6 +158,7 @@ def test_a_missing_weights_file_stops_the_suite_before_it_starts(tmp_path, capsy
     path = tmp_path / "suite.toml"
     path.write_text("[benchmark]\n[benchmark.study]\nsubjects = 2\nmetrics = ['elastic_radial']\n"
                     "[[benchmark.runs]]\nname = 'uniform'\n"
+                    "[[benchmark.runs]]\nname = 'shipped'\nweights = 'builtin'\n"
                     "[[benchmark.runs]]\nname = 'fitted'\nweights = 'no/such/W.npz'\n")
     load_benchmark_config(path)  # a suite names files that may not exist yet
     monkeypatch.setattr(benchmark, "run_study", lambda *a, **k: pytest.fail("a study ran"))

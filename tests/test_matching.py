@@ -216,6 +216,9 @@ def test_fusion_normalizes_by_impostor_statistics(described):
     fused = fuse_matrices({"elastic_radial": A, "indexed_weighted": B}, config, w)
     np.testing.assert_allclose(fused, [[(1 * -1 + 3 * -1) / 4, (1 * 1 + 3 * 1) / 4]])
     with pytest.raises(TprlError, match="impostor statistics"):
+        matching.pair_distance("fusion", described[0], described[1], weights="uniform")
+    # one pair without weights takes the built-in ones, fitted for K = 20, M = 36 (tests/test_builtin_weights.py)
+    with pytest.raises(TprlError, match="builtin.npz: weights for 20 levels x 36 radial curves"):
         descriptor_distance(described[0], described[1], "fusion")
     F = match_matrix("fusion", described)
     assert np.all(np.diag(F) == 0) and np.array_equal(F, F.T)
@@ -386,8 +389,14 @@ def test_compare_api_and_cli(described, tmp_path, capsys):
         tprl.compare(a, b, "hausdorff", combine="mean")
     assert main(["compare", str(tmp_path / "a.npz"), str(tmp_path / "b.npz"), "--metric", "elastic_radial"]) == 0
     assert float(capsys.readouterr().out) == pytest.approx(tprl.compare(a, b, "elastic_radial"), rel=1e-5)
+    # fusion of one pair takes the built-in weights (tests/test_builtin_weights.py), fitted for K = 20, M = 36
     assert main(["compare", str(tmp_path / "a.npz"), str(tmp_path / "b.npz"), "--metric", "fusion"]) != 0
-    assert "fusion of a single pair needs impostor statistics" in capsys.readouterr().err
+    assert "builtin.npz: weights for 20 levels x 36 radial curves, but the descriptors have 10 x 16" in \
+        capsys.readouterr().err
+    assert main(["compare", str(tmp_path / "a.npz"), str(tmp_path / "b.npz"), "--metric", "fusion",
+                 "--weights", "uniform"]) != 0
+    assert "fusion of a single pair needs impostor statistics for 'indexed_weighted': use the built-in weights" in \
+        capsys.readouterr().err
     assert main(["compare", str(tmp_path / "a.npz"), str(tmp_path / "nope.npz")]) != 0
     assert "nope.npz: no such descriptor file" in capsys.readouterr().err
 

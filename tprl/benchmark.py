@@ -48,6 +48,7 @@ from typing import Callable, Mapping
 import numpy as np
 
 from . import __version__
+from .config.matching import WEIGHT_NAMES
 from .errors import ConfigError, TprlError
 from .evaluation import paired_differences, pooled_recognition_measures
 from .study import (STUDY_OPTIONS, StudyConfig, flat_study_options, format_interval, recognition_figures,
@@ -304,7 +305,7 @@ def run_benchmark(config: BenchmarkConfig, *, progress: Callable | None = None,
         raise TypeError(f"config must be a BenchmarkConfig, got {type(config).__name__}")
     for run in config.runs:  # before anything is computed: a missing file would stop the suite half-way
         weights = run.study.weights
-        if weights not in (None, "uniform", "upper") and not Path(weights).is_file():
+        if weights is not None and weights not in WEIGHT_NAMES and not Path(weights).is_file():
             raise TprlError(f"benchmark run {run.name!r}: weights file {weights} does not exist "
                             f"(fit it first with tprl fit-weights)")
     start = time.perf_counter()

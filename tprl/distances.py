@@ -1000,7 +1000,8 @@ def _matcher(name):
 
 
 #: The named metrics between two descriptors (the curve matchers with their default options:
-#: uniform weights; ``fusion`` needs fitted impostor statistics, see :func:`tprl.compare`); their
+#: uniform weights; ``fusion`` needs fitted impostor statistics and takes the built-in weights', see
+#: :func:`tprl.compare`); their
 #: names, in this order, are :data:`tprl.config.distances.DESCRIPTOR_METRICS`.
 METRICS: dict[str, Callable] = {
     "hausdorff": _hausdorff,
@@ -1038,9 +1039,10 @@ def compare(a, b, metric: str = "hausdorff", *, weights=None, **match_options) -
         ``indexed``, or a curve matcher (``elastic_radial``, ``elastic_levels``,
         ``indexed_weighted``, ``fusion``; see :mod:`tprl.matching`).
     weights : optional
-        The curve matchers' weights: ``"upper"``, a file from ``tprl fit-weights``
-        or :class:`~tprl.matching.CurveWeights` (default uniform).  ``fusion``
-        of one pair needs fitted ones (their impostor statistics normalize it).
+        The curve matchers' weights: ``"upper"``, ``"builtin"`` (shipped with
+        tprl), a file from ``tprl fit-weights`` or :class:`~tprl.matching.CurveWeights`
+        (default uniform).  ``fusion`` of one pair needs fitted ones (their
+        impostor statistics normalize it): without weights it takes ``"builtin"``.
     **match_options
         Fields of :class:`~tprl.matching.MatchConfig` (``combine``, ``trim``,
         ``quality``, ``rotation``, ...), for the curve matchers.

@@ -32,7 +32,11 @@ one per (k, j) cell; uniform, the fixed upper face (``"upper"``), or learned
 from a training population by :func:`fit_weights` (the ratio of between-subject
 to within-subject variation of each curve's distances) and saved as a
 ``.npz`` (``tprl fit-weights``).  A fitted file also holds each metric's
-impostor statistics on the training population, which normalize the fusion.
+impostor statistics on the training population, which normalize the fusion,
+and how it was made (the command, the tprl version, the population).  The
+package ships one (``"builtin"``, :func:`builtin_weights`): fitted on built-in
+faces of seed 100, other subjects than any study or test uses, for K = 20
+levels and M = 36 radial curves.
 """
 
 from __future__ import annotations
@@ -47,7 +51,8 @@ from typing import Sequence
 
 import numpy as np
 
-from .config.matching import CURVE_METRICS, FUSABLE, MAX_SYNTHESIZED, MatchConfig
+from . import __version__
+from .config.matching import BUILTIN_WEIGHTS, CURVE_METRICS, FUSABLE, MAX_SYNTHESIZED, MatchConfig
 from .distances import kabsch
 from .elastic import batch_distances
 from .errors import TprlError
@@ -69,6 +74,9 @@ __all__ = [
     "fuse_matrices",
     "fit_weights",
     "load_weights",
+    "builtin_weights",
+    "builtin_weights_path",
+    "resolve_weights",
     "upper_face_weights",
 ]
 
@@ -91,6 +99,8 @@ _MIN_PARALLEL_PAIRS = 100
 #: the curves in each face's own radial frame (pose invariant).
 ELASTIC_REVISION = {"radial": 3, "levels": 3}
 _WEIGHTS_FORMAT = 1
+#: Where the shipped weights (``"builtin"``) lie in the package (package data, see pyproject.toml).
+_BUILTIN_WEIGHTS_FILE = ("data", "weights", "builtin.npz")
 
 
 # --------------------------------------------------------------------------- weights
@@ -197,13 +207,38 @@ def load_weights(path) -> CurveWeights:
     return CurveWeights(radial, levels, cells, impostor, {**dict(meta.get("meta", {})), "path": str(path)})
 
 
+def builtin_weights_path() -> Path:
+    """The file of the shipped weights (``"builtin"``), in the installed package."""
+    return Path(__file__).resolve().parent.joinpath(*_BUILTIN_WEIGHTS_FILE)
+
+
+def builtin_weights() -> CurveWeights:
+    """The weights shipped with tprl: fitted on built-in faces of seed 100 (K = 20, M = 36).
+
+    ``meta["command"]`` is the ``tprl fit-weights`` command that made them and
+    ``meta["tprl_version"]`` the version it ran; ``tests/test_builtin_weights.py``
+    fits them again on a small population with that command.
+    """
+    path = builtin_weights_path()
+    if not path.is_file():
+        raise TprlError(f"{path}: the built-in weights are missing from this installation of tprl "
+                        f"(`make builtin-weights` fits them)")
+    return load_weights(path)
+
+
 def resolve_weights(weights, K: int, M: int) -> CurveWeights:
-    """``weights`` (None, ``"uniform"``, ``"upper"``, a path or a CurveWeights) as CurveWeights for (K, M)."""
+    """``weights`` as CurveWeights for (K, M).
+
+    ``weights`` is None or ``"uniform"``, ``"upper"``, ``"builtin"``
+    (:func:`builtin_weights`), a weights file or a CurveWeights.
+    """
     if weights is None or (isinstance(weights, str) and weights == "uniform"):
         return uniform_weights(K, M)
     if isinstance(weights, str) and weights == "upper":
         return upper_face_weights(K, M)
-    if not isinstance(weights, CurveWeights):
+    if isinstance(weights, str) and weights == BUILTIN_WEIGHTS:
+        weights = builtin_weights()
+    elif not isinstance(weights, CurveWeights):
         weights = load_weights(weights)
     weights.check(K, M)
     return weights
@@ -524,7 +559,7 @@ def match_matrix(metric: str, rows: Sequence, cols: Sequence | None = None, conf
         The probes; without them, the symmetric matrix of all pairs of ``rows``
         (each pair computed once, zero diagonal).
     config : MatchConfig, optional
-    weights : None, "uniform", "upper", a weights file or CurveWeights
+    weights : None, "uniform", "upper", "builtin", a weights file or CurveWeights
     jobs : int
         Worker processes for the elastic distances.
     components : dict, optional
@@ -599,8 +634,9 @@ def fuse_matrices(components: dict, config: MatchConfig | None = None, weights=N
         else:
             entries = D[~np.eye(*D.shape, dtype=bool)] if square else D.ravel()
             if entries.size < 2:
-                raise TprlError(f"fusion of a single pair needs impostor statistics for {name!r}: "
-                                f"fit weights on a training population (tprl fit-weights) and pass them")
+                raise TprlError(f"fusion of a single pair needs impostor statistics for {name!r}: use the "
+                                f"built-in weights (weights 'builtin'), or fit weights on a training population "
+                                f"(tprl fit-weights) and pass them")
             mu, sigma = float(entries.mean()), float(entries.std())
         term = coef * (D - mu) / (sigma if sigma > 0 else 1.0)
         total = term if total is None else total + term
@@ -611,7 +647,16 @@ def fuse_matrices(components: dict, config: MatchConfig | None = None, weights=N
 
 
 def pair_distance(metric: str, a, b, config: MatchConfig | None = None, weights=None) -> float:
-    """One pair of descriptors under a matcher of this module (see :func:`match_matrix`)."""
+    """One pair of descriptors under a matcher of this module (see :func:`match_matrix`).
+
+    A ``fusion`` given no weights takes the built-in ones (:func:`builtin_weights`):
+    one pair has no distribution of its own to normalize the fused metrics by,
+    the built-in weights' impostor statistics do.  The other matchers' default
+    stays uniform.
+    """
+    if metric == "fusion" and weights is None:
+        log.info("fusion of one pair: the built-in weights and their impostor statistics")
+        weights = BUILTIN_WEIGHTS
     return float(match_matrix(metric, [a], [b], config, weights)[0, 0])
 
 
@@ -670,7 +715,9 @@ def fit_weights(descriptors: Sequence, subjects, config: MatchConfig | None = No
     -------
     CurveWeights
         With ``impostor`` statistics of every metric in :data:`FUSABLE`,
-        computed with the fitted weights.
+        computed with the fitted weights, and ``meta`` recording the training
+        counts, the match config, the tprl version and the elastic distances'
+        revision (:data:`ELASTIC_REVISION`), with ``meta`` laid over.
     """
     config = config or MatchConfig()
     descriptors = list(descriptors)
@@ -709,5 +756,5 @@ def fit_weights(descriptors: Sequence, subjects, config: MatchConfig | None = No
     info = {"kind": "fitted", "n_scans": len(descriptors), "n_subjects": int(len(set(subjects.tolist()))),
             "n_genuine": int(genuine.sum()), "n_impostor": int((~genuine).sum()), "impostor_seed": int(seed),
             "match": {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(config).items()},
-            **dict(meta or {})}
+            "tprl_version": __version__, "elastic_revision": dict(ELASTIC_REVISION), **dict(meta or {})}
     return dataclasses.replace(weights, impostor=impostor, meta=info)

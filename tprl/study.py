@@ -628,7 +628,8 @@ def fit_population_weights(config: StudyConfig, *, impostors: int = 20, progress
     Returns
     -------
     CurveWeights
-        With ``meta`` naming the population (source, seed, subjects, scans).
+        With ``meta`` naming the population (source, seed, subjects, scans),
+        the whole study config (``"study"``) and the tprl version.
     """
     from .matching import fit_weights
 
@@ -642,7 +643,7 @@ def fit_population_weights(config: StudyConfig, *, impostors: int = 20, progress
     meta = {"source": config.source, "seed": int(config.seed),
             "subjects": len(dict.fromkeys(i.subject for i in infos)), "expressions": list(config.expressions), "intensity": list(config.intensities),
             "protocol": config.protocol, "levels": config.descriptor.levels, "lines": config.descriptor.lines,
-            "skipped": [item for item, _ in skipped]}
+            "skipped": [item for item, _ in skipped], "study": config.to_dict()}
     return fit_weights(descriptors, [i.subject for i in infos], config.match, impostors=impostors,
                        seed=config.seed, jobs=config.jobs, meta=meta)
 

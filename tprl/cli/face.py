@@ -309,12 +309,14 @@ def _add_compare(sub):
         help="the distance between two described faces",
         description="Print the distance between two descriptors written by tprl describe, under a metric: "
                     "the paper's hausdorff, indexed, or a curve matcher (elastic_radial, elastic_levels, "
-                    "indexed_weighted, fusion; fusion needs --weights from tprl fit-weights).",
+                    "indexed_weighted, fusion; fusion without --weights takes the built-in ones).",
     )
     p.add_argument("a", type=Path, help="a descriptor (.npz)")
     p.add_argument("b", type=Path, help="another descriptor (.npz)")
     p.add_argument("--metric", default="hausdorff", choices=DESCRIPTOR_METRICS, help="default hausdorff")
-    p.add_argument("--weights", help="curve matchers: weights fitted by tprl fit-weights (W.npz), or 'upper'")
+    p.add_argument("--weights", help="curve matchers: weights fitted by tprl fit-weights (W.npz), 'builtin' "
+                                     "(shipped, fitted on built-in faces of seed 100) or 'upper' (default uniform; "
+                                     "fusion: builtin)")
     p.set_defaults(run=_run_compare)
 
 

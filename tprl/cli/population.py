@@ -98,7 +98,8 @@ def _add_benchmark(sub):
                    help="run only this run of the suite (repeat for several; names may hold commas)")
     instead = {"subjects": "probe subjects in every run, instead of the file's",
                "data_dir": "the SFM folder (else TPRL_SFM_DIR), or a database root, for every run",
-               "weights": "curve weights (tprl fit-weights) for every run, instead of the file's"}
+               "weights": "curve weights (tprl fit-weights, or builtin, upper, uniform) for every run, instead of "
+                          "the file's"}
     add_option_flags(p, STUDY_OPTIONS, ("subjects", "data_dir", "jobs"), help=instead)
     add_option_flags(p.add_mutually_exclusive_group(), STUDY_OPTIONS, ("scheduler", "dask_local"))
     add_option_flags(p, STUDY_OPTIONS, ("skip_bad", "cache_dir", "cache", "weights"), help=instead)
@@ -151,6 +152,8 @@ def _add_fit_weights(sub):
 
 
 def _run_fit_weights(args):
+    import dataclasses
+
     import numpy as np
 
     from ..config.study import StudyConfig
@@ -169,6 +172,7 @@ def _run_fit_weights(args):
         raise ConfigError(f"--figure must end in .png, .svg or .pdf, got {args.figure}")
     start = time.perf_counter()
     weights = fit_population_weights(config, impostors=args.impostors, progress=progress_bars)
+    weights = dataclasses.replace(weights, meta={**weights.meta, "command": getattr(args, "command_line", None)})
     out.parent.mkdir(parents=True, exist_ok=True)
     weights.save(out)
     if args.figure is not None:

@@ -15,10 +15,14 @@ from ..errors import ConfigError
 from . import config_from_dict, config_to_dict, option
 from .elastic import COMBINE_RULES, DEFAULT_NEIGHBOURHOOD, check_options
 
-__all__ = ["CURVE_METRICS", "FUSABLE", "MAX_SYNTHESIZED", "MatchConfig"]
+__all__ = ["BUILTIN_WEIGHTS", "CURVE_METRICS", "FUSABLE", "MAX_SYNTHESIZED", "WEIGHT_NAMES", "MatchConfig"]
 
 #: The curve matchers of :mod:`tprl.matching`, by metric name.
 CURVE_METRICS = ("elastic_radial", "elastic_levels", "indexed_weighted", "fusion")
+#: The name of the weights shipped with the package (:func:`tprl.matching.builtin_weights`).
+BUILTIN_WEIGHTS = "builtin"
+#: The weights named rather than read from a file: uniform, the fixed upper face, the shipped ones.
+WEIGHT_NAMES = ("uniform", "upper", BUILTIN_WEIGHTS)
 #: The metrics a fusion can combine.
 FUSABLE = ("elastic_radial", "elastic_levels", "indexed_weighted", "indexed")
 #: The curve quality filter leaves out a curve with more than this fraction of its samples on synthesized

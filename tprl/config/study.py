@@ -150,10 +150,11 @@ class StudyConfig:
     cache_dir : str, optional
         Where the cache lives: else ``TPRL_CACHE_DIR``, else the user's cache folder.
     weights : str, optional
-        Weights of the curve matchers: ``"upper"`` (the fixed upper face), a
-        ``.npz`` written by ``tprl fit-weights`` (learned on a training
-        population, with the impostor statistics that normalize the fusion),
-        or None (uniform).
+        Weights of the curve matchers: ``"upper"`` (the fixed upper face),
+        ``"builtin"`` (shipped with tprl: fitted on built-in faces of seed 100,
+        for K = 20 and M = 36), a ``.npz`` written by ``tprl fit-weights``
+        (learned on a training population, with the impostor statistics that
+        normalize the fusion), or None (uniform).
 
     Examples
     --------
@@ -206,8 +207,9 @@ class StudyConfig:
                          flag_help="do not use the cache")
     cache_dir: str | None = option(None, help="where cached meshes, potentials, descriptors and pairs live "
                                               "(default $TPRL_CACHE_DIR, else the user's cache folder)")
-    weights: str | None = option(None, help="curve matchers: weights fitted by tprl fit-weights (W.npz), or 'upper' "
-                                            "(the fixed upper face); default uniform")
+    weights: str | None = option(None, help="curve matchers: weights fitted by tprl fit-weights (W.npz), 'builtin' "
+                                            "(shipped, fitted on built-in faces of seed 100) or 'upper' (the fixed "
+                                            "upper face); default uniform")
 
     def __post_init__(self):
         for name, cls in (("preprocess", PreprocessConfig), ("descriptor", DescriptorConfig), ("match", MatchConfig)):
