@@ -50,7 +50,7 @@ PROGRAMS = {
             calls += 1
             return precompute(*args)
         igl.heat_geodesics_precompute = counted
-        config = StudyConfig.from_options(**STUDY, cache_dir=CACHE, jobs=1, metrics=("indexed",))
+        config = StudyConfig.from_options(**{**STUDY, "metrics": ("indexed",)}, cache_dir=CACHE, jobs=1)
         result = run_study(config)
         n = len(result.infos)
         print(json.dumps({"per_scan": calls / n, "describe_s": result.seconds["describe"] / n}))
@@ -81,7 +81,7 @@ PROGRAMS = {
         import time
         from tprl.pairwise import pairwise_matrix
         from tprl.study import StudyConfig, run_study
-        result = run_study(StudyConfig.from_options(**STUDY, cache_dir=CACHE, metrics=("indexed",)))
+        result = run_study(StudyConfig.from_options(**{**STUDY, "metrics": ("indexed",)}, cache_dir=CACHE))
         descriptors = result.descriptors
         n_pairs = len(descriptors) * (len(descriptors) - 1) // 2
         rates = {}

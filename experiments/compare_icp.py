@@ -67,7 +67,7 @@ def main(argv=None) -> int:
     options = tomllib.loads(args.config.read_text())["study"]
     if args.data_dir:
         options["data_dir"] = args.data_dir
-    config = StudyConfig.from_options(**options, metrics="indexed", jobs=args.jobs)
+    config = StudyConfig.from_options(**{**options, "metrics": "indexed"}, jobs=args.jobs)
     study = run_study(config)
     subjects = np.array([i.subject for i in study.infos])
     is_query = np.array([i.expression == "NE" for i in study.infos])

@@ -41,7 +41,8 @@ def main(argv=None) -> int:
     from tprl.viz import (plot_description, plot_distance_matrix, plot_potentials, plot_retrieval_table,
                           save_figure)
 
-    options = {**tomllib.loads(CONFIG.read_text())["study"], "baselines": False}
+    options = {**tomllib.loads(CONFIG.read_text())["study"], "metrics": ["hausdorff"]}
+    options.pop("weights", None)  # the curve matchers' (make study computes them; the figures show hausdorff)
     if args.quick:
         options.update(subjects=2, expressions=["NE", "HA", "SU"])
     config = StudyConfig.from_dict(options)
