@@ -15,8 +15,9 @@ NOTEBOOKS = sorted(NOTEBOOK_DIR.glob("*.ipynb"))
 CELL_TIMEOUT = 120
 
 
-def test_the_three_notebooks_are_there():
-    assert [p.name for p in NOTEBOOKS] == ["01_walkthrough.ipynb", "02_reproduce_paper.ipynb", "03_ablation.ipynb"]
+def test_the_four_notebooks_are_there():
+    assert [p.name for p in NOTEBOOKS] == ["01_walkthrough.ipynb", "02_reproduce_paper.ipynb", "03_ablation.ipynb",
+                                           "04_curve_matchers.ipynb"]
     index = (NOTEBOOK_DIR / "README.md").read_text()
     assert all(p.name in index for p in NOTEBOOKS)
 
