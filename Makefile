@@ -35,10 +35,11 @@ benchmark: $(STAMP)
 
 ## Curve weights learned on training populations (seed 100, other subjects than any benchmark's), for the curve matchers.
 ## Those of the built-in faces are shipped (tprl/data/weights/builtin.npz, --weights builtin): builtin-weights refits them
-## (about 6 min on two cores); weights fits those of the Surrey faces.
+## (about 6 min on two cores; with the AVX2 kernels, as make study: the built-in faces follow the last bit of numpy's
+## kernels); weights fits those of the Surrey faces.
 TRAIN := --seed 100 --subjects 30 --expressions NE,AN,DI,FE,HA,SA,SU --intensity 2,4 --jobs 2
 builtin-weights: $(STAMP)
-	$(VENV)/bin/tprl fit-weights --source synthetic $(TRAIN) --out tprl/data/weights/builtin.npz
+	$(AVX2_KERNELS) $(VENV)/bin/tprl fit-weights --source synthetic $(TRAIN) --out tprl/data/weights/builtin.npz
 
 weights: $(STAMP)
 	$(VENV)/bin/tprl fit-weights --source sfm $(TRAIN) --out results/weights/sfm_seed100.npz
