@@ -376,6 +376,34 @@ def test_cli_fit_weights_then_study_with_them(tmp_path, capsys):
     assert not (tmp_path / "t").exists()
 
 
+def test_compare_normalizes_one_pair_by_a_cohort(described, tmp_path, capsys):
+    import tprl
+    from tprl.normalization import normalize_scores
+
+    paths = []
+    for k, d in enumerate(described[:5]):
+        paths.append(tmp_path / f"d{k}.npz")
+        d.save(paths[-1])
+    a, b, cohort = described[0], described[4], described[1:4]
+    raw = tprl.compare(a, b, "elastic_radial")
+    to_a = [tprl.compare(a, c, "elastic_radial") for c in cohort]
+    to_b = [tprl.compare(b, c, "elastic_radial") for c in cohort]
+    pair = [str(paths[0]), str(paths[4]), "--metric", "elastic_radial"]
+    for method, extra, expected in [
+        ("s", [], normalize_scores([[raw]], [to_a], [to_b], "s")[0, 0]),
+        ("z", [], (raw - np.mean(to_a)) / np.std(to_a, ddof=1)),
+        ("as", ["--top-k", "2"], normalize_scores([[raw]], [to_a], [to_b], "as", top_k=2)[0, 0]),
+    ]:
+        assert main(["compare", *pair, "--score-norm", method, "--cohort", *map(str, paths[1:4]), *extra]) == 0
+        assert float(capsys.readouterr().out) == pytest.approx(expected, rel=1e-5)
+    assert main(["compare", *pair, "--score-norm", "t"]) != 0
+    assert "--score-norm t needs --cohort" in capsys.readouterr().err
+    assert main(["compare", *pair, "--cohort", str(paths[1])]) != 0
+    assert "--cohort and --top-k are for --score-norm" in capsys.readouterr().err
+    assert main(["compare", *pair, "--score-norm", "z", "--cohort", str(tmp_path / "gone.npz")]) != 0
+    assert "gone.npz: no such descriptor file" in capsys.readouterr().err
+
+
 def test_compare_api_and_cli(described, tmp_path, capsys):
     import tprl
 

@@ -40,12 +40,11 @@ import numbers
 
 import numpy as np
 
+from .config.normalization import SCORE_NORMS
 from .errors import ConfigError, TprlError
 
 __all__ = ["SCORE_NORMS", "cohort_statistics", "normalize_scores"]
 
-#: The normalizations of :func:`normalize_scores` (``"none"`` returns ``D`` as it is).
-SCORE_NORMS = ("none", "z", "t", "s", "as")
 #: The fewest cohort faces whose statistics mean anything.
 MIN_COHORT = 2
 

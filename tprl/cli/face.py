@@ -303,6 +303,7 @@ def _write_with_figure(write, output: Path, draw, figure: Path | None) -> None:
 
 def _add_compare(sub):
     from ..config.distances import DESCRIPTOR_METRICS
+    from ..config.normalization import SCORE_NORMS
 
     p = sub.add_parser(
         "compare",
@@ -317,14 +318,34 @@ def _add_compare(sub):
     p.add_argument("--weights", help="curve matchers: weights fitted by tprl fit-weights (W.npz), 'builtin' "
                                      "(shipped, fitted on built-in faces of seed 100) or 'upper' (default uniform; "
                                      "fusion: builtin)")
+    p.add_argument("--score-norm", default="none", choices=SCORE_NORMS,
+                   help="normalize the distance by the two faces' distances to --cohort (tprl.normalization): "
+                        "z (by A's), t (by B's), s (both), as (both, each face's --top-k nearest); default none")
+    p.add_argument("--cohort", type=Path, nargs="+", metavar="C.npz",
+                   help="descriptors of training faces (never of the subjects compared) for --score-norm")
+    p.add_argument("--top-k", type=int, help="cohort faces each face's statistics use with --score-norm as")
     p.set_defaults(run=_run_compare)
 
 
 def _run_compare(args):
+    from ..descriptor import load_descriptor
     from ..distances import compare
 
-    for path in (args.a, args.b):
+    if args.score_norm == "none" and (args.cohort or args.top_k is not None):
+        raise ConfigError("--cohort and --top-k are for --score-norm z, t, s or as")
+    if args.score_norm != "none" and not args.cohort:
+        raise ConfigError(f"--score-norm {args.score_norm} needs --cohort: descriptors of training faces")
+    for path in (args.a, args.b, *(args.cohort or ())):
         if not path.is_file():
             raise TprlError(f"{path}: no such descriptor file")
-    print(f"{compare(args.a, args.b, args.metric, weights=args.weights):.6g}")
+    a, b = load_descriptor(args.a), load_descriptor(args.b)
+    distance = compare(a, b, args.metric, weights=args.weights)
+    if args.score_norm != "none":
+        from ..normalization import normalize_scores
+
+        cohort = [load_descriptor(path) for path in args.cohort]
+        to_cohort = [[compare(face, c, args.metric, weights=args.weights) for c in cohort] for face in (a, b)]
+        distance = normalize_scores([[distance]], [to_cohort[0]], [to_cohort[1]], args.score_norm,
+                                    top_k=args.top_k)[0, 0]
+    print(f"{distance:.6g}")
     return 0
