@@ -123,7 +123,7 @@ class BenchmarkConfig:
                                   f"seed gives the same scans; give one seed (got {list(seeds)})")
         object.__setattr__(self, "runs", runs)
         object.__setattr__(self, "seeds", seeds)
-        if self.reference is not None and not any(self.reference in r.study.metric_names() for r in runs):
+        if self.reference is not None and not any(self.reference in r.study.measured_names() for r in runs):
             raise ConfigError(f"reference metric {self.reference!r} is computed by no run")
 
     def select(self, names) -> "BenchmarkConfig":
@@ -141,7 +141,7 @@ class BenchmarkConfig:
         if unknown:
             raise ConfigError(f"no benchmark run named {unknown[0]!r} (runs: {', '.join(map(repr, known))})")
         runs = tuple(r for r in self.runs if r.name in set(names))
-        reference = self.reference if any(self.reference in r.study.metric_names() for r in runs) else None
+        reference = self.reference if any(self.reference in r.study.measured_names() for r in runs) else None
         return dataclasses.replace(self, runs=runs, reference=reference)
 
     def studies(self):
@@ -246,6 +246,10 @@ class BenchmarkResult:
     differences : dict
         ``{"run / metric": {measure: {"difference", "ci"}}}``: each against
         ``config.reference`` on the same probes, pooled over the seeds.
+    normalization : dict
+        ``{"run / metric+norm": {measure: {"difference", "ci"}}}``: each score
+        normalization against the same metric unnormalized, in its run (the
+        same probes), pooled over the seeds.
     """
 
     config: BenchmarkConfig
@@ -254,6 +258,7 @@ class BenchmarkResult:
     studies: dict
     seconds: float
     differences: dict = dataclasses.field(default_factory=dict)
+    normalization: dict = dataclasses.field(default_factory=dict)
 
     def report(self) -> dict:
         """The content of ``report.json``."""
@@ -268,7 +273,7 @@ class BenchmarkResult:
             }
         return {"tprl_version": __version__, "config": self.config.to_dict(), "runs": runs,
                 "differences": {"reference": self.config.reference, "against": self.differences},
-                "seconds": self.seconds}
+                "normalization": self.normalization, "seconds": self.seconds}
 
     def table(self) -> str:
         """The printed table: run x metric -> rank-1 [CI], VR@0.1%FAR [CI], EER [CI]."""
@@ -334,7 +339,7 @@ def run_benchmark(config: BenchmarkConfig, *, progress: Callable | None = None,
                                 [_scan_label(result.infos[j]) for j in split.probes]))
         report = result.report()
         studies[run.name][seed] = {k: report[k] for k in ("n_scans", "notes", "skipped", "seconds", "cache",
-                                                          "pairs") if k in report}
+                                                          "pairs", "cohort") if k in report}
         studies[run.name][seed]["n_gallery"] = len(split.gallery)
         studies[run.name][seed]["n_probes"] = len(split.probes)
         log.info("%s, seed %d: %d scans in %.1f s", run.name, seed, len(result.infos),
@@ -345,7 +350,8 @@ def run_benchmark(config: BenchmarkConfig, *, progress: Callable | None = None,
             parts, n_resamples=run.study.bootstrap_resamples, seed=min(config.seeds))
             for metric, parts in blocks[run.name].items()}
     differences = _differences(config, blocks, scans)
-    return BenchmarkResult(config, per_seed, pooled, studies, time.perf_counter() - start, differences)
+    return BenchmarkResult(config, per_seed, pooled, studies, time.perf_counter() - start, differences,
+                           _normalization_gains(config, blocks))
 
 
 def _scan_label(info) -> str:
@@ -415,6 +421,33 @@ def _differences(config: BenchmarkConfig, blocks, scans) -> dict:
     return out
 
 
+def _normalization_gains(config: BenchmarkConfig, blocks) -> dict:
+    """Every normalized metric (``m+norm``) against ``m`` of its run: the same probes, paired."""
+    out = {}
+    for run in config.runs:
+        for metric, parts in blocks[run.name].items():
+            base = metric.rpartition("+")[0]
+            if base and base in blocks[run.name]:
+                d = paired_differences(parts, blocks[run.name][base], n_resamples=run.study.bootstrap_resamples,
+                                       seed=min(config.seeds))
+                d["probes"] = sum(np.shape(part["D"])[1] for part in parts)
+                out[f"{run.name} / {metric}"] = d
+    return out
+
+
+def _differences_table(differences: dict) -> list:
+    """Markdown rows of paired differences: label, probes, rank-1, VR@0.1%FAR, EER, bold where 0 is outside."""
+    lines = ["| run / metric | probes | rank-1 | VR@0.1%FAR | EER |", "| --- | ---: | --- | --- | --- |"]
+    for label, d in differences.items():
+        cells = []
+        for key in ("rank1", "vr_far_0.001", "eer"):
+            x, (lo, hi) = d[key]["difference"], d[key]["ci"]
+            cell = f"{x:+.3f} [{lo:+.3f}, {hi:+.3f}]"
+            cells.append(f"**{cell}**" if lo > 0 or hi < 0 else cell)
+        lines.append(f"| {label} | {d.get('probes', '')} | " + " | ".join(cells) + " |")
+    return lines
+
+
 def report_markdown(report: dict) -> str:
     """``report.md`` from the content of ``report.json`` (:meth:`BenchmarkResult.report`).
 
@@ -467,15 +500,13 @@ def report_markdown(report: dict) -> str:
                   f"Each metric minus `{reference}` on the same probes (those both runs kept, when one skipped "
                   f"scans), with the 95% interval of the difference (paired bootstrap over subjects); **bold** "
                   f"where the interval excludes 0.", "",
-                  "| run / metric | probes | rank-1 | VR@0.1%FAR | EER |", "| --- | ---: | --- | --- | --- |"]
-        for label, d in against.items():
-            cells = []
-            for key in ("rank1", "vr_far_0.001", "eer"):
-                x, (lo, hi) = d[key]["difference"], d[key]["ci"]
-                cell = f"{x:+.3f} [{lo:+.3f}, {hi:+.3f}]"
-                cells.append(f"**{cell}**" if lo > 0 or hi < 0 else cell)
-            lines.append(f"| {label} | {d.get('probes', '')} | " + " | ".join(cells) + " |")
-        lines.append("")
+                  ] + _differences_table(against) + [""]
+    gains = report.get("normalization", {})
+    if gains:
+        lines += ["## Score normalization against none", "",
+                  "Each normalized metric (`metric+norm`, normalized by its run's cohort of training faces) minus "
+                  "the same metric unnormalized, on the same probes (paired bootstrap over subjects, 95%); "
+                  "**bold** where the interval excludes 0.", ""] + _differences_table(gains) + [""]
     return "\n".join(lines)
 
 

@@ -72,6 +72,7 @@ __all__ = [
     "match_matrix",
     "pair_distance",
     "fuse_matrices",
+    "fusion_statistics",
     "fit_weights",
     "load_weights",
     "builtin_weights",
@@ -613,31 +614,51 @@ def match_matrix(metric: str, rows: Sequence, cols: Sequence | None = None, conf
     return out
 
 
-def fuse_matrices(components: dict, config: MatchConfig | None = None, weights=None, *,
-                  square: bool = False) -> np.ndarray:
-    """Score fusion: ``sum_m a_m (D_m - mu_m) / sigma_m / sum_m a_m`` over the fusion metrics.
+def fusion_statistics(components: dict, config: MatchConfig | None = None, weights=None, *,
+                      square: bool = False) -> dict:
+    """The ``(mu_m, sigma_m)`` that normalize each fusion metric ``m`` (see :func:`fuse_matrices`).
 
-    ``mu_m, sigma_m`` are the impostor statistics of metric ``m`` on the
-    training population when the weights were fitted (``weights.impostor``);
-    without them, the mean and standard deviation of the entries of ``D_m``
-    (off the diagonal when ``square``; no labels are used, and nearly all
-    entries are impostor pairs).  A square result keeps a zero diagonal.
+    The impostor statistics of the training population when the weights
+    hold them (``weights.impostor``); else the mean and standard deviation of
+    the entries of ``components[m]`` (off the diagonal when ``square``; no
+    labels are used, and nearly all entries are impostor pairs).
     """
     config = config or MatchConfig()
     stats = weights.impostor if isinstance(weights, CurveWeights) else {}
+    out = {}
+    for name in config.fusion:
+        if name in stats:
+            out[name] = tuple(stats[name])
+            continue
+        D = np.asarray(components[name], dtype=np.float64)
+        entries = D[~np.eye(*D.shape, dtype=bool)] if square else D.ravel()
+        if entries.size < 2:
+            raise TprlError(f"fusion of a single pair needs impostor statistics for {name!r}: use the "
+                            f"built-in weights (weights 'builtin'), or fit weights on a training population "
+                            f"(tprl fit-weights) and pass them")
+        out[name] = (float(entries.mean()), float(entries.std()))
+    return out
+
+
+def fuse_matrices(components: dict, config: MatchConfig | None = None, weights=None, *,
+                  square: bool = False, statistics: dict | None = None) -> np.ndarray:
+    """Score fusion: ``sum_m a_m (D_m - mu_m) / sigma_m / sum_m a_m`` over the fusion metrics.
+
+    ``mu_m, sigma_m`` are ``statistics[m]`` when given (e.g. those of another
+    matrix, to fuse faces' distances to a cohort as their matrix was fused),
+    else :func:`fusion_statistics`: the impostor statistics of metric ``m``
+    on the training population when the weights were fitted
+    (``weights.impostor``), or the mean and standard deviation of the entries
+    of ``D_m``.  A square result keeps a zero diagonal.
+    """
+    config = config or MatchConfig()
+    if statistics is None:
+        statistics = fusion_statistics(components, config, weights, square=square)
     a = config.fusion_weights or (1.0,) * len(config.fusion)
     total = None
     for name, coef in zip(config.fusion, a):
         D = np.asarray(components[name], dtype=np.float64)
-        if name in stats:
-            mu, sigma = stats[name]
-        else:
-            entries = D[~np.eye(*D.shape, dtype=bool)] if square else D.ravel()
-            if entries.size < 2:
-                raise TprlError(f"fusion of a single pair needs impostor statistics for {name!r}: use the "
-                                f"built-in weights (weights 'builtin'), or fit weights on a training population "
-                                f"(tprl fit-weights) and pass them")
-            mu, sigma = float(entries.mean()), float(entries.std())
+        mu, sigma = statistics[name]
         term = coef * (D - mu) / (sigma if sigma > 0 else 1.0)
         total = term if total is None else total + term
     total = total / sum(a)

@@ -70,11 +70,12 @@ from .distances import DistanceMatrix, canonical_points, default_icp_backend, ha
 from .evaluation import recognition_measures
 from .pairwise import cross_indexed_matrix, cross_matrix, indexed_matrix, pairwise_matrix
 from .errors import ConfigError, TprlError
-from .matching import (CURVE_METRICS, curve_distances, elastic_cache_options, match_matrix, resolve_weights,
-                       weighted_indexed)
+from .matching import (CURVE_METRICS, curve_distances, elastic_cache_options, fuse_matrices, fusion_statistics,
+                       match_matrix, resolve_weights, weighted_indexed)
 from .cache import (CacheStats, PairCounts, descriptor_key, file_key, key, mesh_key, open_cache, potentials_key,
                     preprocess_key)
 from .landmarks import DETECTOR_REVISION, with_detected_landmarks
+from .normalization import normalize_scores
 from .preprocess import preprocess
 from .retrieval import RetrievalResult, paper_retrieval, retrieval_measures
 from .data.scan import EXPRESSIONS, FaceDataset
@@ -278,6 +279,10 @@ class StudyResult:
         the cache (``"cached"``) and ``"computed"``; ``"entries"``, what the
         cache did with its row entries (hits, misses, corrupt, writes, write
         errors), or None without a cache.
+    cohort : dict or None
+        With score normalization (``config.score_norm``): the cohort's source,
+        seed, subjects, scans, skipped scans and distance pairs; its
+        normalized matrices are in ``matrices`` as ``metric+norm``.
     """
 
     config: StudyConfig
@@ -295,6 +300,7 @@ class StudyResult:
     notes: tuple = ()
     available: tuple | None = None
     pairs: dict = dataclasses.field(default_factory=dict)
+    cohort: dict | None = None
 
     @property
     def labels(self) -> tuple:
@@ -330,6 +336,7 @@ class StudyResult:
             "seconds": self.seconds,
             "cache": self.cache,
             "pairs": self.pairs,
+            **({} if self.cohort is None else {"cohort": self.cohort}),
         }
 
 
@@ -548,13 +555,7 @@ def run_study(config: StudyConfig | None = None, *, dataset: FaceDataset | None 
     is_query = np.array([i.expression == "NE" for i in infos])
 
     tasks = {name: _TASKS[name](config) for name in config.metric_names()}
-    items = {rep: [d[rep] for d in described] for rep, _ in tasks.values() if rep not in ("surface", "region")}
-    if "baseline_mesh_icp" in tasks:
-        items["surface"] = [canonical_points(m.V, d["3prl"].center, d["3prl"].frame) for m, d in zip(meshes, described)]
-    if "baseline_region_icp" in tasks:
-        from .regions import region_points
-
-        items["region"] = [region_points(m.V, d["3prl"]) for m, d in zip(meshes, described)]
+    items = _compared_items(tasks, meshes, described)
 
     weights = None
     if any(name in CURVE_METRICS for name in tasks):
@@ -569,6 +570,11 @@ def run_study(config: StudyConfig | None = None, *, dataset: FaceDataset | None 
         n_pairs = len(rows) * len(cols)
     else:
         n_pairs = len(infos) * (len(infos) - 1) // 2
+    cohort = None
+    if config.score_norm:
+        start = time.perf_counter()
+        cohort = _describe_cohort(config, infos, progress)
+        seconds["describe_cohort"] = time.perf_counter() - start
     matrices = {}
     with contextlib.ExitStack() as stack:
         scheduler = config.scheduler
@@ -576,31 +582,40 @@ def run_study(config: StudyConfig | None = None, *, dataset: FaceDataset | None 
             from .pairwise import local_dask_cluster
 
             scheduler = stack.enter_context(local_dask_cluster(config.dask_local))
-        paired = _PairedMatrices(config, keys, split, scheduler)
+        if split is not None:
+            paired = _PairedMatrices(config, [keys[i] for i in rows], [keys[j] for j in cols], scheduler)
+            sides = {rep: ([v[i] for i in rows], [v[j] for j in cols]) for rep, v in items.items()}
+        else:
+            paired = _PairedMatrices(config, keys, None, scheduler)
+            sides = {rep: (v, None) for rep, v in items.items()}
         for name, (representation, metric) in tasks.items():
             start = time.perf_counter()
-            bar = progress(f"distances: {name}", n_pairs)
-            counted = [0]
-
-            def advance(n, counted=counted, bar=bar):
-                counted[0] += n
-                bar.update(n)
-
-            try:
-                values = paired.matrix(name, representation, metric, items[representation], weights,
-                                       done={n: m.values for n, m in matrices.items()}, progress=advance)
-                bar.update(max(0, n_pairs - counted[0]))  # the pairs read from the cache
-            finally:
-                bar.close()
+            values = _progressed(progress, f"distances: {name}", n_pairs, lambda advance: paired.matrix(
+                name, representation, metric, *sides[representation], weights,
+                done={n: m.values for n, m in matrices.items()}, progress=advance))
             if split is not None:
                 matrices[name] = DistanceMatrix(values, tuple(labels[i] for i in rows), name,
                                                 column_labels=tuple(labels[j] for j in cols))
             else:
                 matrices[name] = DistanceMatrix(values, tuple(labels), name)
             seconds[f"distances_{name}"] = time.perf_counter() - start
+        if cohort is not None:
+            start = time.perf_counter()
+            to_cohort = _PairedMatrices(config, keys, cohort.keys, scheduler,
+                                        fusion_statistics=paired.fusion_statistics)
+            cohort_items = _compared_items(tasks, cohort.meshes, cohort.described)
+            near = {}
+            for name, (representation, metric) in tasks.items():
+                near[name] = _progressed(progress, f"cohort distances: {name}", len(keys) * len(cohort.keys),
+                                         lambda advance: to_cohort.matrix(
+                                             name, representation, metric, items[representation],
+                                             cohort_items[representation], weights, done=near, progress=advance))
+            matrices = _normalized_matrices(config, matrices, near, split)
+            seconds["distances_cohort"] = time.perf_counter() - start
+            cohort = dataclasses.replace(cohort, pairs=to_cohort.report())
 
     measures, retrieval, recognition = {}, {}, {}
-    for name in config.metric_names():
+    for name in matrices:
         if split is not None:
             recognition[name] = recognition_measures(
                 matrices[name].values, subjects[rows], subjects[cols],
@@ -611,10 +626,132 @@ def run_study(config: StudyConfig | None = None, *, dataset: FaceDataset | None 
         else:
             retrieval[name] = paper_retrieval(matrices[name].values, subjects, is_query)
             measures[name] = retrieval_measures(matrices[name].values, subjects, is_query)
-    notes = _weights_notes(config, weights, tasks)
+    notes = _weights_notes(config, weights, tasks) + (() if cohort is None else (cohort.note(config),))
     return StudyResult(config, infos, matrices, measures, retrieval, skipped, meshes,
                        [d["3prl"] for d in described], seconds, cache_stats.to_dict(), split, recognition, notes,
-                       available, paired.report())
+                       available, paired.report(), None if cohort is None else cohort.report())
+
+
+def _progressed(progress, description: str, total: int, compute):
+    """``compute(advance)`` under a progress bar of ``total`` pairs; the pairs it did not count were cached."""
+    bar = progress(description, total)
+    counted = [0]
+
+    def advance(n):
+        counted[0] += n
+        bar.update(n)
+
+    try:
+        values = compute(advance)
+        bar.update(max(0, total - counted[0]))  # the pairs read from the cache
+    finally:
+        bar.close()
+    return values
+
+
+def _compared_items(tasks: dict, meshes, described) -> dict:
+    """What each representation of the ``tasks`` compares, per scan: a descriptor, the surface or its regions."""
+    items = {rep: [d[rep] for d in described] for rep, _ in tasks.values() if rep not in ("surface", "region")}
+    if any(rep == "surface" for rep, _ in tasks.values()):
+        items["surface"] = [canonical_points(m.V, d["3prl"].center, d["3prl"].frame) for m, d in zip(meshes, described)]
+    if any(rep == "region" for rep, _ in tasks.values()):
+        from .regions import region_points
+
+        items["region"] = [region_points(m.V, d["3prl"]) for m, d in zip(meshes, described)]
+    return items
+
+
+@dataclass(frozen=True, eq=False)
+class _Cohort:
+    """The described scans of a score normalization's cohort (:func:`_describe_cohort`)."""
+
+    config: StudyConfig
+    infos: tuple
+    meshes: list
+    described: list
+    keys: list
+    skipped: list
+    pairs: dict = dataclasses.field(default_factory=dict)
+
+    @property
+    def subjects(self) -> list:
+        return list(dict.fromkeys(i.subject for i in self.infos))
+
+    def where(self) -> str:
+        c = self.config
+        if c.source in ("synthetic", "sfm"):
+            return f"{'built-in' if c.source == 'synthetic' else 'Surrey'} faces of seed {c.seed}"
+        return f"{c.source} {c.manifest or c.data_dir}"
+
+    def note(self, study: StudyConfig) -> str:
+        k = (f"; adaptive S-norm over each face's {min(study.cohort_top_k, len(self.infos))} nearest"
+             if "as" in study.score_norm else "")
+        return (f"score normalization ({', '.join(study.score_norm)}; each normalized metric is named metric+norm): "
+                f"cohort of {len(self.infos)} scans of {len(self.subjects)} subjects, {self.where()}, expressions "
+                f"{', '.join(self.config.expressions)}{k}; none of them is a test subject"
+                + (f"; {len(self.skipped)} cohort scans skipped" if self.skipped else ""))
+
+    def report(self) -> dict:
+        return {"source": self.config.source, "seed": self.config.seed, "data_dir": self.config.data_dir,
+                "manifest": self.config.manifest, "subjects": self.subjects,
+                "scans": [i.key for i in self.infos],
+                "skipped": [{"item": item, "reason": reason} for item, reason in self.skipped],
+                "pairs": self.pairs}
+
+
+def _cohort_config(config: StudyConfig) -> StudyConfig:
+    """The population the cohort is drawn from: ``config``'s ``cohort_*`` options, described as ``config`` describes."""
+    same = config.cohort_source == config.source
+    return dataclasses.replace(
+        config, source=config.cohort_source, data_dir=config.cohort_data_dir or (config.data_dir if same else None),
+        manifest=config.cohort_manifest, subjects=config.cohort_subjects, seed=config.cohort_seed,
+        expressions=config.cohort_expressions, protocol="identification", distractors=0, score_norm=())
+
+
+def _describe_cohort(config: StudyConfig, infos, progress) -> _Cohort:
+    """Describe the cohort of ``config``'s score normalization, refusing one that shares a test subject."""
+    cconfig = _cohort_config(config)
+    try:
+        data = load_source(cconfig)
+    except TprlError as exc:
+        raise TprlError(f"the score normalization's cohort: {exc}") from exc
+    cinfos, results, skipped = each_scan(data, functools.partial(_describe_scan, config=cconfig),
+                                         skip_bad=config.skip_bad, progress=progress,
+                                         description="describing the cohort", jobs=config.jobs, load=False)
+    if len(cinfos) < 2:
+        raise TprlError(f"the score normalization's cohort ({cconfig.source}) has {len(cinfos)} described "
+                        f"scan(s): it needs at least 2")
+    if cconfig.source not in ("synthetic", "sfm"):  # a generated population's labels repeat across seeds
+        shared = sorted({i.subject for i in cinfos} & {i.subject for i in infos})
+        if shared:
+            raise TprlError(f"the score normalization's cohort shares {len(shared)} subject(s) with the test "
+                            f"(first: {shared[0]!r}); the cohort must be faces of a training population, "
+                            f"never the test's people")
+    return _Cohort(cconfig, tuple(cinfos), [r[0] for r in results], [r[1] for r in results],
+                   [r[3] for r in results], skipped)
+
+
+def _normalized_matrices(config: StudyConfig, matrices: dict, near: dict, split) -> dict:
+    """``matrices`` with, after each, its score normalizations ``name+norm`` by the distances ``near`` to the cohort.
+
+    ``near[name]`` holds every scan's distances to the cohort (scans x cohort);
+    its gallery rows and probe rows are the two sides of the normalization.
+    """
+    out = {}
+    for name, matrix in matrices.items():
+        out[name] = matrix
+        B = near[name]
+        G, P = (B[list(split.gallery)], B[list(split.probes)]) if split is not None else (B, B)
+        for norm in config.score_norm:
+            try:
+                values = normalize_scores(matrix.values, G, P, norm,
+                                          top_k=min(config.cohort_top_k, B.shape[1]) if norm == "as" else None)
+            except TprlError as exc:
+                raise TprlError(f"score normalization {norm!r} of {name}: {exc}") from exc
+            label = f"{name}+{norm}"
+            out[label] = dataclasses.replace(matrix, values=values, metric=label,
+                                             meta={**matrix.meta, "score_norm": norm, "of": name})
+    return out
 
 
 def fit_population_weights(config: StudyConfig, *, impostors: int = 20, progress: Callable = no_progress):
@@ -651,8 +788,9 @@ def fit_population_weights(config: StudyConfig, *, impostors: int = 20, progress
 class _PairedMatrices:
     """A study's distance matrices, their pairs through the cache (:meth:`tprl.cache.Cache.pair_values`).
 
-    The matrix is square (the pairs i < j of the scans, mirrored) or, with a
-    split, the gallery x the probes.  Its rows and columns are keyed by the
+    The matrix is square (``col_keys`` None: the pairs i < j of the scans,
+    mirrored) or the rows x the columns (the gallery x the probes, or the scans
+    x a score normalization's cohort).  Its rows and columns are keyed by the
     scans' 3PRL descriptor keys whatever the representation compared: every
     item a metric compares (a 3PRL, level, radial or unipolar descriptor, the
     surface or its regions in the radial frame) is made from the scan's
@@ -660,19 +798,26 @@ class _PairedMatrices:
     holds.  The metric key (:func:`_pair_metric_key`) names the
     representation and the metric with its options.  Without a cache every
     pair is computed.
+
+    A ``fusion`` is normalized by ``fusion_statistics`` when given (those of
+    the study's own matrix, for its distances to a cohort), else by
+    :func:`~tprl.matching.fusion_statistics` of its components, kept in the
+    attribute of that name.
     """
 
-    def __init__(self, config: StudyConfig, keys, split: IdentificationSplit | None, scheduler):
-        self.config, self.split, self.scheduler = config, split, scheduler
+    def __init__(self, config: StudyConfig, row_keys, col_keys=None, scheduler=None, *,
+                 fusion_statistics: dict | None = None):
+        self.config, self.scheduler = config, scheduler
         self.cache = open_cache(config.cache_dir, enabled=True) if config.cache else None
-        if split is None:
-            self.row_keys = self.col_keys = list(keys)
-            self.shape = (len(keys), len(keys))
-            self.pairs = np.triu_indices(len(keys), 1)     # the order of match_matrix's square pairs
+        self.square = col_keys is None
+        self.row_keys = list(row_keys)
+        self.col_keys = self.row_keys if self.square else list(col_keys)
+        self.shape = (len(self.row_keys), len(self.col_keys))
+        if self.square:
+            self.pairs = np.triu_indices(len(self.row_keys), 1)     # the order of match_matrix's square pairs
         else:
-            self.row_keys, self.col_keys = [keys[i] for i in split.gallery], [keys[j] for j in split.probes]
-            self.shape = (len(split.gallery), len(split.probes))
             self.pairs = tuple(a.ravel() for a in np.indices(self.shape))  # row-major, as match_matrix's
+        self.fusion_statistics = fusion_statistics
         self.counts = {}
 
     def report(self) -> dict:
@@ -680,43 +825,53 @@ class _PairedMatrices:
         return {"metrics": {name: counts.to_dict() for name, counts in self.counts.items()},
                 "entries": None if self.cache is None else self.cache.stats.to_dict()}
 
-    def matrix(self, name: str, representation: str, metric, items, weights, *, done: dict, progress):
-        """The matrix of study metric ``name`` (``metric`` on ``items``), given the matrices ``done`` before it."""
-        rows, cols = self._sides(items)
-        square = self.split is None
+    def matrix(self, name: str, representation: str, metric, rows, cols, weights, *, done: dict, progress):
+        """The matrix of study metric ``name`` (``metric`` from the items ``rows`` to ``cols``, None: square).
+
+        ``done`` holds the matrices of this block computed before it, by name (a fusion's components).
+        """
+        cols = rows if cols is None else cols
         self.counts[name] = PairCounts()
         if metric == "indexed":
             # closed form for all pairs at once: its rounding depends on the blocks of the computation
             # (about 1e-12 mm), so pairs from another population would not be these bit for bit; and it
             # is fast (seconds for thousands of scans): computed whole, not cached
             self.counts[name] = PairCounts(0, len(self.pairs[0]))
-            return indexed_matrix(rows) if square else cross_indexed_matrix(rows, cols)
+            return indexed_matrix(rows) if self.square else cross_indexed_matrix(rows, cols)
         if metric == "indexed_weighted":
             return self._weighted_indexed(name, rows, cols, weights.cells)
+        if metric == "fusion":
+            return self._fusion(name, rows, cols, weights, done)
         if metric in CURVE_METRICS:
-            components = dict(done)
-            for part in self.config.match.fusion if metric == "fusion" else ():
-                if part in ("indexed", "indexed_weighted") and part not in components:
-                    # as match_matrix would make them, but cached
-                    components[part] = self._weighted_indexed(name, rows, cols,
-                                                              weights.cells if part == "indexed_weighted" else None)
-            shown = None if metric == "fusion" else progress  # the bar of a fusion does not count its components
-            return match_matrix(metric, rows, None if square else cols, self.config.match, weights,
-                                jobs=self.config.jobs, components=components,
-                                tensors=self._curve_tensors(name, rows, cols, shown), progress=shown)
+            return match_matrix(metric, rows, None if self.square else cols, self.config.match, weights,
+                                jobs=self.config.jobs, tensors=self._curve_tensors(name, rows, cols, progress),
+                                progress=progress)
 
         def compute(I, J):
             options = dict(jobs=self.config.jobs, scheduler=self.scheduler, progress=progress, pairs=(I, J))
-            D = pairwise_matrix(rows, metric, **options) if square else cross_matrix(rows, cols, metric, **options)
+            D = pairwise_matrix(rows, metric, **options) if self.square else cross_matrix(rows, cols, metric,
+                                                                                          **options)
             return D[I, J]
 
         return self._matrix(self._values(name, _pair_metric_key(representation, metric), compute))
 
-    def _sides(self, items):
-        """The row items and the column items (the same list when square)."""
-        if self.split is None:
-            return items, items
-        return [items[i] for i in self.split.gallery], [items[j] for j in self.split.probes]
+    def _fusion(self, name, rows, cols, weights, done):
+        """The fusion of its components (those in ``done``, the others computed as match_matrix would, cached)."""
+        match = self.config.match
+        components = {}
+        for part in match.fusion:
+            if part in done:
+                components[part] = done[part]
+            elif part in ("indexed", "indexed_weighted"):
+                components[part] = self._weighted_indexed(name, rows, cols,
+                                                          weights.cells if part == "indexed_weighted" else None)
+            else:  # the bar of a fusion does not count its components
+                components[part] = match_matrix(part, rows, None if self.square else cols, match, weights,
+                                                jobs=self.config.jobs,
+                                                tensors=self._curve_tensors(name, rows, cols, None))
+        if self.fusion_statistics is None:
+            self.fusion_statistics = fusion_statistics(components, match, weights, square=self.square)
+        return fuse_matrices(components, match, weights, square=self.square, statistics=self.fusion_statistics)
 
     def _values(self, name: str, metric_key: str, compute):
         """The values of the matrix's pairs, from the cache where it has them, counted under ``name``."""
@@ -731,7 +886,7 @@ class _PairedMatrices:
         I, J = self.pairs
         out = np.zeros(self.shape)
         out[I, J] = values
-        if self.split is None:
+        if self.square:
             out[J, I] = values
         return out
 

@@ -13,6 +13,11 @@ from .options import (add_match_options, add_option_flags, add_study_options, in
 __all__ = ["add_commands"]
 
 
+#: The study options of score normalization (tprl.normalization), flags of study and benchmark.
+SCORE_NORM_OPTIONS = ("score_norm", "cohort_source", "cohort_data_dir", "cohort_manifest", "cohort_subjects",
+                      "cohort_seed", "cohort_expressions", "cohort_top_k")
+
+
 def add_commands(sub) -> None:
     """Register the population commands on the CLI's sub-parsers."""
     _add_study(sub)
@@ -35,6 +40,7 @@ def _add_study(sub):
     add_option_flags(p, STUDY_OPTIONS, ("baselines", "metrics", "protocol", "distractors", "gallery_fallback",
                                          "jobs"))
     add_match_options(p)
+    add_option_flags(p, STUDY_OPTIONS, SCORE_NORM_OPTIONS)
     add_option_flags(p.add_mutually_exclusive_group(), STUDY_OPTIONS, ("scheduler", "dask_local"))
     add_option_flags(p, STUDY_OPTIONS, ("cache_dir", "cache"))
     p.set_defaults(run=_run_study)
@@ -103,6 +109,7 @@ def _add_benchmark(sub):
     add_option_flags(p, STUDY_OPTIONS, ("subjects", "data_dir", "jobs"), help=instead)
     add_option_flags(p.add_mutually_exclusive_group(), STUDY_OPTIONS, ("scheduler", "dask_local"))
     add_option_flags(p, STUDY_OPTIONS, ("skip_bad", "cache_dir", "cache", "weights"), help=instead)
+    add_option_flags(p, STUDY_OPTIONS, SCORE_NORM_OPTIONS)
     p.add_argument("--out", type=Path, required=True, help="output folder")
     p.set_defaults(run=_run_benchmark)
 

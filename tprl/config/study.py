@@ -15,9 +15,10 @@ from dataclasses import dataclass
 
 from ..data.expressions import EXPRESSIONS
 from ..errors import ConfigError
-from . import config_options, config_to_dict, flatten_options, is_bool, nested_configs, option
+from . import check_count, config_options, config_to_dict, flatten_options, is_bool, nested_configs, option
 from .descriptor import DescriptorConfig
 from .matching import MatchConfig
+from .normalization import SCORE_NORMS
 from .preprocess import MIN_TARGET_VERTICES, RAW_OPTION, PreprocessConfig
 
 __all__ = ["GENERATED_SUBJECTS", "SOURCES", "LANDMARK_SOURCES", "ARTIFACT_PRESETS", "PROTOCOLS", "GALLERY_FALLBACKS",
@@ -210,6 +211,21 @@ class StudyConfig:
     weights: str | None = option(None, help="curve matchers: weights fitted by tprl fit-weights (W.npz), 'builtin' "
                                             "(shipped, fitted on built-in faces of seed 100) or 'upper' (the fixed "
                                             "upper face); default uniform")
+    score_norm: tuple = option((), help="also measure every metric normalized by a cohort of training faces: "
+                                        "comma-separated of z, t, s, as (see tprl.normalization)",
+                               default_text="none")
+    cohort_source: str | None = option(None, choices=SOURCES,
+                                       help="score normalization: where the cohort's faces come from (a training "
+                                            "population, never the test's people)")
+    cohort_data_dir: str | None = option(None, help="score normalization: the cohort's SFM or database folder")
+    cohort_manifest: str | None = option(None, help="score normalization: the cohort's manifest CSV")
+    cohort_subjects: int = option(30, help="score normalization: the cohort's first N subjects")
+    cohort_seed: int = option(100, help="score normalization: seed of a generated cohort population (not a "
+                                        "seed of the test)")
+    cohort_expressions: tuple = option(("NE",), help="score normalization: the cohort's scans (BU-3DFE codes, "
+                                                     "at the study's intensities)")
+    cohort_top_k: int = option(10, help="adaptive S-norm (as): each face's statistics over its N nearest cohort "
+                                        "faces")
 
     def __post_init__(self):
         for name, cls in (("preprocess", PreprocessConfig), ("descriptor", DescriptorConfig), ("match", MatchConfig)):
@@ -274,6 +290,47 @@ class StudyConfig:
                 raise ConfigError(f"{name} must be a path (a string), got {value!r}")
         if self.weights is not None and not isinstance(self.weights, str):
             object.__setattr__(self, "weights", str(self.weights))
+        self._check_score_norm()
+
+    def _check_score_norm(self) -> None:
+        norms = tuple(dict.fromkeys(n.strip().lower() for n in _names("score_norm", self.score_norm) if n.strip()))
+        norms = tuple(n for n in norms if n != "none")
+        bad = [n for n in norms if n not in SCORE_NORMS]
+        if bad:
+            raise ConfigError(f"score_norm must be names from {', '.join(SCORE_NORMS)}, got {self.score_norm!r}")
+        object.__setattr__(self, "score_norm", norms)
+        for name in ("cohort_data_dir", "cohort_manifest"):
+            value = getattr(self, name)
+            if value is not None and not isinstance(value, (str, os.PathLike)):
+                raise ConfigError(f"{name} must be a path (a string), got {value!r}")
+        check_count("cohort_subjects", self.cohort_subjects, 1, 10**6)
+        check_count("cohort_seed", self.cohort_seed, 0, 2**32 - 1)
+        check_count("cohort_top_k", self.cohort_top_k, 2, 10**6)
+        expressions = tuple(e.strip().upper() for e in _names("cohort_expressions", self.cohort_expressions))
+        if not expressions or any(e not in EXPRESSIONS for e in expressions):
+            raise ConfigError(f"cohort_expressions must be BU-3DFE codes from {', '.join(EXPRESSIONS)}, "
+                              f"got {self.cohort_expressions!r}")
+        object.__setattr__(self, "cohort_expressions", expressions)
+        if not norms:
+            return
+        if self.cohort_source is None:
+            raise ConfigError(f"score normalization {', '.join(norms)} needs a cohort of training faces: give "
+                              f"cohort_source (--cohort-source), e.g. synthetic (built-in faces of seed "
+                              f"{self.cohort_seed})")
+        if self.cohort_source not in SOURCES:
+            raise ConfigError(f"cohort_source must be one of {', '.join(SOURCES)}; got {self.cohort_source!r}")
+        if self.cohort_source == "manifest" and not self.cohort_manifest:
+            raise ConfigError("cohort_source 'manifest' needs the cohort's manifest CSV (--cohort-manifest FILE.csv)")
+        if self.cohort_source in ("bu3dfe", "bosphorus", "frgc") and not self.cohort_data_dir:
+            raise ConfigError(f"cohort_source {self.cohort_source!r} needs its folder (--cohort-data-dir DIR)")
+        if self.cohort_source == self.source and self.source in ("synthetic", "sfm") and \
+                self.cohort_seed == self.seed:
+            raise ConfigError(f"the cohort would be the test's own faces ({self.source}, seed {self.seed}): give "
+                              f"the cohort another seed (cohort_seed), one no test uses")
+        symmetric = self.protocol != "identification"
+        if symmetric and any(n in ("z", "t") for n in norms):
+            raise ConfigError(f"the {self.protocol!r} protocol compares every scan with every other (a symmetric "
+                              f"matrix, no gallery or probe side): use score_norm s or as, not z or t")
 
     @classmethod
     def from_options(cls, **options) -> "StudyConfig":
@@ -312,6 +369,10 @@ class StudyConfig:
         if self.metrics is not None:
             return self.metrics
         return ("hausdorff", "indexed") + (_BASELINES if self.baselines else ())
+
+    def measured_names(self) -> tuple:
+        """:meth:`metric_names`, each followed by its score normalizations (``fusion+s``), as the study reports them."""
+        return tuple(n for m in self.metric_names() for n in (m, *(f"{m}+{norm}" for norm in self.score_norm)))
 
     @property
     def intensities(self) -> tuple:
