@@ -109,9 +109,16 @@ def test_the_recorded_command_on_a_small_population_writes_a_file_of_the_same_fo
                          ["--target-vertices", "3000", "--cache-dir", str(tmp_path / "cache")])
     assert main(argv) == 0
     assert f"wrote {out}" in capsys.readouterr().out
-    assert _arrays(out) == _arrays(shipped)
+    mine_arrays, shipped_arrays = _arrays(out), _arrays(shipped)
+    learned = {k for k in mine_arrays if k.startswith("fusion_")}
+    assert learned == {"fusion_coef", "fusion_intercept", "fusion_mean", "fusion_std", "fusion_median"}
+    if not learned & set(shipped_arrays):
+        # the shipped file predates the learned fusion (until make builtin-weights fits it again): the rest agrees
+        mine_arrays = {k: v for k, v in mine_arrays.items() if k not in learned}
+    assert mine_arrays == shipped_arrays
     mine, theirs = _metadata(out), _metadata(shipped)
     assert mine["format"] == theirs["format"] and set(mine["impostor"]) == set(theirs["impostor"])
+    assert set(mine) - set(theirs) <= {"fusion"}
     assert set(mine["meta"]) == set(theirs["meta"])
     assert mine["meta"]["command"] == shlex.join(["tprl", *argv])
     assert mine["meta"]["tprl_version"] == tprl.__version__

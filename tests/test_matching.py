@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -14,7 +15,8 @@ from tprl.distances import METRICS, descriptor_distance
 from tprl.elastic import elastic_distances
 from tprl.errors import TprlError
 from tprl.matching import (CurveWeights, MatchConfig, combine_curve_distances, curve_quality, fit_weights,
-                           fuse_matrices, load_weights, match_matrix, upper_face_weights, weighted_indexed)
+                           fuse_matrices, learned_fusion_features, load_weights, match_matrix, training_pairs,
+                           upper_face_weights, weighted_indexed)
 from tprl.mesh import FaceMesh
 from tprl.pairwise import indexed_matrix
 from tprl.preprocess import preprocess
@@ -299,6 +301,156 @@ def test_weights_files_round_trip_and_bad_files(rng, tmp_path):
         load_weights(tmp_path / "junk.npz")
 
 
+# --------------------------------------------------------------------------- learned fusion
+
+def _balanced_log_loss(D, genuine):
+    """The class-balanced mean log-loss of distances ``D`` read as minus log-odds of genuine."""
+    from scipy.special import log_expit
+
+    return -0.5 * (log_expit(-D[genuine]).mean() + log_expit(D[~genuine]).mean())
+
+
+def test_fitted_weights_hold_a_learned_fusion_that_separates_the_training_pairs(rng, caplog):
+    descriptors, subjects = _fake_population(rng)
+    config = MatchConfig(quality=0.0)
+    w = fit_weights(descriptors, subjects, config, impostors=10, seed=1)
+    model = w.fusion
+    assert model.features == learned_fusion_features(4, 8) == (
+        *(f"radial_curve_{j}" for j in range(8)), *(f"level_curve_{k}" for k in range(4)),
+        "elastic_radial", "elastic_levels", "indexed_weighted")
+    assert (model.n_positive, model.n_negative) == (w.meta["n_genuine"], w.meta["n_impostor"])
+    assert model.C == matching.LEARNED_FUSION_C == 1.0
+    # its distance on the pairs it was fitted on: smaller for every genuine pair than for any impostor
+    I, J, genuine = training_pairs(subjects, impostors=10, seed=1)
+    S = match_matrix("fusion_learned", descriptors, config=config, weights=w)
+    assert np.all(np.diag(S) == 0) and np.array_equal(S, S.T)
+    assert S[I, J][genuine].max() < S[I, J][~genuine].min()
+    # match_matrix makes the features it was fitted on: their log-loss is the training one
+    assert _balanced_log_loss(S[I, J], genuine) == pytest.approx(model.log_loss, rel=1e-9)
+    # the rigid curves carry identity: their coefficients outweigh those of the curves that deform
+    assert np.abs(model.coef[:4]).sum() > 2 * np.abs(model.coef[4:8]).sum()
+    # other match options make other features than it learned: said, not refused
+    with caplog.at_level("WARNING", logger="tprl.matching"):
+        match_matrix("fusion_learned", descriptors[:2], config=MatchConfig(quality=0.0, combine="mean"), weights=w)
+    assert "fitted with other match options (combine 'trimmed' there, 'mean' here)" in caplog.text
+
+
+def test_learned_fusion_needs_no_nan_and_takes_given_tensors_and_components(rng):
+    descriptors, subjects = _fake_population(rng, n_subjects=3, n_scans=3)
+    # radial curve 2 of the first scan cut short (not complete): NaN in its pairs, imputed
+    d = descriptors[0]
+    mask = d.radial_mask.copy()
+    mask[2, -3:] = False
+    descriptors[0] = Descriptor(d.points, d.mask, d.level_values, d.angles, d.center, d.frame, d.reference_points,
+                                d.config, radial_curves=np.where(mask[..., None], d.radial_curves, np.nan),
+                                radial_mask=mask, level_curves=d.level_curves, level_closed=d.level_closed)
+    config = MatchConfig(quality=0.0)
+    w = fit_weights(descriptors, subjects, config, impostors=4)
+    I, J, _ = training_pairs(subjects, impostors=4)
+    assert np.isfinite(w.fusion.median).all() and np.isfinite(w.fusion.coef).all()
+    assert w.fusion.median[2] == np.median(
+        matching.curve_distances(descriptors, descriptors, "elastic_radial", config, pairs=(I[I > 0], J[I > 0]))[:, 2])
+    S = match_matrix("fusion_learned", descriptors, config=config, weights=w)
+    assert np.isfinite(S).all()
+    # the pairs of scan 0 use the median of radial curve 2 for it
+    pairs = np.triu_indices(len(descriptors), 1)
+    D = matching.curve_distances(descriptors, descriptors, "elastic_radial", config, pairs=pairs)
+    assert np.isnan(D[pairs[0] == 0, 2]).all() and not np.isnan(D[pairs[0] > 0]).any()
+    # the per-curve distances from ``tensors`` and indexed_weighted from ``components``: the same matrix
+    asked = []
+
+    def tensors(metric, compute):
+        asked.append(metric)
+        return matching.curve_distances(descriptors, descriptors, metric, config, pairs=pairs)
+
+    given = {"indexed_weighted": match_matrix("indexed_weighted", descriptors, config=config, weights=w)}
+    T = match_matrix("fusion_learned", descriptors, config=config, weights=w, tensors=tensors, components=given)
+    assert asked == ["elastic_radial", "elastic_levels"]
+    np.testing.assert_array_equal(T, S)
+    # gallery x probes: the blocks of the square matrix; one pair: its entry
+    np.testing.assert_allclose(match_matrix("fusion_learned", descriptors[:3], descriptors[3:], config, w),
+                               S[:3, 3:], atol=1e-12)
+    assert matching.pair_distance("fusion_learned", descriptors[0], descriptors[5], config, w) == \
+        pytest.approx(S[0, 5], abs=1e-12)
+
+
+def test_learned_fusion_files_round_trip_bit_for_bit_and_bad_ones_are_refused(rng, tmp_path):
+    descriptors, subjects = _fake_population(rng, n_subjects=3, n_scans=2)
+    config = MatchConfig(quality=0.0)
+    w = fit_weights(descriptors, subjects, config, impostors=2)
+    w.save(tmp_path / "w.npz")
+    back = load_weights(tmp_path / "w.npz")
+    for name in ("coef", "mean", "std", "median"):
+        assert getattr(back.fusion, name).tobytes() == getattr(w.fusion, name).tobytes()
+    for name in ("intercept", "features", "C", "n_positive", "n_negative", "log_loss"):
+        assert getattr(back.fusion, name) == getattr(w.fusion, name)
+    assert match_matrix("fusion_learned", descriptors, config=config, weights=back).tobytes() == \
+        match_matrix("fusion_learned", descriptors, config=config, weights=w).tobytes()
+    with np.load(tmp_path / "w.npz") as data:
+        arrays = {k: data[k] for k in data.files}
+    meta = json.loads(str(arrays["metadata"]))
+    assert meta["format"] == 1 and meta["fusion"]["features"] == list(learned_fusion_features(4, 8))
+    assert (meta["fusion"]["n_genuine"], meta["fusion"]["n_impostor"], meta["fusion"]["C"]) == (3, 12, 1.0)
+
+    def refused(match, **changes):
+        bad = {**arrays, **changes}
+        np.savez(tmp_path / "bad.npz", **{k: v for k, v in bad.items() if v is not None})
+        with pytest.raises(TprlError, match=r"bad\.npz: " + match):
+            load_weights(tmp_path / "bad.npz")
+
+    refused(r"fusion_coef has shape \(14,\), expected \(15,\)", fusion_coef=np.zeros(14))
+    refused(r"fusion_intercept has shape \(1,\), expected \(\) \(a number\)", fusion_intercept=np.zeros(1))
+    refused("fusion_median holds values that are not finite", fusion_median=np.full(15, np.nan))
+    refused("fusion_std must be positive", fusion_std=np.zeros(15))
+    refused(r"an incomplete learned fusion \(no 'fusion_mean' array\)", fusion_mean=None)
+    refused(r"an incomplete learned fusion \(no 'fusion' metadata\)",
+            metadata=np.array(json.dumps({k: v for k, v in meta.items() if k != "fusion"})))
+    other = {**meta, "fusion": {**meta["fusion"], "features": list(learned_fusion_features(8, 4))}}
+    refused("the learned fusion's features are not those of 4 levels x 8 radial curves",
+            metadata=np.array(json.dumps(other)))
+    other = {**meta, "fusion": {**meta["fusion"], "C": -1}}
+    refused("bad learned fusion metadata: C -1", metadata=np.array(json.dumps(other)))
+
+
+def test_weights_without_a_learned_fusion_load_and_fusion_learned_says_how_to_fit_them(rng, tmp_path):
+    descriptors, subjects = _fake_population(rng, n_subjects=3, n_scans=2)
+    w = fit_weights(descriptors, subjects, MatchConfig(quality=0.0), impostors=2)
+    # a file as tprl wrote it before the learned fusion: format 1, the weights, impostor statistics and meta
+    np.savez(tmp_path / "old.npz", radial=w.radial, levels=w.levels, cells=w.cells,
+             metadata=np.array(json.dumps({"format": 1, "impostor": {k: list(v) for k, v in w.impostor.items()},
+                                           "meta": {"kind": "fitted", "n_scans": 6}})))
+    old = load_weights(tmp_path / "old.npz")
+    assert old.fusion is None and old.impostor == w.impostor
+    np.testing.assert_array_equal(old.cells, w.cells)
+    np.testing.assert_array_equal(match_matrix("fusion", descriptors, weights=old),
+                                  match_matrix("fusion", descriptors, weights=w))
+    with pytest.raises(TprlError, match=r"old\.npz: no learned fusion model, which fusion_learned needs: fit "
+                                        r"weights on a training population with `tprl fit-weights`"):
+        match_matrix("fusion_learned", descriptors, weights=tmp_path / "old.npz")
+    for weights, source in ((None, "the uniform weights"), ("upper", "the upper weights")):
+        with pytest.raises(TprlError, match=f"{source}: no learned fusion model"):
+            match_matrix("fusion_learned", descriptors, weights=weights)
+    # saved without one, read without one
+    dataclasses.replace(w, fusion=None).save(tmp_path / "none.npz")
+    assert load_weights(tmp_path / "none.npz").fusion is None
+
+
+def test_learned_fusion_on_built_in_faces(described, faces):
+    """Fitted on six built-in scans of two subjects, it tells the subjects apart on those pairs."""
+    subjects = faces[1]
+    w = fit_weights(described, subjects)
+    I, J, genuine = training_pairs(subjects)
+    assert genuine.sum() == 6 and (~genuine).sum() == 9
+    S = match_matrix("fusion_learned", described, weights=w)
+    assert np.all(np.diag(S) == 0) and np.array_equal(S, S.T)
+    assert S[I, J][genuine].max() < S[I, J][~genuine].min()
+    C = match_matrix("fusion_learned", described[:2], described[2:], weights=w)
+    np.testing.assert_allclose(C, S[:2, 2:], atol=1e-12)
+    # one pair without weights takes the built-in ones, fitted for K = 20, M = 36
+    with pytest.raises(TprlError, match="builtin.npz: weights for 20 levels x 36 radial curves"):
+        descriptor_distance(described[0], described[1], "fusion_learned")
+
+
 def test_the_weights_figure_draws_every_weight(rng):
     from tprl.viz import plot_curve_weights
 
@@ -363,13 +515,24 @@ def test_cli_fit_weights_then_study_with_them(tmp_path, capsys):
     assert (tmp_path / "W.png").stat().st_size > 1000
     out = capsys.readouterr().out
     assert "fitted on 6 scans of 2 subjects (synthetic, seed 5): 6 genuine" in out and "radial curve weights" in out
+    assert "learned fusion (fusion_learned): 23 features, C = 1, class-balanced log-loss" in out
     w = load_weights(tmp_path / "W.npz")
     assert w.cells.shape == (8, 12) and w.meta["source"] == "synthetic" and w.meta["seed"] == 5
-    assert main(["study", *small, "--metrics", "elastic_radial,fusion", "--weights", str(tmp_path / "W.npz"),
-                 "--out", str(tmp_path / "s")]) == 0
+    assert w.fusion.features == learned_fusion_features(8, 12)
+    assert main(["study", *small, "--metrics", "elastic_radial,fusion,fusion_learned", "--weights",
+                 str(tmp_path / "W.npz"), "--out", str(tmp_path / "s")]) == 0
     report = json.loads((tmp_path / "s" / "report.json").read_text())
     assert any("fitted on synthetic (seed 5" in n for n in report["notes"])
     assert any("impostor mean and standard deviation on the training population" in n for n in report["notes"])
+    # the learned fusion reads the per-curve distances of both families and indexed_weighted's pairs from the cache
+    n = 6 * 5 // 2
+    assert report["pairs"]["metrics"]["fusion_learned"] == {"cached": 3 * n, "computed": 0}
+    assert "fusion_learned" in report["metrics"]
+    # weights without a model: refused before any distance is computed
+    assert main(["study", *small, "--metrics", "elastic_radial,fusion_learned", "--weights", "upper",
+                 "--out", str(tmp_path / "u")]) != 0
+    assert "the upper weights: no learned fusion model" in capsys.readouterr().err
+    assert not (tmp_path / "u").exists()
     assert main(["study", *small, "--metrics", "elastic_radial", "--weights", str(tmp_path / "none.npz"),
                  "--out", str(tmp_path / "t")]) != 0
     assert "none.npz: no such weights file" in capsys.readouterr().err

@@ -1000,7 +1000,8 @@ def _matcher(name):
 
 
 #: The named metrics between two descriptors (the curve matchers with their default options:
-#: uniform weights; ``fusion`` needs fitted impostor statistics and takes the built-in weights', see
+#: uniform weights; ``fusion`` needs fitted impostor statistics and ``fusion_learned`` a fitted model,
+#: and both take the built-in weights', see
 #: :func:`tprl.compare`); their
 #: names, in this order, are :data:`tprl.config.distances.DESCRIPTOR_METRICS`.
 METRICS: dict[str, Callable] = {
@@ -1037,12 +1038,13 @@ def compare(a, b, metric: str = "hausdorff", *, weights=None, **match_options) -
     metric : str
         A name of :data:`METRICS`: ``hausdorff``, ``hausdorff_normalized``,
         ``indexed``, or a curve matcher (``elastic_radial``, ``elastic_levels``,
-        ``indexed_weighted``, ``fusion``; see :mod:`tprl.matching`).
+        ``indexed_weighted``, ``fusion``, ``fusion_learned``; see :mod:`tprl.matching`).
     weights : optional
         The curve matchers' weights: ``"upper"``, ``"builtin"`` (shipped with
         tprl), a file from ``tprl fit-weights`` or :class:`~tprl.matching.CurveWeights`
         (default uniform).  ``fusion`` of one pair needs fitted ones (their
-        impostor statistics normalize it): without weights it takes ``"builtin"``.
+        impostor statistics normalize it), and ``fusion_learned`` their learned
+        model: without weights both take ``"builtin"``.
     **match_options
         Fields of :class:`~tprl.matching.MatchConfig` (``combine``, ``trim``,
         ``quality``, ``rotation``, ...), for the curve matchers.

@@ -20,6 +20,12 @@ and :func:`tprl.compare`):
                       points) with a weight per (k, j) cell, in mm
 ``fusion``            a weighted mean of the above, each normalized by the mean
                       and standard deviation of its impostor scores
+``fusion_learned``    minus the log-odds that the two faces are of one subject,
+                      by a logistic regression learned on a training
+                      population (:func:`fit_weights`) from the per-curve
+                      distances of both curve families and the pair's
+                      ``elastic_radial``, ``elastic_levels`` and
+                      ``indexed_weighted`` distances; smaller is more similar
 
 Curve quality (:func:`curve_quality`): a radial curve is used when it reaches
 the last level on the mesh and is not much shorter than the face's median
@@ -33,10 +39,21 @@ from a training population by :func:`fit_weights` (the ratio of between-subject
 to within-subject variation of each curve's distances) and saved as a
 ``.npz`` (``tprl fit-weights``).  A fitted file also holds each metric's
 impostor statistics on the training population, which normalize the fusion,
-and how it was made (the command, the tprl version, the population).  The
-package ships one (``"builtin"``, :func:`builtin_weights`): fitted on built-in
-faces of seed 100, other subjects than any study or test uses, for K = 20
-levels and M = 36 radial curves.
+the model of the learned fusion, and how it was made (the command, the tprl
+version, the population).  The package ships one (``"builtin"``,
+:func:`builtin_weights`): fitted on built-in faces of seed 100, other subjects
+than any study or test uses, for K = 20 levels and M = 36 radial curves.
+
+Learned fusion (``fusion_learned``): the features of a pair are the elastic
+distances of its M radial and K level curves (:func:`learned_fusion_features`;
+NaN where either face cannot use the curve, imputed with the feature's training
+median) and its three combined distances, standardized by their training mean
+and standard deviation.  The model (:class:`tprl.logistic.LogisticModel`) is an
+L2-regularized logistic regression with class-balanced sample weights (the
+impostor pairs outnumber the genuine ones), fitted on the pairs
+:func:`fit_weights` draws (:func:`training_pairs`), with the fixed
+regularization :data:`LEARNED_FUSION_C`, and saved in the weights file beside
+the weights.
 """
 
 from __future__ import annotations
@@ -56,6 +73,7 @@ from .config.matching import BUILTIN_WEIGHTS, CURVE_METRICS, FUSABLE, MAX_SYNTHE
 from .distances import kabsch
 from .elastic import batch_distances
 from .errors import TprlError
+from .logistic import LogisticModel, fit_logistic
 
 __all__ = [
     "MAX_SYNTHESIZED",
@@ -72,6 +90,11 @@ __all__ = [
     "match_matrix",
     "pair_distance",
     "fuse_matrices",
+    "LEARNED_FUSION_C",
+    "LEARNED_FUSION_SCORES",
+    "learned_fusion",
+    "learned_fusion_features",
+    "training_pairs",
     "fit_weights",
     "load_weights",
     "builtin_weights",
@@ -98,7 +121,25 @@ _MIN_PARALLEL_PAIRS = 100
 #: level curves 2: each pair in a canonical order (exactly symmetric distances); both 3:
 #: the curves in each face's own radial frame (pose invariant).
 ELASTIC_REVISION = {"radial": 3, "levels": 3}
+#: Format of the weights files.  Files with a learned fusion are still format 1: its arrays
+#: (:data:`_FUSION_ARRAYS`) and its ``"fusion"`` metadata are optional additions, which a tprl
+#: that does not know them ignores.
 _WEIGHTS_FORMAT = 1
+#: The arrays of a weights file that hold the learned fusion's model.
+_FUSION_ARRAYS = ("fusion_coef", "fusion_intercept", "fusion_mean", "fusion_std", "fusion_median")
+#: The learned fusion's inverse regularization strength (:func:`tprl.logistic.fit_logistic`): 1,
+#: scikit-learn's default.  It weighs half the squared norm of the coefficients of the standardized
+#: features (a standard normal prior on each: a one-standard-deviation change of a distance moves the
+#: log-odds by about 1 or less) against the class-balanced log-loss *summed* over the training pairs.
+#: Fixed before any fit, not tuned on any population: with the thousands of pairs of a real training
+#: population (about 8,000 for the shipped weights' 390 scans) the data dominate, and it keeps the
+#: coefficients of the strongly correlated per-curve distances finite where the pairs are separable;
+#: with a few pairs it shrinks them towards 0.
+LEARNED_FUSION_C = 1.0
+#: The combined distances of a pair the learned fusion takes, after its per-curve distances.
+LEARNED_FUSION_SCORES = ("elastic_radial", "elastic_levels", "indexed_weighted")
+#: The match options that do not change the learned fusion's features.
+_NOT_FEATURES = ("fusion", "fusion_weights")
 #: Where the shipped weights (``"builtin"``) lie in the package (package data, see pyproject.toml).
 _BUILTIN_WEIGHTS_FILE = ("data", "weights", "builtin.npz")
 
@@ -122,6 +163,10 @@ class CurveWeights:
         population (empty for fixed weights).
     meta : dict
         Where they come from (the training population, the config, the counts).
+    fusion : LogisticModel, optional
+        The model of ``fusion_learned`` (:func:`learned_fusion`), fitted on the
+        training population with these weights; None for fixed weights and
+        files fitted before the learned fusion.
     """
 
     radial: np.ndarray
@@ -129,6 +174,7 @@ class CurveWeights:
     cells: np.ndarray
     impostor: dict = field(default_factory=dict)
     meta: dict = field(default_factory=dict)
+    fusion: LogisticModel | None = None
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -141,14 +187,20 @@ class CurveWeights:
                             f"curves, but the {what} have {K} x {M}; fit them with the same levels and lines")
 
     def save(self, path) -> None:
-        """Write to a ``.npz`` (no pickle), atomically."""
+        """Write to a ``.npz`` (no pickle), atomically; the learned fusion, if any, in arrays ``fusion_*``."""
         from .io import atomic_write
 
         meta = {"format": _WEIGHTS_FORMAT, "impostor": {k: list(map(float, v)) for k, v in self.impostor.items()},
                 "meta": self.meta}
+        arrays = {"radial": self.radial, "levels": self.levels, "cells": self.cells}
+        model = self.fusion
+        if model is not None:
+            arrays.update(fusion_coef=model.coef, fusion_intercept=np.float64(model.intercept),
+                          fusion_mean=model.mean, fusion_std=model.std, fusion_median=model.median)
+            meta["fusion"] = {"features": list(model.features), "C": model.C, "n_genuine": model.n_positive,
+                              "n_impostor": model.n_negative, "log_loss": model.log_loss}
         with atomic_write(path) as handle:
-            np.savez(handle, radial=self.radial, levels=self.levels, cells=self.cells,
-                     metadata=np.array(json.dumps(meta)))
+            np.savez(handle, **arrays, metadata=np.array(json.dumps(meta)))
 
 
 def _normalized(w, name: str) -> np.ndarray:
@@ -178,7 +230,7 @@ def upper_face_weights(K: int, M: int) -> CurveWeights:
 
 
 def load_weights(path) -> CurveWeights:
-    """Read weights written by :meth:`CurveWeights.save` (``tprl fit-weights``)."""
+    """Read weights written by :meth:`CurveWeights.save` (``tprl fit-weights``), with their learned fusion if any."""
     path = Path(path)
     try:
         with np.load(path, allow_pickle=False) as data:
@@ -186,6 +238,7 @@ def load_weights(path) -> CurveWeights:
             if missing:
                 raise TprlError(f"{path}: not a tprl weights file (no {missing[0]!r} array)")
             radial, levels, cells = (np.asarray(data[k], dtype=np.float64) for k in ("radial", "levels", "cells"))
+            fusion = {k: np.asarray(data[k], dtype=np.float64) for k in _FUSION_ARRAYS if k in data}
             meta = json.loads(str(data["metadata"]))
     except FileNotFoundError:
         raise TprlError(f"{path}: no such weights file") from None
@@ -204,7 +257,40 @@ def load_weights(path) -> CurveWeights:
         if name not in FUSABLE or len(stats) != 2 or not all(np.isfinite(stats)) or stats[1] <= 0:
             raise TprlError(f"{path}: bad impostor statistics for {name!r}: {stats!r}")
         impostor[name] = (float(stats[0]), float(stats[1]))
-    return CurveWeights(radial, levels, cells, impostor, {**dict(meta.get("meta", {})), "path": str(path)})
+    model = _read_learned_fusion(path, fusion, meta.get("fusion"), *cells.shape)
+    return CurveWeights(radial, levels, cells, impostor, {**dict(meta.get("meta", {})), "path": str(path)}, model)
+
+
+def _read_learned_fusion(path: Path, arrays: dict, info, K: int, M: int) -> LogisticModel | None:
+    """The learned fusion of a weights file from its ``fusion_*`` arrays and metadata, checked; None if it has none."""
+    if not arrays and info is None:
+        return None
+    missing = [k for k in _FUSION_ARRAYS if k not in arrays]
+    if missing or not isinstance(info, dict):
+        what = f"no {missing[0]!r} array" if missing else "no 'fusion' metadata"
+        raise TprlError(f"{path}: an incomplete learned fusion ({what}); fit the weights again (tprl fit-weights)")
+    names = learned_fusion_features(K, M)
+    if info.get("features") != list(names):
+        raise TprlError(f"{path}: the learned fusion's features are not those of {K} levels x {M} radial curves "
+                        f"(expected {len(names)}: {names[0]}, ..., {names[-1]}); got {info.get('features')!r:.200}")
+    for name in _FUSION_ARRAYS:
+        expected = () if name == "fusion_intercept" else (len(names),)
+        if arrays[name].shape != expected:
+            raise TprlError(f"{path}: {name} has shape {arrays[name].shape}, expected {expected} "
+                            f"({'a number' if not expected else 'one per feature'})")
+        if not np.isfinite(arrays[name]).all():
+            raise TprlError(f"{path}: {name} holds values that are not finite")
+    if not (arrays["fusion_std"] > 0).all():
+        raise TprlError(f"{path}: fusion_std must be positive")
+    C, n_genuine, n_impostor, loss = (info.get(k) for k in ("C", "n_genuine", "n_impostor", "log_loss"))
+    numbers = all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in (C, loss))
+    if not numbers or not math.isfinite(C) or C <= 0 or not math.isfinite(loss) or loss < 0:
+        raise TprlError(f"{path}: bad learned fusion metadata: C {C!r}, log_loss {loss!r}")
+    if not all(isinstance(v, int) and not isinstance(v, bool) and v > 0 for v in (n_genuine, n_impostor)):
+        raise TprlError(f"{path}: bad learned fusion metadata: n_genuine {n_genuine!r}, n_impostor {n_impostor!r}")
+    return LogisticModel(arrays["fusion_coef"], float(arrays["fusion_intercept"]), arrays["fusion_mean"],
+                         arrays["fusion_std"], arrays["fusion_median"], names, float(C), n_genuine, n_impostor,
+                         float(loss))
 
 
 def builtin_weights_path() -> Path:
@@ -477,6 +563,25 @@ def combine_curve_distances(D: np.ndarray, weights=None, combine: str = "trimmed
     return value.reshape(D.shape[:-1])
 
 
+def _without_unusable(D: np.ndarray, metric: str, rows: Sequence, cols: Sequence, pairs, config: MatchConfig):
+    """Per-curve distances ``D`` (P, c) of ``pairs`` with NaN where a curve fails :func:`curve_quality` in either face.
+
+    Changes ``D`` (the caller's own copy) and returns it.
+    """
+    I, J = pairs
+    usable_rows = usable_curves(rows, metric, config.quality, max_synthesized=config.max_synthesized)
+    usable_cols = usable_rows if cols is rows else usable_curves(cols, metric, config.quality,
+                                                                 max_synthesized=config.max_synthesized)
+    D[~(usable_rows[I] & usable_cols[J])] = np.nan
+    return D
+
+
+def _combined(D: np.ndarray, metric: str, weights: CurveWeights, config: MatchConfig) -> np.ndarray:
+    """The face distances of ``metric`` from its usable per-curve distances, with the weights of its family."""
+    return combine_curve_distances(D, weights.radial if metric == "elastic_radial" else weights.levels,
+                                   config.combine, config.trim)
+
+
 # --------------------------------------------------------------------------- weighted indexed distance
 
 def _cell_stack(descriptors):
@@ -560,17 +665,21 @@ def match_matrix(metric: str, rows: Sequence, cols: Sequence | None = None, conf
         (each pair computed once, zero diagonal).
     config : MatchConfig, optional
     weights : None, "uniform", "upper", "builtin", a weights file or CurveWeights
+        ``"fusion_learned"`` needs weights with a learned fusion (:func:`learned_fusion`).
     jobs : int
         Worker processes for the elastic distances.
     components : dict, optional
-        For ``"fusion"``: matrices of its metrics already computed, by name.
+        Matrices already computed, by metric name: for ``"fusion"``, of its
+        metrics; for ``"fusion_learned"``, its ``indexed_weighted`` (with these weights).
     tensors : callable (metric, compute) -> array, optional
-        Where the per-curve distances of ``elastic_*`` come from: called with
-        the metric and a function that computes them (:func:`curve_distances`
-        over the pairs), it returns them, e.g. from a cache.
+        Where the per-curve distances of ``elastic_*`` (and of both families
+        for ``fusion_learned``) come from: called with the metric and a
+        function that computes them (:func:`curve_distances` over the pairs),
+        it returns them, e.g. from a cache.
     progress : callable, optional
         Called with the number of face pairs whose elastic distances were
-        computed, as they are (not for distances found in ``tensors``).
+        computed, as they are (not for distances found in ``tensors``); for
+        ``fusion_learned``, half of it for each of the two curve families.
     """
     config = config or MatchConfig()
     if metric not in CURVE_METRICS and metric not in FUSABLE:
@@ -582,6 +691,7 @@ def match_matrix(metric: str, rows: Sequence, cols: Sequence | None = None, conf
         raise ValueError("match_matrix needs at least one descriptor on each side")
     K, M = rows[0].mask.shape
     w = resolve_weights(weights, K, M)
+    model = learned_fusion(w) if metric == "fusion_learned" else None
     shape = (len(rows), len(cols))
     if metric == "fusion":
         components = dict(components or {})
@@ -591,19 +701,28 @@ def match_matrix(metric: str, rows: Sequence, cols: Sequence | None = None, conf
                                                 tensors=tensors)
         return fuse_matrices(components, config, w, square=square)
     I, J = np.triu_indices(len(rows), 1) if square else (a.ravel() for a in np.indices(shape))
-    if metric in FAMILIES:
-        def compute():
-            return curve_distances(rows, cols, metric, config, pairs=(I, J), jobs=jobs, progress=progress)
 
-        D = np.array(compute() if tensors is None else tensors(metric, compute), dtype=np.float64)
-        if D.shape != (len(I), rows[0].radial_curves.shape[0] if metric == "elastic_radial" else K):
+    def per_curve(name, report):
+        """The per-curve distances (P, c) of family ``name`` of the pairs, NaN where a curve is not usable."""
+        def compute():
+            return curve_distances(rows, cols, name, config, pairs=(I, J), jobs=jobs, progress=report)
+
+        D = np.array(compute() if tensors is None else tensors(name, compute), dtype=np.float64)
+        if D.shape != (len(I), rows[0].radial_curves.shape[0] if name == "elastic_radial" else K):
             raise ValueError(f"per-curve distances of shape {D.shape} for {len(I)} pairs")
-        usable_rows = usable_curves(rows, metric, config.quality, max_synthesized=config.max_synthesized)
-        usable_cols = usable_rows if square else usable_curves(cols, metric, config.quality,
-                                                               max_synthesized=config.max_synthesized)
-        D[~(usable_rows[I] & usable_cols[J])] = np.nan
-        values = combine_curve_distances(D, w.radial if metric == "elastic_radial" else w.levels, config.combine,
-                                         config.trim)
+        return _without_unusable(D, name, rows, cols, (I, J), config)
+
+    if metric in FAMILIES:
+        values = _combined(per_curve(metric, progress), metric, w, config)
+    elif metric == "fusion_learned":
+        _warn_if_other_features(w, config)
+        half = None if progress is None else (lambda n: progress(n / len(FAMILIES)))
+        D = {name: per_curve(name, half) for name in FAMILIES}
+        scores = {name: _combined(D[name], name, w, config) for name in FAMILIES}
+        given = (components or {}).get("indexed_weighted")
+        scores["indexed_weighted"] = (weighted_indexed(rows, cols, w.cells, pairs=(I, J)) if given is None
+                                      else np.asarray(given, dtype=np.float64)[I, J])
+        values = -model.log_odds(_learned_features(D, scores))
     else:
         values = weighted_indexed(rows, cols, w.cells if metric == "indexed_weighted" else None, pairs=(I, J))
     out = np.zeros(shape)
@@ -651,13 +770,64 @@ def pair_distance(metric: str, a, b, config: MatchConfig | None = None, weights=
 
     A ``fusion`` given no weights takes the built-in ones (:func:`builtin_weights`):
     one pair has no distribution of its own to normalize the fused metrics by,
-    the built-in weights' impostor statistics do.  The other matchers' default
-    stays uniform.
+    the built-in weights' impostor statistics do.  So does a ``fusion_learned``
+    (uniform weights hold no model).  The other matchers' default stays uniform.
     """
-    if metric == "fusion" and weights is None:
-        log.info("fusion of one pair: the built-in weights and their impostor statistics")
+    if metric in ("fusion", "fusion_learned") and weights is None:
+        log.info("%s of one pair: the built-in weights", metric)
         weights = BUILTIN_WEIGHTS
     return float(match_matrix(metric, [a], [b], config, weights)[0, 0])
+
+
+# --------------------------------------------------------------------------- learned fusion
+
+def learned_fusion_features(K: int, M: int) -> tuple:
+    """The names of the learned fusion's features for descriptors of K levels and M radial curves, in order.
+
+    ``radial_curve_j`` (j = 0 .. M - 1) is the elastic distance of radial
+    curve j, ``level_curve_k`` (k = 0 .. K - 1) that of level curve k (NaN
+    where either face cannot use the curve); then the pair's
+    :data:`LEARNED_FUSION_SCORES`: ``elastic_radial``, ``elastic_levels`` and
+    ``indexed_weighted``, with the same weights.
+    """
+    return (*(f"radial_curve_{j}" for j in range(M)), *(f"level_curve_{k}" for k in range(K)),
+            *LEARNED_FUSION_SCORES)
+
+
+def learned_fusion(weights) -> LogisticModel:
+    """The model of ``fusion_learned`` that ``weights`` (CurveWeights) hold; a TprlError if they hold none."""
+    model = weights.fusion if isinstance(weights, CurveWeights) else None
+    if model is None:
+        meta = getattr(weights, "meta", {})
+        source = meta.get("path") or f"the {meta.get('kind', 'given')} weights"
+        raise TprlError(f"{source}: no learned fusion model, which fusion_learned needs: fit weights on a training "
+                        f"population with `tprl fit-weights` (tprl.matching.fit_weights) and pass that file "
+                        f"(--weights W.npz)")
+    return model
+
+
+def _learned_features(per_curve: dict, scores: dict) -> np.ndarray:
+    """The features (P, M + K + 3) of pairs (:func:`learned_fusion_features`) from their distances."""
+    return np.column_stack([per_curve["elastic_radial"], per_curve["elastic_levels"],
+                            *(scores[name] for name in LEARNED_FUSION_SCORES)])
+
+
+def _match_record(config: MatchConfig) -> dict:
+    """The match config as a weights file records it (``meta["match"]``)."""
+    return {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(config).items()}
+
+
+def _warn_if_other_features(weights: CurveWeights, config: MatchConfig) -> None:
+    """Log a warning when the match options that make the learned fusion's features differ from its training's."""
+    recorded = weights.meta.get("match")
+    if not isinstance(recorded, dict):
+        return
+    current = _match_record(config)
+    changed = [f"{k} {recorded[k]!r} there, {v!r} here" for k, v in current.items()
+               if k in recorded and k not in _NOT_FEATURES and recorded[k] != v]
+    if changed:
+        log.warning("%s: the learned fusion was fitted with other match options (%s): its features are not "
+                    "those it learned", weights.meta.get("path", "the weights"), "; ".join(changed))
 
 
 # --------------------------------------------------------------------------- learned weights
@@ -715,7 +885,11 @@ def fit_weights(descriptors: Sequence, subjects, config: MatchConfig | None = No
     -------
     CurveWeights
         With ``impostor`` statistics of every metric in :data:`FUSABLE`,
-        computed with the fitted weights, and ``meta`` recording the training
+        computed with the fitted weights; ``fusion``, the learned fusion's
+        logistic regression (``fusion_learned``) fitted on the same pairs,
+        genuine against impostor, from their features
+        (:func:`learned_fusion_features`) with the fitted weights and
+        :data:`LEARNED_FUSION_C`; and ``meta`` recording the training
         counts, the match config, the tprl version and the elastic distances'
         revision (:data:`ELASTIC_REVISION`), with ``meta`` laid over.
     """
@@ -729,12 +903,9 @@ def fit_weights(descriptors: Sequence, subjects, config: MatchConfig | None = No
         raise TprlError("fitting weights needs several scans of some subjects and more than one subject; "
                         f"got {len(set(subjects.tolist()))} subject(s) for {len(descriptors)} scans")
     K, M = descriptors[0].mask.shape
-    per_curve = {}
-    for name in FAMILIES:
-        D = curve_distances(descriptors, descriptors, name, config, pairs=(I, J), jobs=jobs)
-        usable = usable_curves(descriptors, name, config.quality, max_synthesized=config.max_synthesized)
-        D[~(usable[I] & usable[J])] = np.nan
-        per_curve[name] = D
+    per_curve = {name: _without_unusable(curve_distances(descriptors, descriptors, name, config, pairs=(I, J),
+                                                         jobs=jobs), name, descriptors, descriptors, (I, J), config)
+                 for name in FAMILIES}
     plain_indexed, residuals = weighted_indexed(descriptors, descriptors, pairs=(I, J), residuals=True)
     radial = _separability(per_curve["elastic_radial"][genuine], per_curve["elastic_radial"][~genuine])
     levels = _separability(per_curve["elastic_levels"][genuine], per_curve["elastic_levels"][~genuine])
@@ -745,16 +916,17 @@ def fit_weights(descriptors: Sequence, subjects, config: MatchConfig | None = No
     weights = CurveWeights(_normalized(radial, "radial"), _normalized(levels, "levels"),
                            _normalized(cells, "cell").reshape(K, M))
     scores = {
-        "elastic_radial": combine_curve_distances(per_curve["elastic_radial"], weights.radial, config.combine,
-                                                  config.trim),
-        "elastic_levels": combine_curve_distances(per_curve["elastic_levels"], weights.levels, config.combine,
-                                                  config.trim),
+        **{name: _combined(per_curve[name], name, weights, config) for name in FAMILIES},
         "indexed_weighted": weighted_indexed(descriptors, descriptors, weights.cells, pairs=(I, J)),
         "indexed": plain_indexed,
     }
     impostor = {name: (float(s[~genuine].mean()), float(s[~genuine].std())) for name, s in scores.items()}
+    fusion = fit_logistic(_learned_features(per_curve, scores), genuine, C=LEARNED_FUSION_C,
+                          features=learned_fusion_features(K, M))
+    log.info("learned fusion: %d features, balanced log-loss %.4g on %d training pairs", len(fusion.features),
+             fusion.log_loss, len(genuine))
     info = {"kind": "fitted", "n_scans": len(descriptors), "n_subjects": int(len(set(subjects.tolist()))),
             "n_genuine": int(genuine.sum()), "n_impostor": int((~genuine).sum()), "impostor_seed": int(seed),
-            "match": {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(config).items()},
-            "tprl_version": __version__, "elastic_revision": dict(ELASTIC_REVISION), **dict(meta or {})}
-    return dataclasses.replace(weights, impostor=impostor, meta=info)
+            "match": _match_record(config), "tprl_version": __version__, "elastic_revision": dict(ELASTIC_REVISION),
+            **dict(meta or {})}
+    return dataclasses.replace(weights, impostor=impostor, meta=info, fusion=fusion)

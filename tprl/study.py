@@ -41,6 +41,9 @@ only the pairs with a new one.  The metric key holds what changes a pair's value
   the combination apply to them afterwards, so changing those computes nothing;
 - ``indexed_weighted`` (and a fusion's own ``indexed`` component): the cell weights.
 
+``fusion_learned`` reads the per-curve distances of both families and the
+``indexed_weighted`` pairs from the same entries, and applies its model after.
+
 Two things depend on more than the pair and are recomputed every run: the ``indexed``
 matrix (closed form for all pairs at once, whose rounding depends on its blocks, about
 1e-12 mm; seconds for thousands of scans) and the ``fusion`` (normalized by the
@@ -70,8 +73,8 @@ from .distances import DistanceMatrix, canonical_points, default_icp_backend, ha
 from .evaluation import recognition_measures
 from .pairwise import cross_indexed_matrix, cross_matrix, indexed_matrix, pairwise_matrix
 from .errors import ConfigError, TprlError
-from .matching import (CURVE_METRICS, curve_distances, elastic_cache_options, match_matrix, resolve_weights,
-                       weighted_indexed)
+from .matching import (CURVE_METRICS, curve_distances, elastic_cache_options, learned_fusion, match_matrix,
+                       resolve_weights, weighted_indexed)
 from .cache import (CacheStats, PairCounts, descriptor_key, file_key, key, mesh_key, open_cache, potentials_key,
                     preprocess_key)
 from .landmarks import DETECTOR_REVISION, with_detected_landmarks
@@ -560,6 +563,8 @@ def run_study(config: StudyConfig | None = None, *, dataset: FaceDataset | None 
     if any(name in CURVE_METRICS for name in tasks):
         K, M = described[0]["3prl"].mask.shape
         weights = resolve_weights(config.weights, K, M)
+        if "fusion_learned" in tasks:
+            learned_fusion(weights)  # before any distance: a TprlError if the weights hold no model
 
     split = None
     if config.protocol == "identification":
@@ -695,12 +700,14 @@ class _PairedMatrices:
             return self._weighted_indexed(name, rows, cols, weights.cells)
         if metric in CURVE_METRICS:
             components = dict(done)
-            for part in self.config.match.fusion if metric == "fusion" else ():
+            parts = {"fusion": self.config.match.fusion, "fusion_learned": ("indexed_weighted",)}.get(metric, ())
+            for part in parts:
                 if part in ("indexed", "indexed_weighted") and part not in components:
                     # as match_matrix would make them, but cached
                     components[part] = self._weighted_indexed(name, rows, cols,
                                                               weights.cells if part == "indexed_weighted" else None)
-            shown = None if metric == "fusion" else progress  # the bar of a fusion does not count its components
+            # the bar of a fusion does not count its components; a learned fusion's, half the pairs of each family
+            shown = {"fusion": None, "fusion_learned": lambda n: progress(n / 2)}.get(metric, progress)
             return match_matrix(metric, rows, None if square else cols, self.config.match, weights,
                                 jobs=self.config.jobs, components=components,
                                 tensors=self._curve_tensors(name, rows, cols, shown), progress=shown)

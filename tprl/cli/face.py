@@ -310,14 +310,15 @@ def _add_compare(sub):
         help="the distance between two described faces",
         description="Print the distance between two descriptors written by tprl describe, under a metric: "
                     "the paper's hausdorff, indexed, or a curve matcher (elastic_radial, elastic_levels, "
-                    "indexed_weighted, fusion; fusion without --weights takes the built-in ones).",
+                    "indexed_weighted, fusion, fusion_learned; the fusions without --weights take the built-in "
+                    "ones).",
     )
     p.add_argument("a", type=Path, help="a descriptor (.npz)")
     p.add_argument("b", type=Path, help="another descriptor (.npz)")
     p.add_argument("--metric", default="hausdorff", choices=DESCRIPTOR_METRICS, help="default hausdorff")
     p.add_argument("--weights", help="curve matchers: weights fitted by tprl fit-weights (W.npz), 'builtin' "
                                      "(shipped, fitted on built-in faces of seed 100) or 'upper' (default uniform; "
-                                     "fusion: builtin)")
+                                     "fusion and fusion_learned: builtin)")
     p.add_argument("--score-norm", default="none", choices=SCORE_NORMS,
                    help="normalize the distance by the two faces' distances to --cohort (tprl.normalization): "
                         "z (by A's), t (by B's), s (both), as (both, each face's --top-k nearest); default none")

@@ -115,7 +115,7 @@ def match_flags() -> tuple:
 
 
 def add_match_options(p):
-    """The options of the curve matchers (elastic_radial, elastic_levels, indexed_weighted, fusion)."""
+    """The options of the curve matchers (the metrics of :data:`~tprl.config.matching.CURVE_METRICS`)."""
     from ..config.study import STUDY_OPTIONS
 
     add_option_flags(p, STUDY_OPTIONS, match_flags())

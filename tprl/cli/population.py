@@ -136,8 +136,10 @@ def _add_fit_weights(sub):
         description="Describe a training population and learn one weight per radial curve, per level curve "
                     "and per (k, j) cell: the ratio of between-subject to within-subject variation of its "
                     "distances, minus 1 (0 where expressions move it as much as identity does), mean 1. Also "
-                    "stores each curve matcher's impostor statistics, which normalize the fusion. Use the "
-                    "file with --weights in tprl study and tprl benchmark, on another population.",
+                    "stores each curve matcher's impostor statistics, which normalize the fusion, and the "
+                    "learned fusion (fusion_learned): a logistic regression of genuine against impostor pairs "
+                    "on their per-curve and combined distances. Use the file with --weights in tprl study and "
+                    "tprl benchmark, on another population.",
     )
     add_study_options(p, out_help="the weights file to write (.npz)")
     add_option_flags(p, STUDY_OPTIONS, ("protocol",), help={
@@ -190,6 +192,9 @@ def _run_fit_weights(args):
           ", ".join(f"{k + 1}: {w:.2f}" for k, w in enumerate(weights.levels)))
     for name, (mu, sigma) in weights.impostor.items():
         print(f"impostor {name}: mean {mu:.4g}, std {sigma:.4g}")
+    model = weights.fusion
+    print(f"learned fusion (fusion_learned): {len(model.features)} features, C = {model.C:g}, class-balanced "
+          f"log-loss {model.log_loss:.4g} on the training pairs")
     return 0
 
 

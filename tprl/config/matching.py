@@ -18,7 +18,7 @@ from .elastic import COMBINE_RULES, DEFAULT_NEIGHBOURHOOD, check_options
 __all__ = ["BUILTIN_WEIGHTS", "CURVE_METRICS", "FUSABLE", "MAX_SYNTHESIZED", "WEIGHT_NAMES", "MatchConfig"]
 
 #: The curve matchers of :mod:`tprl.matching`, by metric name.
-CURVE_METRICS = ("elastic_radial", "elastic_levels", "indexed_weighted", "fusion")
+CURVE_METRICS = ("elastic_radial", "elastic_levels", "indexed_weighted", "fusion", "fusion_learned")
 #: The name of the weights shipped with the package (:func:`tprl.matching.builtin_weights`).
 BUILTIN_WEIGHTS = "builtin"
 #: The weights named rather than read from a file: uniform, the fixed upper face, the shipped ones.

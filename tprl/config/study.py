@@ -35,7 +35,7 @@ PROTOCOLS = ("paper", "full", "identification")
 #: What the identification protocol does with a gallery subject that has no neutral scan.
 GALLERY_FALLBACKS = ("first", "skip", "error")
 METRIC_NAMES = ("hausdorff", "indexed", "hausdorff_normalized", "elastic_radial", "elastic_levels",
-                "indexed_weighted", "fusion", "baseline_mesh_icp", "baseline_region_icp",
+                "indexed_weighted", "fusion", "fusion_learned", "baseline_mesh_icp", "baseline_region_icp",
                 "baseline_unipolar", "baseline_levels", "baseline_radial")
 #: The baselines ``baselines=True`` adds to ``hausdorff`` and ``indexed``.
 _BASELINES = ("baseline_mesh_icp", "baseline_unipolar", "baseline_levels", "baseline_radial")
@@ -89,7 +89,8 @@ class StudyConfig:
         the baselines change its ``representation``, or its ``reference`` and ``axis``.
     match : MatchConfig
         How the curve matchers (``elastic_radial``, ``elastic_levels``,
-        ``indexed_weighted``, ``fusion``) compare faces (:class:`~tprl.matching.MatchConfig`).
+        ``indexed_weighted``, ``fusion``, ``fusion_learned``) compare faces
+        (:class:`~tprl.matching.MatchConfig`).
     mesh_icp_points : int
         The whole-surface baseline runs ICP on an evenly strided subset of this
         many vertices per face (the Hausdorff distance then uses every vertex).
@@ -154,7 +155,7 @@ class StudyConfig:
         ``"builtin"`` (shipped with tprl: fitted on built-in faces of seed 100,
         for K = 20 and M = 36), a ``.npz`` written by ``tprl fit-weights``
         (learned on a training population, with the impostor statistics that
-        normalize the fusion), or None (uniform).
+        normalize the fusion and the model of ``fusion_learned``), or None (uniform).
 
     Examples
     --------
