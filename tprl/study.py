@@ -41,6 +41,9 @@ only the pairs with a new one.  The metric key holds what changes a pair's value
   the combination apply to them afterwards, so changing those computes nothing;
 - ``indexed_weighted`` (and a fusion's own ``indexed`` component): the cell weights.
 
+``fusion_learned`` reads the per-curve distances of both families and the
+``indexed_weighted`` pairs from the same entries, and applies its model after.
+
 Two things depend on more than the pair and are recomputed every run: the ``indexed``
 matrix (closed form for all pairs at once, whose rounding depends on its blocks, about
 1e-12 mm; seconds for thousands of scans) and the ``fusion`` (normalized by the
@@ -71,7 +74,7 @@ from .evaluation import recognition_measures
 from .pairwise import cross_indexed_matrix, cross_matrix, indexed_matrix, pairwise_matrix
 from .errors import ConfigError, TprlError
 from .matching import (CURVE_METRICS, curve_distances, elastic_cache_options, fuse_matrices, fusion_statistics,
-                       match_matrix, resolve_weights, weighted_indexed)
+                       learned_fusion, match_matrix, resolve_weights, weighted_indexed)
 from .cache import (CacheStats, PairCounts, descriptor_key, file_key, key, mesh_key, open_cache, potentials_key,
                     preprocess_key)
 from .landmarks import DETECTOR_REVISION, with_detected_landmarks
@@ -561,6 +564,8 @@ def run_study(config: StudyConfig | None = None, *, dataset: FaceDataset | None 
     if any(name in CURVE_METRICS for name in tasks):
         K, M = described[0]["3prl"].mask.shape
         weights = resolve_weights(config.weights, K, M)
+        if "fusion_learned" in tasks:
+            learned_fusion(weights)  # before any distance: a TprlError if the weights hold no model
 
     split = None
     if config.protocol == "identification":
@@ -843,9 +848,14 @@ class _PairedMatrices:
         if metric == "fusion":
             return self._fusion(name, rows, cols, weights, done)
         if metric in CURVE_METRICS:
+            components, shown = {}, progress
+            if metric == "fusion_learned":  # its indexed_weighted cached; its bar counts half the pairs of each family
+                components["indexed_weighted"] = done["indexed_weighted"] if "indexed_weighted" in done else \
+                    self._weighted_indexed(name, rows, cols, weights.cells)
+                shown = lambda n: progress(n / 2)  # noqa: E731
             return match_matrix(metric, rows, None if self.square else cols, self.config.match, weights,
-                                jobs=self.config.jobs, tensors=self._curve_tensors(name, rows, cols, progress),
-                                progress=progress)
+                                jobs=self.config.jobs, components=components,
+                                tensors=self._curve_tensors(name, rows, cols, shown), progress=shown)
 
         def compute(I, J):
             options = dict(jobs=self.config.jobs, scheduler=self.scheduler, progress=progress, pairs=(I, J))
