@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 
 from tprl.errors import TprlError
-from tprl.evaluation import (RecognitionMeasures, bootstrap_intervals, cmc_curve, equal_error_rate, rank1_rate,
-                             recognition_measures, roc_auc, roc_curve, verification_rate)
+from tprl.evaluation import (VERIFICATION_FARS, RecognitionMeasures, bootstrap_intervals, cmc_curve, det_curve,
+                             equal_error_rate, impostor_comparisons_needed, rank1_rate, recognition_measures, roc_auc,
+                             roc_curve, verification_rate)
 
 # 3 gallery subjects (rows a, b, c) x 5 probes (a, b, c, a, b), every distance distinct.
 # Genuine 1, 3, 4, 8, 12; impostors 2, 5, 6, 7, 9, 10, 11, 13, 14, 15.
@@ -79,13 +80,16 @@ def _tied_problem(seed, n_gallery=7, n_probes=11):
 
 
 def test_perfect_matrix():
-    D, g, p = _perfect()
+    D, g, p = _perfect(n_subjects=11, probes_per_subject=10)  # 110 x 10 impostor comparisons: enough for 0.1%
     m = recognition_measures(D, g, p, max_rank=4, n_resamples=50)
     assert m.rank1 == 1.0 and m.cmc.tolist() == [1.0] * 4
-    assert m.vr == (1.0, 1.0) and m.eer == 0.0 and m.auc == 1.0
-    assert m.rank1_ci == (1.0, 1.0) and m.vr_ci[0] == (1.0, 1.0) and m.eer_ci == (0.0, 0.0)
+    assert m.fars == VERIFICATION_FARS == (0.0001, 0.001, 0.01)
+    assert np.isnan(m.vr[0]) and m.vr[1:] == (1.0, 1.0) and m.eer == 0.0 and m.auc == 1.0
+    assert m.rank1_ci == (1.0, 1.0) and m.vr_ci[1] == m.vr_ci[2] == (1.0, 1.0) and m.eer_ci == (0.0, 0.0)
+    assert np.isnan(m.vr_ci[0]).all()  # 1,100 impostor comparisons, fewer than the 10,000 of FAR 0.01%
     assert verification_rate(D, g, p, far=0.001) == 1.0
-    assert (m.n_probes, m.n_gallery, m.n_gallery_subjects, m.open_set_misses) == (15, 5, 5, 0)
+    assert (m.n_probes, m.n_gallery, m.n_gallery_subjects, m.open_set_misses) == (110, 11, 11, 0)
+    assert (m.n_genuine_comparisons, m.n_impostor_comparisons) == (110, 1100)
 
 
 def test_hand_made_cmc():
@@ -102,11 +106,73 @@ def test_hand_made_roc():
     np.testing.assert_allclose(far, np.array(accepted_impostor) / 10)
 
 
-@pytest.mark.parametrize("far, vr", [(0.05, 0.2), (0.1, 0.6), (0.15, 0.6), (0.3, 0.6), (0.4, 0.8), (0.5, 0.8),
-                                     (0.75, 1.0)])
+def test_hand_made_det():
+    # the same thresholds: the impostors accepted (FMR) and the genuine comparisons rejected (FNMR), out of 10 and 5
+    fmr, fnmr = det_curve(HAND_D, HAND_G, HAND_P)
+    rejected_genuine = [5, 4, 4, 3, 2, 2, 2, 2, 1, 1, 1, 1, 0, 0, 0, 0]
+    accepted_impostor = [0, 0, 1, 1, 1, 2, 3, 4, 4, 5, 6, 7, 7, 8, 9, 10]
+    np.testing.assert_allclose(fnmr, np.array(rejected_genuine) / 5, atol=1e-15)
+    np.testing.assert_allclose(fmr, np.array(accepted_impostor) / 10, atol=0)
+    # weighted: probe 1 (genuine 3, impostors 2 and 6) counted twice
+    fmr, fnmr = det_curve(HAND_D, HAND_G, HAND_P, weights=[1, 2, 1, 1, 1])
+    np.testing.assert_allclose(fnmr[:5], np.array([6, 5, 5, 3, 2]) / 6, atol=1e-15)  # thresholds -inf, 1, 2, 3, 4
+    np.testing.assert_allclose(fmr[:5], np.array([0, 0, 2, 2, 2]) / 12, atol=0)
+    # the measures hold the same curve
+    m = recognition_measures(HAND_D, HAND_G, HAND_P, n_resamples=10)
+    for a, b in zip(m.det, det_curve(HAND_D, HAND_G, HAND_P)):
+        np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.parametrize("far, vr", [(0.1, 0.6), (0.15, 0.6), (0.3, 0.6), (0.4, 0.8), (0.5, 0.8), (0.75, 1.0)])
 def test_hand_made_verification_rate(far, vr):
     # FAR 0.1 accepts the impostor 2 but not the 5: the genuine 3 and 4 after the 2 count too
     assert verification_rate(HAND_D, HAND_G, HAND_P, far=far) == vr
+
+
+def test_far_keys_and_the_impostor_comparisons_each_far_needs():
+    assert [impostor_comparisons_needed(f) for f in VERIFICATION_FARS] == [10_000, 1_000, 100]
+    assert [impostor_comparisons_needed(f) for f in (0.1, 0.05, 0.25, 1 / 3, 0.3)] == [10, 20, 4, 3, 4]
+    m = recognition_measures(HAND_D, HAND_G, HAND_P, n_resamples=10)
+    assert {"vr_far_0.0001", "vr_far_0.0001_ci", "vr_far_0.001", "vr_far_0.01_ci"} <= set(m.to_dict())
+    with pytest.raises(ValueError, match="far must be strictly between 0 and 1"):
+        impostor_comparisons_needed(0.0)
+
+
+def test_vr_below_one_impostor_comparison_is_not_measurable():
+    # 10 impostor comparisons: FAR 0.05 would need 20. Accepting the impostor 2 is already FAR 0.1, so the old
+    # answer, 0.2 (the genuine 1 only), was the VR at FAR 0 whatever the FAR asked for.
+    with pytest.raises(TprlError, match=r"VR at FAR 0.05 is not measurable: it needs at least 20 impostor "
+                                        r"comparisons \(1 / FAR\) and these probes have 10; ask for a FAR of "
+                                        r"at least 0.1"):
+        verification_rate(HAND_D, HAND_G, HAND_P, far=0.05)
+    # the weights count: each column twice is 20 impostor comparisons, as repeating the columns
+    w = np.full(5, 2.0)
+    assert verification_rate(HAND_D, HAND_G, HAND_P, far=0.05, weights=w) == 0.2 == verification_rate(
+        np.repeat(HAND_D, 2, axis=1), HAND_G, np.repeat(HAND_P, 2), far=0.05)
+    m = recognition_measures(HAND_D, HAND_G, HAND_P, fars=(0.05, 0.1), n_resamples=50)
+    assert np.isnan(m.vr[0]) and np.isnan(m.vr_ci[0]).all() and m.vr[1] == 0.6
+    assert m.n_impostor_comparisons == 10 and m.n_genuine_comparisons == 5
+    d = json.loads(json.dumps(m.to_dict(), allow_nan=False))  # valid JSON: null, not NaN
+    assert d["vr_far_0.05"] is None and d["vr_far_0.05_ci"] is None and d["vr_far_0.1"] == 0.6
+    assert d["n_impostor_comparisons"] == 10 and "vr_ci" not in d  # no FAR 0.1%: no headline interval
+    ci = bootstrap_intervals(HAND_D, HAND_G, HAND_P, n_resamples=50, far=(0.05, 0.1))
+    assert np.isnan(ci["vr_far_0.05"]).all() and not np.isnan(ci["vr_far_0.1"]).any()
+
+
+def test_vr_at_exactly_one_over_far_impostor_comparisons():
+    # 2 gallery subjects, 100 probes with one impostor comparison each: FAR 1% may accept one of them
+    p = np.repeat(["a", "b"], 50)
+    D = np.where(np.array(["a", "b"])[:, None] == p[None, :], 0.5, 3.0)
+    D[1, 0] = 1.0        # the one impostor comparison below 3 (probe 0 of a against b)
+    D[0, 1] = 2.0        # a genuine comparison between it and the other impostor comparisons
+    assert verification_rate(D, ["a", "b"], p, far=0.01) == 1.0   # the impostor at 1 accepted, then the genuine 2
+    assert verification_rate(D[:, 1:], ["a", "b"], p[1:], far=0.02) == 1.0  # 99 comparisons, none below 3
+    with pytest.raises(TprlError, match="needs at least 100 impostor comparisons .* these probes have 99"):
+        verification_rate(D[:, 1:], ["a", "b"], p[1:], far=0.01)
+    with pytest.raises(TprlError, match="needs at least 102 impostor comparisons"):
+        verification_rate(D, ["a", "b"], p, far=0.0099)
+    m = recognition_measures(D, ["a", "b"], p, n_resamples=20)
+    assert np.isnan(m.vr[:2]).all() and np.isnan(m.vr_ci[:2]).all() and m.vr[2] == m.vr_ci[2][1] == 1.0
 
 
 def test_hand_made_eer_and_auc():
@@ -177,7 +243,8 @@ def test_open_set_probe_is_a_miss_at_every_rank():
     assert m.open_set_misses == 2 and m.n_gallery_subjects == 3
     assert m.to_dict()["open_set_misses"] == 2
     # the open-set probes' comparisons are all impostor ones, all at 1 > the genuine 0
-    assert m.vr == (1.0, 1.0) and m.eer == 0.0 and m.auc == 1.0
+    assert m.eer == 0.0 and m.auc == 1.0 and m.n_impostor_comparisons == 2 * 2 + 2 * 3
+    assert recognition_measures(D, g, p, fars=(0.1, 0.5), n_resamples=50).vr == (1.0, 1.0)
 
 
 # ---------------------------------------------------------------- weights
@@ -283,9 +350,30 @@ def test_bootstrap_interval_coverage():
 def test_bootstrap_leaves_out_resamples_without_genuine_pairs():
     # subject z is not in the gallery: a resample of z alone has no genuine comparison
     D = np.array([[0.0, 1.0], [1.0, 1.0]])
-    ci = bootstrap_intervals(D, ["a", "b"], ["a", "z"], n_resamples=200, seed=0, far=0.1)
-    assert ci["eer"] == (0.0, 0.0) and ci["vr_far_0.1"] == (1.0, 1.0)
+    ci = bootstrap_intervals(D, ["a", "b"], ["a", "z"], n_resamples=200, seed=0, far=0.5)
+    assert ci["eer"] == (0.0, 0.0) and ci["vr_far_0.5"] == (1.0, 1.0)
     assert ci["rank1"][0] < ci["rank1"][1]
+
+
+def test_bootstrap_leaves_out_resamples_with_too_few_impostor_comparisons():
+    # subjects with 1, 2, 3 and 6 probes, 3 impostor comparisons each: 36 in all, a resample may draw fewer than the
+    # 30 of FAR 1/30 (the VR is undefined there) or more
+    rng = np.random.default_rng(4)
+    g = np.arange(4)
+    p = np.repeat(g, [1, 2, 3, 6])
+    D = rng.random((4, p.size)) + 0.3 * (g[:, None] != p[None, :])
+    n_resamples, seed, far = 200, 3, 1 / 30
+    kept = []
+    for row in np.random.default_rng(seed).integers(0, 4, size=(n_resamples, 4)):
+        w = np.bincount(row, minlength=4)[p]
+        if 3 * w.sum() >= 30:
+            kept.append(verification_rate(D, g, p, far=far, weights=w))
+        else:
+            with pytest.raises(TprlError, match="not measurable"):
+                verification_rate(D, g, p, far=far, weights=w)
+    assert 0 < len(kept) < n_resamples
+    ci = bootstrap_intervals(D, g, p, n_resamples=n_resamples, seed=seed, far=far)
+    np.testing.assert_allclose(ci[f"vr_far_{far!r}"], np.quantile(kept, [0.025, 0.975]))
 
 
 # ---------------------------------------------------------------- recognition_measures and to_dict
@@ -318,11 +406,16 @@ def test_to_dict_is_json_with_the_documented_keys():
     m = recognition_measures(D, g, p, probe_expressions=expressions, probe_intensities=intensities,
                              n_resamples=50)
     assert isinstance(m, RecognitionMeasures)
-    d = json.loads(json.dumps(m.to_dict()))
-    keys = {"rank1", "rank1_ci", "vr_far_0.001", "vr_ci", "vr_far_0.01", "vr_far_0.01_ci", "eer", "eer_ci", "auc",
-            "cmc", "n_probes", "n_gallery", "open_set_misses"}
+    d = json.loads(json.dumps(m.to_dict(), allow_nan=False))
+    keys = {"rank1", "rank1_ci", "vr_far_0.0001", "vr_far_0.0001_ci", "vr_far_0.001", "vr_far_0.001_ci", "vr_ci",
+            "vr_far_0.01", "vr_far_0.01_ci", "eer", "eer_ci", "auc", "cmc", "n_probes", "n_gallery",
+            "open_set_misses", "n_genuine_comparisons", "n_impostor_comparisons"}
     assert keys | {"per_expression", "per_intensity"} <= set(d)
-    assert d["vr_ci"] == list(m.vr_ci[0]) and d["vr_far_0.001"] == m.vr[0] == m.verification_rate(0.001)
+    # 72 probes x 11 impostor subjects = 792 impostor comparisons: the VR at 1% FAR, not at 0.1% or 0.01%
+    assert (d["n_genuine_comparisons"], d["n_impostor_comparisons"]) == (72, 792)
+    assert d["vr_far_0.0001"] is d["vr_far_0.001"] is d["vr_ci"] is d["vr_far_0.001_ci"] is None
+    assert np.isnan(m.verification_rate(0.001))
+    assert d["vr_far_0.01"] == m.vr[2] == m.verification_rate(0.01) and d["vr_far_0.01_ci"] == list(m.vr_ci[2])
     assert len(d["cmc"]) == 20 and d["n_probes"] == 72 and d["n_gallery"] == 12
     assert all(type(x) is float for x in [d["rank1"], d["eer"], d["auc"], *d["rank1_ci"], *d["cmc"]])
     for sub in [*d["per_expression"].values(), *d["per_intensity"].values()]:
@@ -474,7 +567,10 @@ def test_paired_difference_of_a_metric_with_itself_is_exactly_zero():
 
     part = _population(np.random.default_rng(5))
     d = paired_differences([part], [part], n_resamples=100)
-    assert all(v["difference"] == 0.0 and v["ci"] == [0.0, 0.0] for v in d.values())
+    assert list(d) == ["rank1", "vr_far_0.0001", "vr_far_0.001", "vr_far_0.01", "eer"]
+    # 36 probes x 11 = 396 impostor comparisons: the VRs at 0.01% and 0.1% FAR are not measurable
+    assert d["vr_far_0.0001"] == d["vr_far_0.001"] == {"difference": None, "ci": None}
+    assert all(d[k]["difference"] == 0.0 and d[k]["ci"] == [0.0, 0.0] for k in ("rank1", "vr_far_0.01", "eer"))
 
 
 def test_paired_difference_matches_the_separate_measures_and_is_narrower():

@@ -46,7 +46,25 @@ Verification: the ROC, VR at FAR, EER and AUC
     ``f = 0.001``).  It is exact, not interpolated: with 1000 impostor
     comparisons and ``f = 0.001``, the threshold may accept one impostor
     comparison, and the VR counts every genuine comparison strictly below the
-    second smallest impostor distance (when the two smallest differ).
+    second smallest impostor distance (when the two smallest differ).  The
+    FARs reported by default are :data:`VERIFICATION_FARS`: 0.01%, 0.1% and 1%.
+
+    A VR at FAR ``f`` is *measurable* only with at least ``1 / f`` impostor
+    comparisons (:func:`impostor_comparisons_needed`: 10,000 at 0.01%).  With
+    fewer, no threshold can accept an impostor comparison without exceeding
+    ``f``, and the "VR" would be the rate at FAR 0, whatever ``f``: such a VR
+    is NaN in :class:`RecognitionMeasures` (``None`` in its ``to_dict()``),
+    its interval too, and :func:`verification_rate` refuses it.  The
+    comparisons are counted with the probe weights, so the rule is the same
+    for a weighted column as for repeated ones; a bootstrap resample that
+    draws too few impostor comparisons leaves that VR undefined, like a
+    resample without genuine comparisons (below).
+
+    The detection error tradeoff (DET) is the same curve in the coordinates
+    of an error plot: the false non-match rate ``FNMR(t) = 1 - VR(t)`` (the
+    FRR) against the false match rate ``FMR(t) = FAR(t)``
+    (:func:`det_curve`; :func:`tprl.viz.plot_det` draws both rates on
+    normal-deviate axes).
 
     The equal error rate (EER) is where ``FRR`` crosses ``FAR``: at the first
     threshold ``t_k`` where ``FRR(t_k) <= FAR(t_k)``, the value ``(FRR +
@@ -71,7 +89,9 @@ Bootstrap intervals over subjects
     interpolation) of the measure over the resamples.  A resample in which a
     verification measure is undefined (no genuine or no impostor comparison
     drawn, possible only when some probe subjects are absent from the
-    gallery) is left out of that measure's quantiles.  The random draws come from ``np.random.default_rng(seed)``:
+    gallery; for a VR, also too few impostor comparisons drawn) is left out
+    of that measure's quantiles; a VR that is not measurable on the probes
+    themselves has the interval ``(nan, nan)``.  The random draws come from ``np.random.default_rng(seed)``:
     the same seed gives the same intervals.
 
 Every measure takes optional per-probe ``weights`` (multiplicities): weighting
@@ -93,6 +113,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import math
 import numbers
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
@@ -106,6 +127,9 @@ __all__ = [
     "cmc_curve",
     "rank1_rate",
     "roc_curve",
+    "det_curve",
+    "VERIFICATION_FARS",
+    "impostor_comparisons_needed",
     "verification_rate",
     "equal_error_rate",
     "roc_auc",
@@ -122,6 +146,10 @@ log = logging.getLogger("tprl.evaluation")
 _MISS = np.iinfo(np.int64).max
 #: Elements of a (resamples x comparisons) block the bootstrap holds at once.
 _BLOCK = 2_000_000
+#: The false acceptance rates of the verification rates reported by default: 0.01%, 0.1% and 1%.
+VERIFICATION_FARS = (0.0001, 0.001, 0.01)
+#: The FAR of FRGC's headline "verification rate at 0.1% FAR", whose interval ``to_dict()`` also gives as ``vr_ci``.
+_HEADLINE_FAR = 0.001
 
 
 # --------------------------------------------------------------------------- validation
@@ -201,6 +229,21 @@ def _fars(far) -> tuple:
 def _far_key(far) -> str:
     """The dictionary key of the VR at ``far``: ``vr_far_0.001``."""
     return f"vr_far_{float(far)!r}"
+
+
+def impostor_comparisons_needed(far) -> int:
+    """The fewest impostor comparisons at which the VR at ``far`` is measurable: ``1 / far``, rounded up.
+
+    With fewer, accepting a single impostor comparison already exceeds
+    ``far`` (see the module docstring).
+
+    Examples
+    --------
+    >>> [impostor_comparisons_needed(f) for f in VERIFICATION_FARS]
+    [10000, 1000, 100]
+    """
+    far = _open_unit(far, "far")
+    return math.ceil(1.0 / far - 1e-9)  # 1 / 0.0001 may round a hair above 10000
 
 
 # --------------------------------------------------------------------------- the problem
@@ -322,10 +365,12 @@ def _require_pairs(problem: _Problem, w) -> None:
 
 
 def _verification_point(problem: _Problem, w, fars) -> dict:
-    """VR at each FAR (a tuple), EER and AUC of one weight vector, as floats."""
+    """VR at each FAR (a tuple), EER, AUC and the weighted number of impostor comparisons of one weight vector."""
     _require_pairs(problem, w)
-    m = _verification(_comparisons(problem), w[None], fars)
-    return {"vr": tuple(float(v) for v in m["vr"][:, 0]), "eer": float(m["eer"][0]), "auc": float(m["auc"][0])}
+    comparisons = _comparisons(problem)
+    m = _verification(comparisons, w[None], fars)
+    return {"vr": tuple(float(v) for v in m["vr"][:, 0]), "eer": float(m["eer"][0]), "auc": float(m["auc"][0]),
+            "n_impostor": float(np.asarray(comparisons.impostor_t.sum(axis=0)).ravel() @ w)}
 
 
 def _verification(comparisons: _Comparisons, W, fars) -> dict:
@@ -335,7 +380,8 @@ def _verification(comparisons: _Comparisons, W, fars) -> dict:
     -------
     dict
         ``vr`` (len(fars), b), ``eer`` (b,), ``auc`` (b,), NaN in the rows
-        that weigh no genuine or no impostor comparison.
+        that weigh no genuine or no impostor comparison, and ``vr`` NaN at a
+        FAR where the row weighs fewer than ``1 / far`` impostor comparisons.
     """
     WT = np.ascontiguousarray(W.T)
     genuine_mass = np.asarray(comparisons.genuine_t @ WT).T      # (b, J)
@@ -359,6 +405,7 @@ def _verification(comparisons: _Comparisons, W, fars) -> dict:
         vr_at = np.empty((len(fars), len(W)))
         for i, f in enumerate(fars):
             vr_at[i] = vr[rows, np.count_nonzero(far <= f, axis=1) - 1]
+            vr_at[i, impostor_total[:, 0] < impostor_comparisons_needed(f)] = np.nan  # not measurable
 
         # EER: the first threshold with FRR <= FAR is either inside the interval
         # before the first grid point j with FRR <= FAR (where only the FAR moves:
@@ -479,6 +526,49 @@ def roc_curve(D, gallery_subjects, probe_subjects, *, weights=None):
     return _roc(problem, w)
 
 
+def _det(far, vr) -> tuple:
+    """The DET of a ROC: (false match rate, false non-match rate) = (FAR, 1 - VR)."""
+    return np.asarray(far, dtype=np.float64), 1.0 - np.asarray(vr, dtype=np.float64)
+
+
+def det_curve(D, gallery_subjects, probe_subjects, *, weights=None):
+    """Detection error tradeoff: the false non-match rate against the false match rate, at every threshold.
+
+    The ROC of :func:`roc_curve` in error coordinates, at the same thresholds:
+    a comparison is accepted when its distance is ``<= threshold``, the false
+    match rate is the fraction of impostor comparisons accepted (the FAR), the
+    false non-match rate the fraction of genuine ones rejected (``1 - VR``).
+    :func:`tprl.viz.plot_det` draws it on normal-deviate axes.
+
+    Parameters
+    ----------
+    D, gallery_subjects, probe_subjects, weights
+        As in :func:`cmc_curve`.
+
+    Returns
+    -------
+    fmr : (T,) float64
+        False match rate at each threshold of :func:`roc_curve` (non-decreasing, 0 to 1).
+    fnmr : (T,) float64
+        False non-match rate at each threshold (non-increasing, 1 to 0).
+
+    Raises
+    ------
+    TprlError
+        If there is no genuine or no impostor comparison.
+
+    Examples
+    --------
+    Genuine distances 0 and 0, impostor distances 1 and 2 (thresholds -inf, 0, 1, 2):
+
+    >>> fmr, fnmr = det_curve([[0.0, 2.0], [1.0, 0.0]], ["a", "b"], ["a", "b"])
+    >>> fmr.tolist(), fnmr.tolist()
+    ([0.0, 0.0, 0.5, 1.0], [1.0, 0.0, 0.0, 0.0])
+    """
+    far, vr, _ = roc_curve(D, gallery_subjects, probe_subjects, weights=weights)
+    return _det(far, vr)
+
+
 def verification_rate(D, gallery_subjects, probe_subjects, far=0.001, *, weights=None) -> float:
     """Verification rate at the largest threshold whose false acceptance rate is at most ``far``.
 
@@ -487,8 +577,15 @@ def verification_rate(D, gallery_subjects, probe_subjects, far=0.001, *, weights
     far : float
         The false acceptance rate, strictly between 0 and 1 (FRGC: 0.001).
 
-    Other parameters, the exceptions and the definition are those of
-    :func:`roc_curve` and the module docstring.
+    Other parameters and the definition are those of :func:`roc_curve` and
+    the module docstring.
+
+    Raises
+    ------
+    TprlError
+        If there is no genuine or no impostor comparison, or fewer impostor
+        comparisons (weighted) than :func:`impostor_comparisons_needed` for
+        ``far``: the VR at ``far`` is not measurable.
 
     Examples
     --------
@@ -503,7 +600,12 @@ def verification_rate(D, gallery_subjects, probe_subjects, far=0.001, *, weights
     far = _open_unit(far, "far")
     problem = _problem(D, gallery_subjects, probe_subjects)
     w = _weights(weights, problem.D.shape[1])
-    return _verification_point(problem, w, (far,))["vr"][0]
+    point = _verification_point(problem, w, (far,))
+    if math.isnan(point["vr"][0]):
+        raise TprlError(f"the VR at FAR {far:g} is not measurable: it needs at least "
+                        f"{impostor_comparisons_needed(far):,} impostor comparisons (1 / FAR) and these probes have "
+                        f"{point['n_impostor']:,g}; ask for a FAR of at least {1 / point['n_impostor']:.3g}")
+    return point["vr"][0]
 
 
 def equal_error_rate(D, gallery_subjects, probe_subjects, *, weights=None) -> float:
@@ -576,15 +678,17 @@ def _bootstrap(problem: _Problem, ranks, comparisons: _Comparisons, fars, n_resa
         m = _verification(comparisons, W, fars)
         vr[:, s], eer[s], auc[s] = m["vr"], m["eer"], m["auc"]
     out = {"rank1": _interval(rank1, level, "rank-1 rate")}
+    n_impostor = comparisons.impostor_t.sum()
     for k, f in enumerate(fars):
-        out[_far_key(f)] = _interval(vr[k], level, f"VR at FAR {f}")
+        measurable = n_impostor >= impostor_comparisons_needed(f)
+        out[_far_key(f)] = _interval(vr[k], level, f"VR at FAR {f}") if measurable else (np.nan, np.nan)
     out["eer"] = _interval(eer, level, "EER")
     out["auc"] = _interval(auc, level, "AUC")
     return out
 
 
 def bootstrap_intervals(D, gallery_subjects, probe_subjects, *, n_resamples=1000, level=0.95, seed=0,
-                        far=(0.001, 0.01)) -> dict:
+                        far=VERIFICATION_FARS) -> dict:
     """Percentile bootstrap intervals of the rank-1 rate, the VR at each FAR, the EER and the AUC.
 
     The probe subjects are resampled with replacement (each probe scan
@@ -613,7 +717,9 @@ def bootstrap_intervals(D, gallery_subjects, probe_subjects, *, n_resamples=1000
     -------
     dict
         ``"rank1"``, ``"vr_far_<far>"`` for each FAR (``"vr_far_0.001"``),
-        ``"eer"`` and ``"auc"``, each a ``(lo, hi)`` tuple of floats.
+        ``"eer"`` and ``"auc"``, each a ``(lo, hi)`` tuple of floats;
+        ``(nan, nan)`` for a VR that is not measurable (fewer impostor
+        comparisons than :func:`impostor_comparisons_needed`).
 
     Raises
     ------
@@ -639,8 +745,13 @@ def bootstrap_intervals(D, gallery_subjects, probe_subjects, *, n_resamples=1000
 # --------------------------------------------------------------------------- all measures
 
 
-def _pair(ci) -> list:
-    return [float(ci[0]), float(ci[1])]
+def _number(x) -> float | None:
+    """A JSON-able measure: a float, ``None`` for NaN (a VR that is not measurable)."""
+    return None if math.isnan(x) else float(x)
+
+
+def _pair(ci) -> list | None:
+    return None if math.isnan(ci[0]) else [float(ci[0]), float(ci[1])]
 
 
 @dataclass(frozen=True, eq=False)
@@ -656,18 +767,21 @@ class RecognitionMeasures:
     fars : tuple of float
         The false acceptance rates of ``vr`` and ``vr_ci``.
     vr, vr_ci : tuple of float, tuple of (float, float)
-        Verification rate at each FAR of ``fars`` and its interval
-        (``to_dict()["vr_ci"]`` is ``vr_ci[0]``, the interval at the first FAR).
+        Verification rate at each FAR of ``fars`` and its interval; NaN (and
+        ``(nan, nan)``) at a FAR that ``n_impostor_comparisons`` is too few
+        for (:func:`impostor_comparisons_needed`): not measurable.
     eer, eer_ci, auc, auc_ci : float, (float, float)
         Equal error rate, area under the ROC, and their intervals.
     n_probes, n_gallery, n_gallery_subjects : int
         Probe scans, gallery scans, gallery subjects.
     open_set_misses : int
         Probes whose subject is not in the gallery (misses at every rank).
+    n_genuine_comparisons, n_impostor_comparisons : int
+        The genuine and the impostor comparisons the verification measures count.
     level, n_resamples : float, int
         The bootstrap's level and number of resamples.
     roc : ((T,) float64, (T,) float64)
-        FAR and VR at every threshold, for plotting.
+        FAR and VR at every threshold, for plotting (:attr:`det` in error coordinates).
     per_expression, per_intensity : dict of str to RecognitionMeasures
         The same measures on the probes of each expression / intensity (keys
         sorted; intensities as ``str(int)``), empty when not asked for.
@@ -687,14 +801,21 @@ class RecognitionMeasures:
     n_gallery: int
     n_gallery_subjects: int
     open_set_misses: int
+    n_genuine_comparisons: int
+    n_impostor_comparisons: int
     level: float
     n_resamples: int
     roc: tuple = field(repr=False)
     per_expression: Mapping = field(default_factory=dict)
     per_intensity: Mapping = field(default_factory=dict)
 
+    @property
+    def det(self) -> tuple:
+        """``(fmr, fnmr)``: the ROC as a DET, false match rate (the FAR) and false non-match rate (1 - VR)."""
+        return _det(*self.roc)
+
     def verification_rate(self, far) -> float:
-        """The VR at one of :attr:`fars`."""
+        """The VR at one of :attr:`fars` (NaN if not measurable)."""
         for f, v in zip(self.fars, self.vr):
             if f == far:
                 return v
@@ -707,13 +828,16 @@ class RecognitionMeasures:
         -------
         dict
             ``rank1``, ``rank1_ci``, ``vr_far_<f>`` and ``vr_far_<f>_ci`` for
-            each FAR ``f`` (``vr_far_0.001``), ``vr_ci`` (the interval of the
-            VR at the first FAR, 0.1% by default), ``eer``, ``eer_ci``,
-            ``auc``, ``auc_ci``, ``cmc``, ``n_probes``, ``n_gallery``,
-            ``n_gallery_subjects``, ``open_set_misses``, ``level``,
+            each FAR ``f`` (``vr_far_0.0001``, ``vr_far_0.001``,
+            ``vr_far_0.01`` by default), ``vr_ci`` (the same as
+            ``vr_far_0.001_ci``, when 0.001 is one of the FARs), ``eer``,
+            ``eer_ci``, ``auc``, ``auc_ci``, ``cmc``, ``n_probes``,
+            ``n_gallery``, ``n_gallery_subjects``, ``open_set_misses``,
+            ``n_genuine_comparisons``, ``n_impostor_comparisons``, ``level``,
             ``n_resamples``, and ``per_expression`` / ``per_intensity``
             mapping each label to the same keys (without ``per_*``).  Floats
-            are Python floats, intervals ``[lo, hi]`` lists.
+            are Python floats, intervals ``[lo, hi]`` lists; a VR that is not
+            measurable and its interval are ``None`` (JSON ``null``).
         """
         out = self._measures_dict()
         out["per_expression"] = {k: m._measures_dict() for k, m in self.per_expression.items()}
@@ -723,15 +847,18 @@ class RecognitionMeasures:
     def _measures_dict(self) -> dict:
         out = {"rank1": float(self.rank1), "rank1_ci": _pair(self.rank1_ci)}
         for f, v, ci in zip(self.fars, self.vr, self.vr_ci):
-            out[_far_key(f)] = float(v)
+            out[_far_key(f)] = _number(v)
             out[_far_key(f) + "_ci"] = _pair(ci)
-        out["vr_ci"] = _pair(self.vr_ci[0])
+        if _HEADLINE_FAR in self.fars:  # the key of reports written before every FAR had its interval's key
+            out["vr_ci"] = out[_far_key(_HEADLINE_FAR) + "_ci"]
         out.update({
             "eer": float(self.eer), "eer_ci": _pair(self.eer_ci),
             "auc": float(self.auc), "auc_ci": _pair(self.auc_ci),
             "cmc": [float(c) for c in self.cmc],
             "n_probes": int(self.n_probes), "n_gallery": int(self.n_gallery),
             "n_gallery_subjects": int(self.n_gallery_subjects), "open_set_misses": int(self.open_set_misses),
+            "n_genuine_comparisons": int(self.n_genuine_comparisons),
+            "n_impostor_comparisons": int(self.n_impostor_comparisons),
             "level": float(self.level), "n_resamples": int(self.n_resamples),
         })
         return out
@@ -758,6 +885,8 @@ def _measures(problem: _Problem, *, max_rank, fars, n_resamples, level, seed) ->
         eer=float(point["eer"][0]), eer_ci=ci["eer"], auc=float(point["auc"][0]), auc_ci=ci["auc"],
         n_probes=int(problem.D.shape[1]), n_gallery=int(problem.D.shape[0]),
         n_gallery_subjects=problem.n_gallery_subjects, open_set_misses=int(np.sum(problem.probe_gallery < 0)),
+        n_genuine_comparisons=int(comparisons.genuine_t.sum()),
+        n_impostor_comparisons=int(comparisons.impostor_t.sum()),
         level=level, n_resamples=n_resamples, roc=(_readonly(far), _readonly(vr)))
 
 
@@ -778,7 +907,7 @@ def _breakdown(problem, labels, what, **options) -> dict:
 
 
 def recognition_measures(D, gallery_subjects, probe_subjects, *, probe_expressions=None, probe_intensities=None,
-                         max_rank=20, fars=(0.001, 0.01), n_resamples=1000, level=0.95,
+                         max_rank=20, fars=VERIFICATION_FARS, n_resamples=1000, level=0.95,
                          seed=0) -> RecognitionMeasures:
     """Every identification and verification measure, with bootstrap intervals, and per-subset breakdowns.
 
@@ -794,8 +923,9 @@ def recognition_measures(D, gallery_subjects, probe_subjects, *, probe_expressio
     max_rank : int
         Length of the CMC.
     fars : sequence of float
-        The FARs of the verification rates; the first is the headline
-        ``vr_ci`` of :meth:`RecognitionMeasures.to_dict`.
+        The FARs of the verification rates (:data:`VERIFICATION_FARS`: 0.01%,
+        0.1% and 1%).  A VR at a FAR that the probes have too few impostor
+        comparisons for is NaN (see the module docstring).
     n_resamples, level, seed
         As in :func:`bootstrap_intervals` (each subset uses the same seed).
 
@@ -838,7 +968,7 @@ def _with_breakdowns(problem, expressions, intensities, options) -> RecognitionM
     return dataclasses.replace(m, per_expression=per_expression, per_intensity=per_intensity)
 
 
-def pooled_recognition_measures(parts, *, max_rank=20, fars=(0.001, 0.01), n_resamples=1000, level=0.95,
+def pooled_recognition_measures(parts, *, max_rank=20, fars=VERIFICATION_FARS, n_resamples=1000, level=0.95,
                                 seed=0) -> RecognitionMeasures:
     """The measures of several independent populations pooled: each probe against its own population's gallery.
 
@@ -916,7 +1046,7 @@ def _pooled_problem(parts):
     return problem, labels
 
 
-def paired_differences(parts_a, parts_b, *, fars=(0.001, 0.01), n_resamples=1000, level=0.95, seed=0) -> dict:
+def paired_differences(parts_a, parts_b, *, fars=VERIFICATION_FARS, n_resamples=1000, level=0.95, seed=0) -> dict:
     """The differences ``a - b`` of rank-1, VR at each FAR and EER between two metrics on the same probes, paired.
 
     Both metrics are evaluated on the same bootstrap resamples of the probe
@@ -936,7 +1066,8 @@ def paired_differences(parts_a, parts_b, *, fars=(0.001, 0.01), n_resamples=1000
     -------
     dict
         ``"rank1"``, ``"vr_far_<f>"`` for each FAR, ``"eer"``: each
-        ``{"difference": x, "ci": [lo, hi]}``.
+        ``{"difference": x, "ci": [lo, hi]}``; ``{"difference": None, "ci":
+        None}`` for a VR that is not measurable (too few impostor comparisons).
 
     Raises
     ------
@@ -976,5 +1107,8 @@ def paired_differences(parts_a, parts_b, *, fars=(0.001, 0.01), n_resamples=1000
     out = {}
     for name in ("rank1", *(_far_key(f) for f in fars), "eer"):
         diff = values[0][name] - values[1][name]
-        out[name] = {"difference": float(diff[0]), "ci": list(_interval(diff[1:], level, f"{name} difference"))}
+        if np.isnan(diff[0]):  # a VR at a FAR below 1 / the impostor comparisons
+            out[name] = {"difference": None, "ci": None}
+        else:
+            out[name] = {"difference": float(diff[0]), "ci": list(_interval(diff[1:], level, f"{name} difference"))}
     return out
