@@ -1,4 +1,4 @@
-"""Benchmark report figures (CMC, ROC, rank-1 breakdown): what is drawn, where, files, and bad input."""
+"""Benchmark report figures (CMC, ROC, DET, rank-1 breakdown): what is drawn, where, files, and bad input."""
 
 from __future__ import annotations
 
@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from matplotlib.container import BarContainer, ErrorbarContainer
 from PIL import Image
+from scipy.stats import norm
 
 from tprl import viz
 
@@ -116,6 +117,8 @@ def test_roc_axis_reaches_the_smallest_positive_far():
     ax = fig.axes[0]
     assert ax.get_xlim()[0] == pytest.approx(3e-6)
     assert ax.lines[1].get_xdata()[0] == pytest.approx(3e-6)  # a zero FAR at the axis minimum
+    # the axis reaches below 0.01%: that FAR is marked too
+    assert [float(m.get_xdata()[0]) for m in ax.lines[2:]] == list(viz.ROC_MARKED_FARS) == [1e-4, 1e-3, 1e-2]
 
 
 def test_roc_sorts_by_far_and_leaves_the_callers_arrays_alone():
@@ -126,6 +129,64 @@ def test_roc_sorts_by_far_and_leaves_the_callers_arrays_alone():
     np.testing.assert_array_equal(line.get_ydata(), [0.2, 0.5, 0.9, 1.0])
     np.testing.assert_array_equal(far, before[0])
     np.testing.assert_array_equal(vr, before[1])
+
+
+# --- DET ----------------------------------------------------------------------------
+
+
+def test_det_draws_both_rates_at_their_normal_deviates():
+    fmr = np.array([0.0, 0.0, 1e-3, 0.02, 0.3, 1.0])
+    fnmr = np.array([1.0, 0.6, 0.4, 0.2, 0.05, 0.0])
+    fig = viz.plot_det({"hausdorff": (fmr, fnmr), "mean": (fmr[2:], fnmr[2:])}, title="verification")
+    ax = fig.axes[0]
+    assert ax.get_xscale() == ax.get_yscale() == "linear"  # the data are the deviates
+    assert ax.get_xlim() == pytest.approx(norm.ppf([1e-4, 0.99])) == ax.get_ylim()
+    assert ax.get_title() == "verification" and "false non-match rate" in ax.get_ylabel()
+    assert len(ax.lines) == 2 + 2  # the curves, then the marks at 0.1% and 1% (0.01% is the axis' edge)
+    # rates of 0 and 1 at the ends of the axis: 0.01% and 99%
+    np.testing.assert_allclose(ax.lines[0].get_xdata(), norm.ppf([1e-4, 1e-4, 1e-3, 0.02, 0.3, 0.99]))
+    np.testing.assert_allclose(ax.lines[0].get_ydata(), norm.ppf([0.99, 0.6, 0.4, 0.2, 0.05, 1e-4]))
+    np.testing.assert_allclose(norm.cdf(ax.lines[1].get_ydata()), [0.4, 0.2, 0.05, 1e-4])
+    assert [m.get_xdata()[0] for m in ax.lines[2:]] == pytest.approx(norm.ppf([0.001, 0.01]))
+    assert all(m.get_linestyle() == ":" for m in ax.lines[2:])
+    labels = ["0.01%", "0.1%", "1%", "5%", "20%", "50%", "80%", "95%", "99%"]
+    assert [t.get_text() for t in ax.get_xticklabels()] == labels == [t.get_text() for t in ax.get_yticklabels()]
+    np.testing.assert_allclose(ax.get_xticks(), norm.ppf([1e-4, 1e-3, 0.01, 0.05, 0.2, 0.5, 0.8, 0.95, 0.99]))
+    assert [t.get_text() for t in fig.legends[0].get_texts()] == ["hausdorff", "mean"]
+
+
+def test_det_axes_reach_the_smallest_positive_rates():
+    fig = viz.plot_det({"a": ([0.0, 3e-6, 0.5, 1.0], [1.0, 0.5, 2e-5, 0.0]), "b": ([0.0, 1.0], [1.0, 0.0])})
+    ax = fig.axes[0]
+    assert norm.cdf(ax.get_xlim()[0]) == pytest.approx(3e-6) and norm.cdf(ax.get_ylim()[0]) == pytest.approx(2e-5)
+    assert norm.cdf(ax.lines[1].get_xdata()[0]) == pytest.approx(3e-6)  # a zero FMR at the axis minimum
+    assert [t.get_text() for t in ax.get_xticklabels()][:2] == ["0.001%", "0.01%"]   # 1e-5, 1e-4
+    assert [t.get_text() for t in ax.get_yticklabels()][0] == "0.01%"                # 1e-5 is below 2e-5
+    assert norm.cdf([m.get_xdata()[0] for m in ax.lines[2:]]) == pytest.approx([1e-4, 1e-3, 1e-2])
+
+
+def test_det_sorts_by_fmr_and_leaves_the_callers_arrays_alone():
+    fmr, fnmr = np.array([0.5, 0.0, 1.0, 0.01, 0.0]), np.array([0.1, 0.5, 0.0, 0.3, 0.9])
+    before = fmr.copy(), fnmr.copy()
+    line = viz.plot_det({"a": (fmr, fnmr)}).axes[0].lines[0]
+    np.testing.assert_allclose(norm.cdf(line.get_xdata()), [1e-4, 1e-4, 0.01, 0.5, 0.99])
+    np.testing.assert_allclose(norm.cdf(line.get_ydata()), [0.9, 0.5, 0.3, 0.1, 1e-4])  # at one FMR: FNMR falling
+    np.testing.assert_array_equal(fmr, before[0])
+    np.testing.assert_array_equal(fnmr, before[1])
+
+
+def test_det_of_the_measures_is_their_roc():
+    from tprl.evaluation import recognition_measures
+
+    rng = np.random.default_rng(0)
+    g = np.arange(20)
+    p = np.repeat(g, 3)
+    D = rng.normal(size=(20, 60)) + 2.0 * (g[:, None] != p[None, :])
+    m = recognition_measures(D, g, p, n_resamples=10)
+    far, vr = m.roc
+    line = viz.plot_det({"a": m.det}).axes[0].lines[0]
+    np.testing.assert_allclose(line.get_xdata(), norm.ppf(np.clip(far, 1e-4, 0.99)))
+    np.testing.assert_allclose(line.get_ydata(), norm.ppf(np.clip(1 - vr, 1e-4, 0.99)))
 
 
 # --- rank-1 breakdown --------------------------------------------------------------
@@ -177,6 +238,7 @@ def _all_three(rng):
     return {
         "cmc": viz.plot_cmc({"a": {"cmc": a, "rank1_ci": (a[0] - 0.1, a[0])}, "b": _cmc(rng)}),
         "roc": viz.plot_roc({"a": ([0.0, 1e-3, 0.1, 1.0], [0.3, 0.6, 0.9, 1.0])}),
+        "det": viz.plot_det({"a": ([0.0, 1e-3, 0.1, 1.0], [0.7, 0.4, 0.1, 0.0])}),
         "breakdown": viz.plot_rank1_breakdown({"a": {e: (0.8, 0.7, 0.9) for e in EXPRESSIONS},
                                                "b": {"HA": (0.5, 0.4, 0.6)}}),
     }
@@ -247,6 +309,20 @@ def test_roc_bad_input(curves, match):
         viz.plot_roc(None)
 
 
+@pytest.mark.parametrize("curves, match", [
+    ({}, "curves is empty"),
+    ({"bad": [0.0, 0.5, 1.0]}, r"curves\['bad'\] must be a pair \(fmr, fnmr\)"),
+    ({"bad": ([0.0, 1.0], [0.5])}, r"curves\['bad'\]: fmr and fnmr must have the same length, got 2 and 1"),
+    ({"bad": ([0.0, 1.5], [0.5, 1.0])}, r"curves\['bad'\].*false match rates.*\[0, 1\]"),
+    ({"ok": ([0.0, 1.0], [0.5, 0.0]), "bad": ([0.0, 1.0], [np.nan, 0.0])}, r"curves\['bad'\].*non-match.*finite"),
+])
+def test_det_bad_input(curves, match):
+    with pytest.raises(ValueError, match=match):
+        viz.plot_det(curves)
+    with pytest.raises(TypeError, match="curves must be a dict"):
+        viz.plot_det([(0.0, 1.0)])
+
+
 @pytest.mark.parametrize("values, match", [
     ({}, "values is empty"),
     ({"hausdorff": {}}, r"values\['hausdorff'\] is empty"),
@@ -270,4 +346,4 @@ def test_breakdown_bad_arguments():
 
 
 def test_the_new_figures_are_public():
-    assert {"plot_cmc", "plot_roc", "plot_rank1_breakdown"} <= set(viz.__all__)
+    assert {"plot_cmc", "plot_roc", "plot_det", "plot_rank1_breakdown"} <= set(viz.__all__)

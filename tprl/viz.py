@@ -23,9 +23,9 @@ The paper's figures:
 - Fig. 3 (the distance matrix): :func:`plot_distance_matrix`;
 - Fig. 4 (the retrieval table with face thumbnails): :func:`plot_retrieval_table`.
 
-The benchmark report's figures: :func:`plot_cmc` (identification), :func:`plot_roc`
-(verification) and :func:`plot_rank1_breakdown` (rank-1 by expression or intensity, with
-95% intervals).
+The benchmark report's figures: :func:`plot_cmc` (identification), :func:`plot_roc` and
+:func:`plot_det` (verification) and :func:`plot_rank1_breakdown` (rank-1 by expression or
+intensity, with 95% intervals).
 
 :func:`interactive_view` draws the same content as a rotatable 3D plotly figure
 for notebooks; it needs the optional extra ``pip install 'tprl[viz]'``.
@@ -40,6 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .evaluation import VERIFICATION_FARS
 from .mesh import REFERENCE_LANDMARKS, FaceMesh
 
 __all__ = [
@@ -56,6 +57,7 @@ __all__ = [
     "plot_retrieval_table",
     "plot_cmc",
     "plot_roc",
+    "plot_det",
     "plot_rank1_breakdown",
     "plot_curve_weights",
     "plot_ablation_grid",
@@ -778,9 +780,14 @@ _LINE_STYLES = ("-", "--", "-.", ":")
 _MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*")
 #: Hatches that tell apart bars past the tenth metric (whose colours repeat).
 _HATCHES = ("", "//", "..", "xx")
-#: The false accept rates marked on a ROC (the usual operating points of a verification benchmark).
-ROC_MARKED_FARS = (1e-3, 1e-2)
+#: The false accept rates marked on a ROC and a DET, where they lie inside the axis: those of the reports' VRs.
+ROC_MARKED_FARS = VERIFICATION_FARS
 _ROC_MIN_FAR = 1e-4
+#: A DET's rates are drawn from 1e-4 (or the smallest positive rate, if smaller) to 99%, clipped to that range.
+_DET_MIN_RATE = 1e-4
+_DET_MAX_RATE = 0.99
+#: The rates a DET axis may label (those inside the axis), with the decades below 1e-4 when it reaches them.
+_DET_TICKS = (1e-4, 1e-3, 1e-2, 0.05, 0.2, 0.5, 0.8, 0.95, 0.99)
 _REPORT_WIDTH = 6.5
 
 
@@ -962,7 +969,8 @@ def plot_roc(curves, *, title: str | None = None):
 
     The FAR axis runs from 1e-4 (or from the smallest positive FAR if it is
     smaller) to 1; a FAR of 0 is drawn at the axis minimum.  Dotted vertical
-    lines mark the FARs of :data:`ROC_MARKED_FARS` (0.1% and 1%).
+    lines mark the FARs of :data:`ROC_MARKED_FARS` (0.01%, 0.1% and 1%) that
+    lie inside the axis (0.01% only when the axis reaches below it).
 
     Parameters
     ----------
@@ -1010,9 +1018,8 @@ def _plot_roc(checked, *, title):
         ax.plot(np.maximum(far, far_min), vr, **_line_style(i), markersize=3.5, linewidth=1.3,
                 markevery=max(1, len(far) // 10), label=str(label), clip_on=False, zorder=3)
     for far in ROC_MARKED_FARS:
-        ax.axvline(far, color="0.45", linestyle=":", linewidth=1.0, label=f"_FAR {far:g}", zorder=2)
-        ax.text(far, 0.02, f"FAR {100 * far:g}%", transform=ax.get_xaxis_transform(), rotation=90,
-                ha="right", va="bottom", fontsize=7, color="0.35")
+        if far > far_min:
+            _mark_far(ax, far, far)
     ax.set_xscale("log")
     ax.set_xlim(far_min, 1.0)
     ax.set_ylim(0.0, 1.0)
@@ -1021,6 +1028,121 @@ def _plot_roc(checked, *, title):
     ax.grid(True, which="major", color="0.9", linewidth=0.6)
     ax.set_axisbelow(True)
     ax.set_title(title if title is not None else "Receiver operating characteristic (ROC)", fontsize=10)
+    _legend_below(fig, ax, columns)
+    return fig
+
+
+def _mark_far(ax, far: float, x: float) -> None:
+    """A dotted vertical line at ``x``, labelled ``FAR <far>%``."""
+    ax.axvline(x, color="0.45", linestyle=":", linewidth=1.0, label=f"_FAR {far:g}", zorder=2)
+    ax.text(x, 0.02, f"FAR {100 * far:g}%", transform=ax.get_xaxis_transform(), rotation=90,
+            ha="right", va="bottom", fontsize=7, color="0.35")
+
+
+def _check_det(label, value) -> tuple[np.ndarray, np.ndarray]:
+    where = f"curves[{label!r}]"
+    if isinstance(value, (Mapping, str)) or not hasattr(value, "__len__") or len(value) != 2:
+        raise ValueError(f"{where} must be a pair (fmr, fnmr) of arrays, got {type(value).__name__}")
+    fmr = _rate_array(value[0], where, "the false match rates (fmr)")
+    fnmr = _rate_array(value[1], where, "the false non-match rates (fnmr)")
+    if fmr.shape != fnmr.shape:
+        raise ValueError(f"{where}: fmr and fnmr must have the same length, got {fmr.size} and {fnmr.size}")
+    order = np.lexsort((-fnmr, fmr))
+    return fmr[order], fnmr[order]
+
+
+def plot_det(curves, *, title: str | None = None):
+    """DET curves: the false non-match rate against the false match rate, both on normal-deviate axes.
+
+    A detection error tradeoff plot draws each rate ``r`` at its normal
+    deviate ``scipy.stats.norm.ppf(r)`` (the probit), where the curves of
+    normally distributed genuine and impostor distances are straight lines;
+    the ticks are labelled with the rates, in %.  Each axis runs from 1e-4 (or
+    from the smallest positive rate on it, if smaller) to 99%; rates outside
+    that range (0 and 1 among them) are drawn at its ends.  Dotted vertical
+    lines mark the FARs of :data:`ROC_MARKED_FARS` that lie inside the axis.
+
+    Parameters
+    ----------
+    curves : dict of label -> ((n,) float64, (n,) float64)
+        ``(fmr, fnmr)``: false match rates (the FAR) and false non-match rates
+        (``1 - VR``) in [0, 1], e.g. from :func:`tprl.evaluation.det_curve`.
+        The points are drawn in order of increasing FMR.
+    title : str, optional
+        ``""`` for none.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The first ``len(curves)`` of the axes' ``lines`` are the curves in the
+        order of ``curves`` (their data are the normal deviates); the dotted
+        FAR marks follow.  The legend is below the axes (``fig.legends[0]``).
+
+    Raises
+    ------
+    TypeError
+        If ``curves`` is not a dict.
+    ValueError
+        If it is empty, or a curve is not a pair of equally long 1-D arrays of
+        rates in [0, 1]; the message names the label.
+
+    Examples
+    --------
+    >>> fig = plot_det({"hausdorff": ([0.0, 0.001, 0.1, 1.0], [1.0, 0.2, 0.05, 0.0])})
+    >>> ax = fig.axes[0]
+    >>> [t.get_text() for t in ax.get_xticklabels()]
+    ['0.01%', '0.1%', '1%', '5%', '20%', '50%', '80%', '95%', '99%']
+    >>> from scipy.stats import norm
+    >>> norm.cdf(ax.lines[0].get_xdata()).round(4).tolist()  # FMR 0 and 1 at the ends of the axis
+    [0.0001, 0.001, 0.1, 0.99]
+    """
+    _check_labelled(curves, "curves", "(fmr, fnmr) pair")
+    checked = {label: _check_det(label, value) for label, value in curves.items()}
+    return _plot_det(checked, title=title)
+
+
+def _det_range(rates) -> tuple[float, float]:
+    """``(lo, hi)`` of a DET axis for arrays of ``rates``: from 1e-4 or the smallest positive rate, to 99%."""
+    positive = [r[r > 0].min() for r in rates if (r > 0).any()]
+    return float(min([_DET_MIN_RATE, *positive])), _DET_MAX_RATE
+
+
+def _det_ticks(lo: float, hi: float) -> list[float]:
+    """The rates of :data:`_DET_TICKS` in ``[lo, hi]``, after the decades below 1e-4 down to ``lo``."""
+    decades = [10.0 ** e for e in range(math.floor(math.log10(lo) + 1e-9), -4)]
+    return [t for t in (*decades, *_DET_TICKS) if lo * (1 - 1e-9) <= t <= hi * (1 + 1e-9)]
+
+
+def _percent(rate: float) -> str:
+    """A rate as a percentage without trailing zeros or exponent: ``1e-05`` -> ``'0.001%'``."""
+    return np.format_float_positional(100 * rate, precision=10, trim="-") + "%"
+
+
+def _plot_det(checked, *, title):
+    from matplotlib.ticker import FixedFormatter, FixedLocator
+    from scipy.stats import norm
+
+    fig, ax, columns = _report_figure(checked, 4.2)
+    (x_lo, x_hi), (y_lo, y_hi) = (_det_range([c[k] for c in checked.values()]) for k in (0, 1))
+    for i, (label, (fmr, fnmr)) in enumerate(checked.items()):
+        ax.plot(norm.ppf(np.clip(fmr, x_lo, x_hi)), norm.ppf(np.clip(fnmr, y_lo, y_hi)), **_line_style(i),
+                markersize=3.5, linewidth=1.3, markevery=max(1, len(fmr) // 10), label=str(label), clip_on=False,
+                zorder=3)
+    for far in ROC_MARKED_FARS:
+        if x_lo < far < x_hi:
+            _mark_far(ax, far, norm.ppf(far))
+    for axis, lo, hi in ((ax.xaxis, x_lo, x_hi), (ax.yaxis, y_lo, y_hi)):
+        ticks = _det_ticks(lo, hi)
+        axis.set_major_locator(FixedLocator(norm.ppf(ticks)))
+        axis.set_major_formatter(FixedFormatter([_percent(t) for t in ticks]))
+    ax.set_xlim(norm.ppf(x_lo), norm.ppf(x_hi))
+    ax.set_ylim(norm.ppf(y_lo), norm.ppf(y_hi))
+    ax.tick_params(axis="x", labelsize=7)
+    ax.set_xlabel("false match rate (FMR = FAR)")
+    ax.set_ylabel("false non-match rate (FNMR = 1 - VR)")
+    ax.grid(True, which="major", color="0.9", linewidth=0.6)
+    ax.set_axisbelow(True)
+    ax.set_title(title if title is not None else "Detection error tradeoff (DET)", fontsize=10)
     _legend_below(fig, ax, columns)
     return fig
 
