@@ -91,15 +91,38 @@ def test_same_suite_same_numbers(suite, result, tmp_path, monkeypatch):
 
 def test_written_report(result, tmp_path):
     written = {p.name for p in write_benchmark(result, tmp_path / "out")}
-    assert written == {"config.json", "report.md", "report.json", "cmc.png", "roc.png", "rank1_breakdown.png"}
-    report = json.loads((tmp_path / "out" / "report.json").read_text())
+    assert written == {"config.json", "report.md", "report.json", "cmc.png", "roc.png", "det.png",
+                       "rank1_breakdown.png"}
+    report = json.loads((tmp_path / "out" / "report.json").read_text(), parse_constant=pytest.fail)  # no NaN
     m = report["runs"]["tiny"]["metrics"]["hausdorff"]
-    assert {"rank1", "rank1_ci", "vr_far_0.001", "vr_ci", "eer", "per_expression", "per_intensity"} <= set(m)
+    assert {"rank1", "rank1_ci", "vr_far_0.0001", "vr_far_0.0001_ci", "vr_far_0.001", "vr_far_0.001_ci", "vr_ci",
+            "vr_far_0.01", "vr_far_0.01_ci", "eer", "per_expression", "per_intensity"} <= set(m)
+    # two seeds x 12 probes x 2 other gallery subjects: 48 impostor comparisons, too few for FAR 1% (100)
+    assert m["n_impostor_comparisons"] == 48 and m["vr_far_0.01"] is None and m["vr_far_0.01_ci"] is None
+    assert report["differences"]["against"]["tiny / hausdorff"]["vr_far_0.0001"] == {"difference": None, "ci": None}
     assert set(report["runs"]["tiny"]["per_seed"]) == {"0", "1"}
     assert report["runs"]["tiny"]["studies"]["0"]["n_gallery"] == 3
     text = (tmp_path / "out" / "report.md").read_text()
     assert "## tiny, paper-literal" in text and "Rank-1 per seed" in text and "Rank-1 per intensity" in text
+    assert "| VR@0.01%FAR [95% CI] | VR@0.1%FAR [95% CI] | VR@1%FAR [95% CI] |" in text
+    assert "n/a in VR@1%FAR: fewer than 100 impostor comparisons (1/FAR)" in text
+    assert "| run / metric | probes | rank-1 | VR@0.01%FAR | VR@0.1%FAR | VR@1%FAR | EER |" in text
     assert report_markdown(report) == text          # the report can be rebuilt from report.json
+    table = result.table()
+    assert "VR@0.01%FAR [95% CI]" in table and "VR@1%FAR [95% CI]" in table and " n/a" in table
+    assert "tiny: n/a in VR@0.1%FAR: fewer than 1,000 impostor comparisons" in table
+
+
+def test_paired_differences_table_has_every_far():
+    cell = {"difference": 0.25, "ci": [0.125, 0.375]}
+    report = {"config": {"seeds": [0]}, "tprl_version": "x", "seconds": 1.0, "runs": {},
+              "differences": {"reference": "ref", "against": {"run / m": {
+                  "rank1": {"difference": -0.5, "ci": [-0.75, 0.25]}, "vr_far_0.0001": {"difference": None, "ci": None},
+                  "vr_far_0.001": cell, "vr_far_0.01": cell, "eer": cell, "probes": 12}}}}
+    text = report_markdown(report)
+    assert ("| run / m | 12 | -0.500 [-0.750, +0.250] | n/a | **+0.250 [+0.125, +0.375]** | "
+            "**+0.250 [+0.125, +0.375]** | **+0.250 [+0.125, +0.375]** |") in text
+    assert "n/a: a VR at a FAR with fewer than 1/FAR impostor comparisons" in text
 
 
 def test_cli_prints_the_table(suite, tmp_path, capsys):

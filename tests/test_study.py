@@ -600,16 +600,47 @@ def test_identification_measures_and_report(ident_result, tmp_path):
         assert set(m["per_expression"]) == {"HA", "SU"} and set(m["per_intensity"]) == {"2", "4"}
         assert len(m["cmc"]) == 20 and m["cmc"][-1] == 1.0          # 4 gallery subjects: rank 4 finds everyone
     written = {p.name for p in write_study(r, tmp_path / "out")}
-    assert {"cmc.png", "roc.png", "rank1_breakdown.png", "report.json", "report.md",
+    assert {"cmc.png", "roc.png", "det.png", "rank1_breakdown.png", "report.json", "report.md",
             "distances_hausdorff.csv"} <= written and "fig4_retrieval.png" not in written
-    report = json.loads((tmp_path / "out" / "report.json").read_text())
+    report = json.loads((tmp_path / "out" / "report.json").read_text(), parse_constant=pytest.fail)  # no NaN
     assert len(report["gallery"]) == 4 and len(report["probes"]) == 12
-    assert "rank-1 [95% CI]" in (tmp_path / "out" / "report.md").read_text()
+    # 12 probes x 3 other gallery subjects: 36 impostor comparisons, too few for any of the three FARs
+    for m in report["metrics"].values():
+        assert (m["n_genuine_comparisons"], m["n_impostor_comparisons"]) == (12, 36)
+        assert all(m[k] is None and m[k + "_ci"] is None for k in ("vr_far_0.0001", "vr_far_0.001", "vr_far_0.01"))
+    text = (tmp_path / "out" / "report.md").read_text()
+    assert ("| metric | rank-1 [95% CI] | VR@0.01%FAR [95% CI] | VR@0.1%FAR [95% CI] | VR@1%FAR [95% CI] | "
+            "EER [95% CI] | AUC |") in text
+    assert "| n/a | n/a | n/a |" in text and "12 genuine and 36 impostor comparisons" in text
+    assert ("n/a in VR@0.01%FAR: fewer than 10,000 impostor comparisons (1/FAR), so the VR at that FAR is not "
+            "measurable (these probes have 36).") in text
+    assert "n/a in VR@1%FAR: fewer than 100 impostor comparisons" in text
     from tprl.distances import load_distance_matrix
 
     back = load_distance_matrix(tmp_path / "out" / "distances_indexed.npz")
     assert back.column_labels == r.matrices["indexed"].column_labels
     np.testing.assert_array_equal(back.values, r.matrices["indexed"].values)
+
+
+def test_recognition_table_gives_every_far_its_own_interval():
+    from tprl.evaluation import recognition_measures
+    from tprl.study import RECOGNITION_COLUMNS, format_interval, recognition_table
+
+    rng = np.random.default_rng(0)
+    g = np.arange(11)
+    p = np.repeat(g, 10)  # 110 probes x 10 impostor subjects: 1,100 impostor comparisons, enough for 0.1% and 1%
+    D = rng.normal(size=(11, 110)) + 2.0 * (g[:, None] != p[None, :])
+    m = recognition_measures(D, g, p, n_resamples=100).to_dict()
+    assert [name for name, _, _ in RECOGNITION_COLUMNS] == ["rank-1", "VR@0.01%FAR", "VR@0.1%FAR", "VR@1%FAR", "EER"]
+    lines = recognition_table({"a": m})
+    cells = [c.strip() for c in lines[2].split("|")[1:-1]]
+    assert cells == ["a", format_interval(m, "rank1", "rank1_ci"), "n/a",
+                     f"{m['vr_far_0.001']:.3f} [{m['vr_far_0.001_ci'][0]:.3f}, {m['vr_far_0.001_ci'][1]:.3f}]",
+                     f"{m['vr_far_0.01']:.3f} [{m['vr_far_0.01_ci'][0]:.3f}, {m['vr_far_0.01_ci'][1]:.3f}]",
+                     format_interval(m, "eer", "eer_ci"), f"{m['auc']:.3f}"]
+    assert m["vr_ci"] == m["vr_far_0.001_ci"] != m["vr_far_0.01_ci"]
+    assert lines[3:] == ["", "- n/a in VR@0.01%FAR: fewer than 10,000 impostor comparisons (1/FAR), so the VR at that "
+                             "FAR is not measurable (these probes have 1,100)."]
 
 
 def test_identification_split_fallbacks():

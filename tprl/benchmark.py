@@ -51,8 +51,8 @@ from . import __version__
 from .config.matching import WEIGHT_NAMES
 from .errors import ConfigError, TprlError
 from .evaluation import paired_differences, pooled_recognition_measures
-from .study import (STUDY_OPTIONS, StudyConfig, flat_study_options, format_interval, recognition_figures,
-                    recognition_table, run_study)
+from .study import (RECOGNITION_COLUMNS, STUDY_OPTIONS, StudyConfig, flat_study_options, format_interval,
+                    not_measurable_notes, recognition_figures, recognition_table, run_study)
 
 __all__ = ["METHOD_OPTIONS", "BenchmarkRun", "BenchmarkConfig", "BenchmarkResult", "load_benchmark_config",
            "run_benchmark", "report_markdown", "write_benchmark"]
@@ -271,16 +271,20 @@ class BenchmarkResult:
                 "seconds": self.seconds}
 
     def table(self) -> str:
-        """The printed table: run x metric -> rank-1 [CI], VR@0.1%FAR [CI], EER [CI]."""
-        head = f"{'run':<28} {'metric':<20} {'rank-1 [95% CI]':>22} {'VR@0.1%FAR [95% CI]':>22} {'EER [95% CI]':>22}"
-        lines = [head]
+        """The printed table: run x metric -> rank-1, VR@0.01%FAR, VR@0.1%FAR, VR@1%FAR, EER with their intervals.
+
+        The columns are :data:`tprl.study.RECOGNITION_COLUMNS`; a note under the table for each ``n/a`` VR.
+        """
+        lines = [f"{'run':<28} {'metric':<20} " + " ".join(f"{f'{name} [95% CI]':>22}"
+                                                             for name, _, _ in RECOGNITION_COLUMNS)]
+        notes = []
         for run in self.config.runs:
-            for metric, r in self.pooled[run.name].items():
-                d = r.to_dict()
-                cells = [format_interval(d, value, ci).rjust(22) for value, ci in
-                         (("rank1", "rank1_ci"), ("vr_far_0.001", "vr_ci"), ("eer", "eer_ci"))]
+            measures = {metric: r.to_dict() for metric, r in self.pooled[run.name].items()}
+            for metric, d in measures.items():
+                cells = [format_interval(d, value, ci).rjust(22) for _, value, ci in RECOGNITION_COLUMNS]
                 lines.append(f"{run.name:<28} {metric:<20} {' '.join(cells)}")
-        return "\n".join(lines)
+            notes += [f"{run.name}: {note}" for note in not_measurable_notes(measures)]
+        return "\n".join(lines + notes)
 
 
 def run_benchmark(config: BenchmarkConfig, *, progress: Callable | None = None,
@@ -418,9 +422,11 @@ def _differences(config: BenchmarkConfig, blocks, scans) -> dict:
 def report_markdown(report: dict) -> str:
     """``report.md`` from the content of ``report.json`` (:meth:`BenchmarkResult.report`).
 
-    Per run: the pooled measures of every metric with their intervals, rank-1
-    per seed, rank-1 per intensity and per expression with intervals, and the
-    gallery notes and skipped scans of each seed.
+    Per run: the pooled measures of every metric with their intervals (rank-1,
+    VR at 0.01%, 0.1% and 1% FAR, EER; ``n/a`` with a note for a VR that is not
+    measurable), rank-1 per seed, rank-1 per intensity and per expression with
+    intervals, and the gallery notes and skipped scans of each seed; then the
+    paired differences to the reference metric, in the same columns.
     """
     seeds = report["config"]["seeds"]
     lines = ["# tprl recognition benchmark", "",
@@ -467,20 +473,30 @@ def report_markdown(report: dict) -> str:
                   f"Each metric minus `{reference}` on the same probes (those both runs kept, when one skipped "
                   f"scans), with the 95% interval of the difference (paired bootstrap over subjects); **bold** "
                   f"where the interval excludes 0.", "",
-                  "| run / metric | probes | rank-1 | VR@0.1%FAR | EER |", "| --- | ---: | --- | --- | --- |"]
+                  "| run / metric | probes | " + " | ".join(name for name, _, _ in RECOGNITION_COLUMNS) + " |",
+                  "| --- | ---: |" + " --- |" * len(RECOGNITION_COLUMNS)]
+        unmeasured = False
         for label, d in against.items():
             cells = []
-            for key in ("rank1", "vr_far_0.001", "eer"):
+            for _, key, _ in RECOGNITION_COLUMNS:
+                if d[key]["difference"] is None:
+                    cells.append("n/a")
+                    unmeasured = True
+                    continue
                 x, (lo, hi) = d[key]["difference"], d[key]["ci"]
                 cell = f"{x:+.3f} [{lo:+.3f}, {hi:+.3f}]"
                 cells.append(f"**{cell}**" if lo > 0 or hi < 0 else cell)
             lines.append(f"| {label} | {d.get('probes', '')} | " + " | ".join(cells) + " |")
+        if unmeasured:
+            lines += ["", "n/a: a VR at a FAR with fewer than 1/FAR impostor comparisons on these probes is not "
+                          "measurable (see the notes under each run's table)."]
         lines.append("")
     return "\n".join(lines)
 
 
 def write_benchmark(result: BenchmarkResult, out_dir, *, figures: bool = True) -> list:
-    """Write ``config.json``, ``report.md``, ``cmc.png``, ``roc.png``, ``rank1_breakdown.png``, ``report.json`` (last).
+    """Write ``config.json``, ``report.md``, ``cmc.png``, ``roc.png``, ``det.png``, ``rank1_breakdown.png``,
+    ``report.json`` (last).
 
     Everything is staged and moved into place at the end, so an interrupted
     run leaves no half-written report.

@@ -129,6 +129,7 @@ __all__ = [
     "roc_curve",
     "det_curve",
     "VERIFICATION_FARS",
+    "vr_key",
     "impostor_comparisons_needed",
     "verification_rate",
     "equal_error_rate",
@@ -226,8 +227,14 @@ def _fars(far) -> tuple:
     return tuple(dict.fromkeys(_open_unit(f, "far") for f in values))
 
 
-def _far_key(far) -> str:
-    """The dictionary key of the VR at ``far``: ``vr_far_0.001``."""
+def vr_key(far) -> str:
+    """The key of the VR at ``far`` in the measures' dicts and the reports; ``vr_key(far) + "_ci"`` is its interval's.
+
+    Examples
+    --------
+    >>> [vr_key(f) for f in VERIFICATION_FARS]
+    ['vr_far_0.0001', 'vr_far_0.001', 'vr_far_0.01']
+    """
     return f"vr_far_{float(far)!r}"
 
 
@@ -681,7 +688,7 @@ def _bootstrap(problem: _Problem, ranks, comparisons: _Comparisons, fars, n_resa
     n_impostor = comparisons.impostor_t.sum()
     for k, f in enumerate(fars):
         measurable = n_impostor >= impostor_comparisons_needed(f)
-        out[_far_key(f)] = _interval(vr[k], level, f"VR at FAR {f}") if measurable else (np.nan, np.nan)
+        out[vr_key(f)] = _interval(vr[k], level, f"VR at FAR {f}") if measurable else (np.nan, np.nan)
     out["eer"] = _interval(eer, level, "EER")
     out["auc"] = _interval(auc, level, "AUC")
     return out
@@ -847,10 +854,10 @@ class RecognitionMeasures:
     def _measures_dict(self) -> dict:
         out = {"rank1": float(self.rank1), "rank1_ci": _pair(self.rank1_ci)}
         for f, v, ci in zip(self.fars, self.vr, self.vr_ci):
-            out[_far_key(f)] = _number(v)
-            out[_far_key(f) + "_ci"] = _pair(ci)
+            out[vr_key(f)] = _number(v)
+            out[vr_key(f) + "_ci"] = _pair(ci)
         if _HEADLINE_FAR in self.fars:  # the key of reports written before every FAR had its interval's key
-            out["vr_ci"] = out[_far_key(_HEADLINE_FAR) + "_ci"]
+            out["vr_ci"] = out[vr_key(_HEADLINE_FAR) + "_ci"]
         out.update({
             "eer": float(self.eer), "eer_ci": _pair(self.eer_ci),
             "auc": float(self.auc), "auc_ci": _pair(self.auc_ci),
@@ -881,7 +888,7 @@ def _measures(problem: _Problem, *, max_rank, fars, n_resamples, level, seed) ->
     far, vr, _ = _roc(problem, w)
     return RecognitionMeasures(
         cmc=_readonly(cmc), rank1=float(cmc[0]), rank1_ci=ci["rank1"], fars=fars,
-        vr=tuple(float(v) for v in point["vr"][:, 0]), vr_ci=tuple(ci[_far_key(f)] for f in fars),
+        vr=tuple(float(v) for v in point["vr"][:, 0]), vr_ci=tuple(ci[vr_key(f)] for f in fars),
         eer=float(point["eer"][0]), eer_ci=ci["eer"], auc=float(point["auc"][0]), auc_ci=ci["auc"],
         n_probes=int(problem.D.shape[1]), n_gallery=int(problem.D.shape[0]),
         n_gallery_subjects=problem.n_gallery_subjects, open_set_misses=int(np.sum(problem.probe_gallery < 0)),
@@ -1103,9 +1110,9 @@ def paired_differences(parts_a, parts_b, *, fars=VERIFICATION_FARS, n_resamples=
         hit = (_genuine_ranks(problem) == 1).astype(np.float64)
         m = _verification(_comparisons(problem), W, fars)
         values.append({"rank1": (W @ hit) / W.sum(axis=1), "eer": m["eer"],
-                       **{_far_key(f): m["vr"][i] for i, f in enumerate(fars)}})
+                       **{vr_key(f): m["vr"][i] for i, f in enumerate(fars)}})
     out = {}
-    for name in ("rank1", *(_far_key(f) for f in fars), "eer"):
+    for name in ("rank1", *(vr_key(f) for f in fars), "eer"):
         diff = values[0][name] - values[1][name]
         if np.isnan(diff[0]):  # a VR at a FAR below 1 / the impostor comparisons
             out[name] = {"difference": None, "ci": None}

@@ -67,7 +67,7 @@ from .config.study import (GALLERY_FALLBACKS, GENERATED_SUBJECTS, METRIC_NAMES, 
                            StudyConfig, flat_study_options)
 from .descriptor import describe_stages, descriptor_from_stages, landmark_solver, solver_landmarks
 from .distances import DistanceMatrix, canonical_points, default_icp_backend, hausdorff_icp
-from .evaluation import recognition_measures
+from .evaluation import VERIFICATION_FARS, impostor_comparisons_needed, recognition_measures, vr_key
 from .pairwise import cross_indexed_matrix, cross_matrix, indexed_matrix, pairwise_matrix
 from .errors import ConfigError, TprlError
 from .matching import (CURVE_METRICS, curve_distances, elastic_cache_options, match_matrix, resolve_weights,
@@ -82,7 +82,7 @@ from .data.scan import EXPRESSIONS, FaceDataset
 __all__ = ["SOURCES", "PROTOCOLS", "GALLERY_FALLBACKS", "METRIC_NAMES", "STUDY_OPTIONS", "StudyConfig",
            "StudyResult", "flat_study_options", "IdentificationSplit", "identification_split", "load_source",
            "each_scan", "run_study", "write_study", "recognition_table", "recognition_figures", "format_interval",
-           "fit_population_weights"]
+           "RECOGNITION_COLUMNS", "vr_label", "not_measurable_notes", "fit_population_weights"]
 
 log = logging.getLogger("tprl.study")
 
@@ -830,20 +830,54 @@ def _selection(c: StudyConfig) -> str:
 
 
 def format_interval(m: dict, value: str, ci: str) -> str:
-    """``m[value]`` with its interval ``m[ci]``: ``"0.490 [0.445, 0.534]"``."""
+    """``m[value]`` with its interval ``m[ci]``: ``"0.490 [0.445, 0.534]"``; ``"n/a"`` if the value is ``None``.
+
+    ``None`` is a VR that is not measurable (too few impostor comparisons for its FAR).
+    """
+    if m[value] is None:
+        return "n/a"
     lo, hi = m[ci]
     return f"{m[value]:.3f} [{lo:.3f}, {hi:.3f}]"
 
 
+def vr_label(far) -> str:
+    """The reports' name of the VR at ``far``: ``"VR@0.01%FAR"``, ``"VR@0.1%FAR"``, ``"VR@1%FAR"``."""
+    return f"VR@{100 * far:g}%FAR"
+
+
+#: The identification and verification columns of the reports' tables, as ``(name, value key, interval key)`` of
+#: a measures dict (:meth:`tprl.evaluation.RecognitionMeasures.to_dict`): rank-1, the VR at each of
+#: :data:`tprl.evaluation.VERIFICATION_FARS`, EER.
+RECOGNITION_COLUMNS = (("rank-1", "rank1", "rank1_ci"),
+                       *((vr_label(f), vr_key(f), vr_key(f) + "_ci") for f in VERIFICATION_FARS),
+                       ("EER", "eer", "eer_ci"))
+
+
+def not_measurable_notes(measures: dict) -> list:
+    """One line for each FAR at which some measures dict of ``measures`` (metric -> dict) has no VR (``None``)."""
+    notes = []
+    for far in VERIFICATION_FARS:
+        counts = sorted({m["n_impostor_comparisons"] for m in measures.values() if m[vr_key(far)] is None})
+        if counts:
+            notes.append(f"n/a in {vr_label(far)}: fewer than {impostor_comparisons_needed(far):,} impostor "
+                         f"comparisons (1/FAR), so the VR at that FAR is not measurable (these probes have "
+                         f"{' or '.join(f'{n:,}' for n in counts)}).")
+    return notes
+
+
 def recognition_table(measures: dict) -> list:
-    """Markdown rows of the identification measures: metric, rank-1, VR at FAR 0.1% and 1%, EER (95% intervals), AUC."""
-    lines = ["| metric | rank-1 [95% CI] | VR@0.1%FAR [95% CI] | VR@1%FAR [95% CI] | EER [95% CI] | AUC |",
-             "| --- | --- | --- | --- | --- | ---: |"]
+    """Markdown lines of the identification measures of each metric (metric -> measures dict).
+
+    Columns: the metric, :data:`RECOGNITION_COLUMNS` with their 95% intervals (rank-1, VR@0.01%FAR,
+    VR@0.1%FAR, VR@1%FAR, EER) and the AUC; then a note for each FAR at which a VR is ``n/a``.
+    """
+    lines = ["| metric | " + " | ".join(f"{name} [95% CI]" for name, _, _ in RECOGNITION_COLUMNS) + " | AUC |",
+             "| --- |" + " --- |" * len(RECOGNITION_COLUMNS) + " ---: |"]
     for name, m in measures.items():
-        cells = [format_interval(m, value, ci) for value, ci in
-                 (("rank1", "rank1_ci"), ("vr_far_0.001", "vr_ci"), ("vr_far_0.01", "vr_far_0.01_ci"), ("eer", "eer_ci"))]
+        cells = [format_interval(m, value, ci) for _, value, ci in RECOGNITION_COLUMNS]
         lines.append(f"| {name} | {' | '.join(cells)} | {m['auc']:.3f} |")
-    return lines
+    notes = not_measurable_notes(measures)
+    return lines + ([""] + [f"- {note}" for note in notes] if notes else [])
 
 
 def _available_text(result: StudyResult) -> str:
@@ -907,8 +941,10 @@ def _cache_lines(result: StudyResult) -> list:
 def _identification_markdown(result: StudyResult) -> list:
     split = result.split
     n_gallery_subjects = len({result.infos[i].subject for i in split.gallery})
+    first = next(iter(result.measures.values()))
     lines = [f"Gallery: {len(split.gallery)} scans ({n_gallery_subjects} subjects); probes: {len(split.probes)} "
-             f"scans. Intervals: 95%, percentile bootstrap over the probe subjects "
+             f"scans; {first['n_genuine_comparisons']:,} genuine and {first['n_impostor_comparisons']:,} impostor "
+             f"comparisons. Intervals: 95%, percentile bootstrap over the probe subjects "
              f"({result.config.bootstrap_resamples} resamples, seed {result.config.seed}).", ""]
     lines += recognition_table(result.measures)
     for what in ("per_expression", "per_intensity"):
@@ -929,11 +965,12 @@ def _identification_markdown(result: StudyResult) -> list:
 
 
 def recognition_figures(recognition: dict) -> dict:
-    """The CMC, ROC and rank-1-by-expression and -by-intensity figures of ``{label: RecognitionMeasures}``."""
-    from .viz import plot_cmc, plot_rank1_breakdown, plot_roc
+    """The CMC, ROC, DET and rank-1-by-expression and -by-intensity figures of ``{label: RecognitionMeasures}``."""
+    from .viz import plot_cmc, plot_det, plot_rank1_breakdown, plot_roc
 
     cmc = {label: {"cmc": np.asarray(m.cmc), "rank1_ci": tuple(m.rank1_ci)} for label, m in recognition.items()}
     roc = {label: m.roc for label, m in recognition.items()}
+    det = {label: m.det for label, m in recognition.items()}
     breakdown = {}
     for label, m in recognition.items():
         d = m.to_dict()
@@ -941,6 +978,7 @@ def recognition_figures(recognition: dict) -> dict:
                             **{f"intensity {k}": (v["rank1"], *v["rank1_ci"]) for k, v in d["per_intensity"].items()}}
     return {"cmc.png": plot_cmc(cmc, title="Identification (CMC)"),
             "roc.png": plot_roc(roc, title="Verification (ROC)"),
+            "det.png": plot_det(det, title="Verification (DET)"),
             "rank1_breakdown.png": plot_rank1_breakdown(breakdown, title="Rank-1 by expression and intensity "
                                                                           "(95% intervals)")}
 
@@ -950,8 +988,8 @@ def write_study(result: StudyResult, out_dir, *, figures: bool = True) -> list:
 
     Files: ``config.json``; ``distances_<metric>.npz`` and ``.csv`` for each
     metric; ``fig3_distance_matrix.png`` and ``fig4_retrieval.png`` (the
-    identification protocol: ``cmc.png``, ``roc.png`` and ``rank1_breakdown.png``, and
-    gallery x probe matrices);
+    identification protocol: ``cmc.png``, ``roc.png``, ``det.png`` and ``rank1_breakdown.png``,
+    and gallery x probe matrices);
     ``report.md``; ``report.json`` (written last).  Everything is written into
     a hidden staging folder first and moved into place at the end, so an
     interrupted run leaves no half-written report.

@@ -48,7 +48,7 @@ def _study_config(args):
 
 def _run_study(args):
     from ..config.matching import CURVE_METRICS
-    from ..study import format_interval, run_study, write_study
+    from ..study import RECOGNITION_COLUMNS, format_interval, not_measurable_notes, run_study, write_study
 
     config = _study_config(args)
     if config.weights is not None and not any(m in CURVE_METRICS for m in config.metric_names()):
@@ -63,10 +63,11 @@ def _run_study(args):
           f"({config.source}), {time.perf_counter() - start:.1f} s; wrote {len(written)} files to {args.out}")
     if result.split is not None:
         print(f"{len(result.split.gallery)} gallery scans, {len(result.split.probes)} probes (95% intervals)")
-        print(f"{'metric':<20} {'rank-1':>22} {'VR@0.1%FAR':>22} {'EER':>22}")
+        print(f"{'metric':<20} " + " ".join(f"{name:>22}" for name, _, _ in RECOGNITION_COLUMNS))
         for name, m in result.measures.items():
-            print(f"{name:<20} " + " ".join(format_interval(m, v, ci).rjust(22) for v, ci in
-                                            (("rank1", "rank1_ci"), ("vr_far_0.001", "vr_ci"), ("eer", "eer_ci"))))
+            print(f"{name:<20} " + " ".join(format_interval(m, v, ci).rjust(22) for _, v, ci in RECOGNITION_COLUMNS))
+        for note in not_measurable_notes(result.measures):
+            print(note)
     else:
         print(f"{'metric':<20} {'wrong/retrieved':>15} {'rank-1':>7} {'mAP':>6} {'EER':>6}")
         for name, m in result.measures.items():
@@ -89,8 +90,9 @@ def _add_benchmark(sub):
         help="the recognition benchmark: identification and verification with 95%% intervals",
         description="Run a suite of identification studies (a TOML file: runs, seeds; experiments/configs/"
                     "benchmark_*.toml): a gallery of one neutral scan per subject, every other scan a probe. "
-                    "Prints run x metric -> rank-1, VR at FAR 0.1%%, EER with 95%% bootstrap intervals, and "
-                    "writes report.json, report.md, cmc.png, roc.png and rank1_breakdown.png.",
+                    "Prints run x metric -> rank-1, VR at FAR 0.01%%, 0.1%% and 1%%, EER with 95%% bootstrap "
+                    "intervals, and writes report.json, report.md, cmc.png, roc.png, det.png and "
+                    "rank1_breakdown.png.",
     )
     p.add_argument("--config", type=Path, required=True, help="the suite (a TOML file with a [benchmark] table)")
     p.add_argument("--seeds", type=int_list, help="comma-separated seeds, instead of the file's (e.g. 0,1,2)")
