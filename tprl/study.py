@@ -706,9 +706,10 @@ class _Cohort:
 
 def _cohort_config(config: StudyConfig) -> StudyConfig:
     """The population the cohort is drawn from: ``config``'s ``cohort_*`` options, described as ``config`` describes."""
-    same = config.cohort_source == config.source
+    # the study's folder serves the cohort too when it is the same source, or when the study reads none
+    shared = config.cohort_source == config.source or config.source == "synthetic"
     return dataclasses.replace(
-        config, source=config.cohort_source, data_dir=config.cohort_data_dir or (config.data_dir if same else None),
+        config, source=config.cohort_source, data_dir=config.cohort_data_dir or (config.data_dir if shared else None),
         manifest=config.cohort_manifest, subjects=config.cohort_subjects, seed=config.cohort_seed,
         expressions=config.cohort_expressions, protocol="identification", distractors=0, score_norm=())
 
