@@ -131,3 +131,28 @@ def test_the_benchmark_pairs_each_normalization_with_none(normalized):
     text = report_markdown(report)
     assert "## Score normalization against none" in text and "| small / indexed+as |" in text
     assert report["runs"]["small"]["studies"]["0"]["cohort"]["seed"] == 100
+
+
+def test_the_command_line_refuses_a_normalization_without_a_cohort(tmp_path, capsys):
+    from tprl.cli import main
+
+    out = tmp_path / "out"
+    assert main(["study", "--protocol", "identification", "--score-norm", "t", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "needs a cohort of training faces: give cohort_source" in err
+    assert not out.exists()
+
+
+def test_the_command_line_prints_each_normalized_metric(tmp_path, capsys):
+    from tprl.cli import main
+
+    out = tmp_path / "out"
+    args = ["study", "--protocol", "identification", "--subjects", "3", "--expressions", "NE,HA,SU",
+            "--target-vertices", "3000", "--levels", "8", "--lines", "12", "--metrics", "indexed",
+            "--score-norm", "s", "--cohort-source", "synthetic", "--cohort-subjects", "3",
+            "--cache-dir", str(tmp_path / "cache"), "--out", str(out)]
+    assert main(args) == 0
+    printed = capsys.readouterr().out
+    assert any(line.startswith("indexed+s ") for line in printed.splitlines())
+    assert (out / "distances_indexed+s.npz").is_file()
+    assert "cohort of 3 scans of 3 subjects, built-in faces of seed 100" in (out / "report.md").read_text()
