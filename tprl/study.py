@@ -136,7 +136,8 @@ def _selected_source(config: StudyConfig):
     else:
         from .data.manifest import manifest_dataset
 
-        data = manifest_dataset(config.manifest, skip_bad=config.skip_bad)
+        # a row that gives no intensity is one scan at the study's (first) intensity: always selected
+        data = manifest_dataset(config.manifest, intensity=config.intensities[0], skip_bad=config.skip_bad)
     available = (len(data), len(data.subjects))
     subjects = (min(wanted, len(data.subjects)) if wanted else max(len(data.subjects) - config.distractors, 0)) \
         if data.subjects else None

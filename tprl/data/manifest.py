@@ -16,7 +16,23 @@ points are detected from the geometry when the scan is loaded
 the scan's ``meta["landmarks"]`` (the detection's record, as JSON); a scan
 where no face is found reliably is an error naming the file (skipped with
 its reason under ``skip_bad``).  ``expression`` is a BU-3DFE code (``NE AN DI FE HA SA
-SU``); ``intensity`` defaults to 0 for ``NE`` and 4 otherwise.
+SU``).
+
+``intensity`` is 0 for ``NE`` and 1 to 4 otherwise.  A row that gives none
+(no ``intensity`` column, or an empty cell) is **one** scan: neutral at 0,
+an expressive one at the ``intensity`` the dataset is listed with (by
+default 4; a study lists its manifest at the first of its intensities, so
+that such rows are always among its scans), which is logged.  Two expressive
+rows of one subject and expression that give no intensity would be the same
+scan: that is an error naming both lines (give each its intensity), never
+two copies of one name.  Rows that give the same labels explicitly (two
+neutral captures of a subject) are all listed, as FRGC's repeated sessions are.
+
+Every error names the CSV file and the line: a quote that opens a field and
+is not closed on its line (the field would swallow the rows after it), a
+cell of more than :data:`MAX_FIELD` characters, a label or path holding a
+control or other non-printable character (a NUL in a subject would make
+another subject), a mesh or landmark path that does not exist or is a folder.
 """
 
 from __future__ import annotations
@@ -24,6 +40,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import json
+import logging
 from pathlib import Path
 
 from ..descriptor import check_reference_points_apart
@@ -37,7 +54,11 @@ from .scan import EXPRESSIONS, FaceScan, ScanInfo
 
 __all__ = ["MANIFEST_COLUMNS", "manifest_dataset"]
 
+logger = logging.getLogger("tprl.data")
+
 MANIFEST_COLUMNS = ("mesh", "landmarks", "subject", "expression")
+#: The columns tprl reads (the others are kept in ``meta``): their cells must be printable text.
+_READ_COLUMNS = (*MANIFEST_COLUMNS, "intensity")
 #: ``meta["landmarks"]`` of a row whose landmarks are to be detected (an empty cell).
 _DETECT = "detect"
 
@@ -52,16 +73,23 @@ def _rows(path: Path):
         text = path.read_text(encoding="utf-8-sig")
     except UnicodeDecodeError as exc:
         raise MeshFormatError(path, f"not a UTF-8 text file ({exc})") from exc
-    reader = csv.reader(text.splitlines())
+    lines = text.splitlines()
+    reader = csv.reader(lines)
     records = []
+    start = 1  # the line the record being read starts on
     try:
         for record in reader:
+            if reader.line_num > start:  # only an open quote makes a record run over several lines
+                raise _unclosed_quote(path, lines, start, reader.line_num, records)
             long = next((len(cell) for cell in record if len(cell) > MAX_FIELD), None)
             if long is not None:
                 raise MeshFormatError(path, f"a field of {long} characters (at most {MAX_FIELD}: a path or a "
                                             f"label)", line=reader.line_num)
             records.append((reader.line_num, [cell.strip() for cell in record]))
+            start = reader.line_num + 1
     except csv.Error as exc:
+        if reader.line_num > start:
+            raise _unclosed_quote(path, lines, start, reader.line_num, records) from None
         if "field larger than field limit" in str(exc):
             raise MeshFormatError(path, f"a field of more than {csv.field_size_limit()} characters (at most "
                                         f"{MAX_FIELD}: a path or a label)", line=reader.line_num) from None
@@ -84,13 +112,28 @@ def _rows(path: Path):
     return rows
 
 
-def manifest_dataset(path, *, skip_bad: bool = False, check: bool = False) -> FolderDataset:
+def _unclosed_quote(path: Path, lines: list, start: int, end: int, records: list) -> MeshFormatError:
+    """A field whose opening quote (on line ``start``) is not closed on its line: it ran on to line ``end``."""
+    cells = next(csv.reader([lines[start - 1]]), [""])  # read alone, the open field ends with its line
+    header = records[0][1] if records else []
+    column = (f"the {header[len(cells) - 1]!r} field" if start > 1 and len(cells) <= len(header)
+              else f"field {len(cells)}")
+    runs = "to the end of the file, swallowing every row after it" if end >= len(lines) else \
+        f"on to line {end}, swallowing the rows up to it"
+    return MeshFormatError(path, f"the quote that opens {column} is not closed on its line (the field runs {runs}): "
+                                 "close the quote, or remove it", line=start)
+
+
+def manifest_dataset(path, *, intensity: int = 4, skip_bad: bool = False, check: bool = False) -> FolderDataset:
     """The scans a manifest CSV lists, loaded lazily.
 
     Parameters
     ----------
     path : path-like
         The CSV file.
+    intensity : int
+        The intensity (1 to 4) of an expressive row that gives none (see the
+        module docstring).
     skip_bad : bool
         Report and skip rows whose files are missing or whose labels are bad
         (see ``.skipped``) instead of raising on the first one.
@@ -105,7 +148,11 @@ def manifest_dataset(path, *, skip_bad: bool = False, check: bool = False) -> Fo
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(2, "no such manifest file", str(path))
+    if isinstance(intensity, bool) or not isinstance(intensity, int) or not 1 <= intensity <= 4:
+        raise ValueError(f"intensity must be an integer from 1 to 4, got {intensity!r}")
     base = path.parent
+    listed = {}      # the name of every expressive scan listed -> its line, and whether it gave its intensity
+    unlabelled = []  # the lines of the expressive rows that give no intensity
 
     def resolve(value: str) -> Path:
         p = Path(value).expanduser()
@@ -114,27 +161,47 @@ def manifest_dataset(path, *, skip_bad: bool = False, check: bool = False) -> Fo
     def describe(item) -> ScanInfo:
         number, row = item
         where = f"{path}, line {number}"
+        for column in _READ_COLUMNS:
+            odd = next((c for c in row.get(column, "") if not c.isprintable()), None)
+            if odd is not None:
+                raise MeshFormatError(path, f"the {column} cell {show(row[column])} holds the non-printable "
+                                            f"character U+{ord(odd):04X}: remove it", line=number)
         if not row["mesh"]:
             raise MeshFormatError(path, "the mesh column is empty", line=number)
         for column in ("mesh", "landmarks"):
             if row[column] and not resolve(row[column]).is_file():
-                raise MeshFormatError(path, f"{column} file {resolve(row[column])} does not exist", line=number)
+                found = resolve(row[column])
+                why = f"is a folder, not a file: name the {column} file itself" if found.is_dir() else \
+                    "does not exist" + ("" if Path(row[column]).expanduser().is_absolute() else
+                                        f" (a relative path is read from the manifest's folder, {base})")
+                raise MeshFormatError(path, f"{column} file {found} {why}", line=number)
         if not row["subject"]:
             raise MeshFormatError(path, "the subject column is empty", line=number)
         expression = row["expression"].upper()
         if expression not in EXPRESSIONS:
             raise MeshFormatError(path, f"expression {show(row['expression'].encode())} is not one of "
                                         f"{', '.join(EXPRESSIONS)}", line=number)
-        intensity = row.get("intensity") or ("0" if expression == "NE" else "4")
+        given = row.get("intensity", "")
         try:
-            intensity = int(intensity)
-            meta = {k: v for k, v in row.items() if k not in (*MANIFEST_COLUMNS, "intensity")}
-            meta["landmarks"] = str(resolve(row["landmarks"])) if row["landmarks"] else _DETECT
-            meta["manifest_line"] = where
-            return ScanInfo(row["subject"], expression, intensity, str(resolve(row["mesh"])), meta)
+            info = ScanInfo(row["subject"], expression, int(given) if given else 0 if expression == "NE" else intensity,
+                            str(resolve(row["mesh"])))
         except ValueError:
-            raise MeshFormatError(path, f"bad intensity {show(str(row.get('intensity')).encode())}: an integer from "
-                                        "0 to 4 (0 for NE only)", line=number) from None
+            raise MeshFormatError(path, f"bad intensity {show(given.encode())}: an integer from 0 to 4 (0 for NE "
+                                        "only)", line=number) from None
+        if expression != "NE":
+            first, first_given = listed.get(info.key, (None, True))
+            if first is not None and not (given and first_given):
+                raise MeshFormatError(path, f"a second {expression} scan of subject {show(row['subject'])} (the first "
+                                            f"is on line {first}) and no intensity to tell them apart: both would be "
+                                            f"{show(info.key)}; give each expressive scan its intensity, 1 to 4, in "
+                                            "an intensity column", line=number)
+            listed.setdefault(info.key, (number, bool(given)))
+            if not given:
+                unlabelled.append(number)
+        meta = {k: v for k, v in row.items() if k not in _READ_COLUMNS}
+        meta["landmarks"] = str(resolve(row["landmarks"])) if row["landmarks"] else _DETECT
+        meta["manifest_line"] = where
+        return dataclasses.replace(info, meta=meta)
 
     def load(info: ScanInfo) -> FaceScan:
         mesh = read_mesh(info.source)
@@ -156,5 +223,9 @@ def manifest_dataset(path, *, skip_bad: bool = False, check: bool = False) -> Fo
             return (Path(info.source),)
         return Path(info.source), Path(info.meta["landmarks"])
 
-    return list_folder(path, _rows(path), describe, load, name=f"manifest {path.name}",
+    data = list_folder(path, _rows(path), describe, load, name=f"manifest {path.name}",
                        skip_bad=skip_bad, check=check, files=files)
+    if unlabelled:
+        logger.info("%s: %d expressive rows give no intensity; each is one scan at intensity %d", path,
+                    len(unlabelled), intensity)
+    return data
