@@ -13,6 +13,7 @@ import pytest
 
 import analytic_face as af
 import tprl
+from tprl.cli import main
 from tprl.data.bosphorus import BOSPHORUS_LANDMARKS, read_bnt, read_bosphorus_scan
 from tprl.data.bu3dfe import read_bu3dfe_scan
 from tprl.data.manifest import manifest_dataset
@@ -288,7 +289,9 @@ def test_an_lm3_file_without_the_nose_tip_names_it(tmp_path, face):
     (lambda rows: rows[:-1], MeshFormatError, "the file has 82 landmark rows"),
     (lambda rows: rows[:3] + ["3\tnan\t1\t2"] + rows[4:], MeshFormatError, "line 4: the point [nan, 1.0, 2.0]"),
     (lambda rows: rows[:3] + ["999999\t1\t1\t2"] + rows[4:], LandmarkError, "line 4: landmark row 3 refers to vertex"),
-    (lambda rows: rows[:4] + rows[12:13] + rows[5:], LandmarkError, "the eye line and the eyes-mouth direction"),
+    # the outer eye corners on one point: said as the text reader says it, not as a degenerate frame
+    (lambda rows: rows[:4] + rows[12:13] + rows[5:], LandmarkError,
+     "the reference points right_eye_outer and left_eye_outer coincide (both at"),
 ])
 def test_an_error_in_a_bnd_file_names_it(tmp_path, face, edit, error, message):
     read, bnd, _ = _bu3dfe(tmp_path, af.annotation(), face)
@@ -431,3 +434,145 @@ def test_solver_errors_carry_the_mesh_name():
     two = (np.concatenate([W, W + 5.0]), np.concatenate([G, G + len(W)]))
     with pytest.raises(UnreachableVerticesError, match=r"^spheres\.ply: 42 of 84 vertices"):
         GeodesicSolver(*two, method="dijkstra", name="spheres.ply").distances([0])
+
+
+# ---------------------------------------------------------------- what a command-line user still tripped on (issue 25)
+
+
+def _refused(capsys, *argv, written=()) -> str:
+    """Run ``tprl argv``: exit status 2, none of ``written`` made, no warning; its one line of error."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a numpy RuntimeWarning, a library's UserWarning: none reaches the user
+        code = main([str(a) for a in argv])
+    err = capsys.readouterr().err
+    assert code == 2 and not any(p.exists() for p in written), err
+    assert len(err.splitlines()) == 1 and err.startswith("tprl: error: "), err
+    return err.removeprefix("tprl: error: ").rstrip("\n")
+
+
+def test_lm3_and_bnd_points_that_coincide_are_said_to_coincide_as_the_text_reader_says(tmp_path, face, capsys):
+    eye = face_marks()["right_eye_outer"]
+    read_lm3, lm3, _ = _bosphorus(tmp_path, {name: eye for name in face_marks()}, face)
+    read_bnd, bnd, _ = _bu3dfe(tmp_path, np.repeat(af.annotation()[4:5], 83, axis=0), face)
+    coincide = (r": the reference points right_eye_outer and left_eye_outer coincide \(both at .*: check the landmark "
+                r"file$")
+    for read, path, scan in ((read_lm3, lm3, "bs000_N_N_0.bnt"), (read_bnd, bnd, "F0001_NE00WH_F3D.wrl")):
+        with pytest.raises(LandmarkError, match="^" + re.escape(str(path)) + coincide):
+            read()
+        assert re.match(re.escape(str(path)) + coincide, _refused(capsys, "data", "info", tmp_path / scan))
+        out = tmp_path / "out.npz"
+        assert re.match(re.escape(str(path)) + coincide, _refused(capsys, "describe", tmp_path / scan, "-o", out,
+                                                                   written=[out]))
+
+
+def test_an_lm3_name_that_is_not_utf8_is_named_at_its_line(tmp_path, face, capsys):
+    read, lm3, _ = _bosphorus(tmp_path, face_marks(), face)
+    lm3.write_bytes(lm3.read_bytes().replace(b"Nose tip", b"Nose tip\xe9"))
+    expected = (f"{lm3}, line 11: the landmark name 'Nose tip\\xe9' is not UTF-8 text; correct it (Bosphorus names a "
+                "landmark in ASCII, e.g. 'Nose tip')")
+    with pytest.raises(MeshFormatError) as info:
+        read()
+    assert str(info.value) == expected
+    assert _refused(capsys, "data", "info", tmp_path / "bs000_N_N_0.bnt") == expected
+
+
+def test_an_lm3_without_the_nose_tip_lists_the_names_it_has(tmp_path, face):
+    read, lm3, _ = _bosphorus(tmp_path, face_marks(), face)
+    lm3.write_text(lm3.read_text().replace("Nose tip", "Nose tipé"))  # UTF-8, but another name
+    with pytest.raises(MissingLandmarkError, match=r"no landmark 'nose_tip' among its 5 \('right_eye_outer', .*, "
+                                                   r"'nose_tip\\xc3\\xa9'; occluded\?\)"):
+        read()
+
+
+@pytest.mark.parametrize("high_byte", [0x5F, 0x6F, 0x7F])
+def test_a_bnt_with_flipped_exponent_bytes_is_refused_without_numpy_warnings(tmp_path, face, capsys, high_byte):
+    _bosphorus(tmp_path, face_marks(), face)
+    path = tmp_path / "bs000_N_N_0.bnt"
+    data = bytearray(path.read_bytes())
+    start = 33  # the header and its 15-byte image name
+    values = np.frombuffer(bytes(data[start:]), dtype="<f8").reshape(5, -1)
+    valid = np.flatnonzero(values[2] != ZMIN)
+    for k in valid[::97]:  # the x of some valid points: their exponent byte made huge
+        data[start + 8 * k + 7] = high_byte
+    path.write_bytes(bytes(data))
+    message = _refused(capsys, "data", "info", path)
+    assert re.fullmatch(rf"{re.escape(str(path))}: \d+ of its \d+ valid points have a coordinate beyond ±1e\+06 mm "
+                        r"\(e\.g\. row \d+, column \d+: \[[-+.e\d]+, [-+.e\d]+, [-+.e\d]+\]\): the file is damaged; "
+                        r"copy it again from the database", message), message
+    with pytest.raises(MeshFormatError, match="valid points have a coordinate beyond"):
+        read_bnt(path)
+
+
+def test_a_range_image_point_marked_valid_but_not_finite_is_left_out_and_logged(caplog):
+    from tprl.io.rangegrid import grid_mesh
+
+    y, x = np.mgrid[0:4, 0:5].astype(float)
+    P = np.stack([x, y, np.zeros_like(x)], axis=-1)
+    P[0, 0] = np.nan
+    with caplog.at_level("WARNING", logger="tprl.io"):
+        mesh = grid_mesh(P, np.ones((4, 5), dtype=bool), name="grid.bnt")
+    assert mesh.n_vertices == 19
+    assert any("grid.bnt: 1 points marked valid have a non-finite coordinate; they are left out" in r.getMessage()
+               for r in caplog.records)
+
+
+def test_a_mesh_path_that_is_a_folder_says_so(tmp_path, capsys):
+    for name in ("scans", "scans.obj"):
+        (tmp_path / name).mkdir()
+        expected = rf"^{re.escape(str(tmp_path / name))}: is a folder, not a file: give a mesh file \(\.obj, .*\)$"
+        with pytest.raises(MeshFormatError, match=expected):
+            tprl.read_mesh(tmp_path / name)
+        out = tmp_path / "out.npz"
+        assert re.match(expected, _refused(capsys, "describe", tmp_path / name, "-o", out, written=[out]))
+
+
+def _with_a_piece_apart(face, tmp_path, *, nose_on_it: bool):
+    """The face and a 4-vertex square 40 mm in front of its nose; the nose tip on the square, or on the face."""
+    tip = af.nose_tip()
+    c = tip + [0.0, 0.0, 40.0]
+    square = np.array([c + [-5, -5, 0], c + [5, -5, 0], c + [5, 5, 0], c + [-5, 5, 0]])
+    n = face.n_vertices
+    mesh = tmp_path / "two.obj"
+    tprl.write_mesh(mesh, np.vstack([face.V, square]), np.vstack([face.F, [[n, n + 1, n + 2], [n, n + 2, n + 3]]]))
+    marks = tmp_path / "two.txt"
+    marks.write_text(marks_text({**{k: face_marks()[k] for k in ("right_eye_outer", "left_eye_outer")},
+                                 "nose_tip": c if nose_on_it else tip}))
+    return mesh, marks
+
+
+def test_a_landmark_on_another_component_without_preprocessing_is_named_without_library_advice(face, tmp_path,
+                                                                                              capsys):
+    mesh, marks = _with_a_piece_apart(face, tmp_path, nose_on_it=True)
+    out = tmp_path / "out.npz"
+    message = _refused(capsys, "describe", mesh, "--landmarks", marks, "--no-preprocess", "-o", out, written=[out])
+    assert message == (f"{mesh}: the landmarks lie on different connected components of the surface (right_eye_outer "
+                       "and left_eye_outer on one of 2402 vertices, nose_tip on one of 4 vertices): they must all lie "
+                       "on the face; check the landmarks")
+    # with the pre-processing: the same cause, in the pre-processing's words, and no function option either
+    message = _refused(capsys, "describe", mesh, "--landmarks", marks, "-o", out, written=[out])
+    assert "nose_tip on component 1" in message and "keep_component=" not in message
+    with pytest.raises(LandmarkError, match="different connected components"):
+        tprl.describe_file(mesh, marks, levels=4, lines=4, preprocess_config=False)
+
+
+def test_stray_pieces_without_preprocessing_get_the_command_s_advice_and_the_library_s(face, tmp_path, capsys):
+    mesh, marks = _with_a_piece_apart(face, tmp_path, nose_on_it=False)
+    out = tmp_path / "out.npz"
+    what = (f"{mesh}: 4 of 2406 vertices lie in connected components apart from the one of the landmarks "
+            "right_eye_outer, left_eye_outer, nose_tip (e.g. vertex 2402): no geodesic reaches them")
+    message = _refused(capsys, "describe", mesh, "--landmarks", marks, "--no-preprocess", "-o", out, written=[out])
+    assert message == f"{what}; drop --no-preprocess: the pre-processing keeps only the component that holds the " \
+                      "landmarks"
+    message = _refused(capsys, "geodesics-check", mesh, "--methods", "dijkstra")
+    assert message.startswith(f"{mesh}: 4 of 2406 vertices") and "on_unreachable" not in message
+    assert message.endswith("every source must reach every vertex: check a mesh of one connected component "
+                            "(tprl preprocess keeps the face's)")
+    # a library caller gets the library's advice
+    with pytest.raises(UnreachableVerticesError) as info:
+        tprl.describe_file(mesh, marks, levels=4, lines=4, preprocess_config=False)
+    assert str(info.value) == f"{what}; keep only the face's component first (tprl.preprocess with " \
+                              "keep_component='landmarks')"
+    assert info.value.unreachable.tolist() == [2402, 2403, 2404, 2405]
+    assert main(["describe", str(mesh), "--landmarks", str(marks), "-o", str(out)]) == 0  # pre-processed: fine

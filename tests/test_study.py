@@ -231,6 +231,29 @@ def test_empty_selection_and_no_match(tmp_path, small_result):
         run_study(StudyConfig.from_options(**{**SMALL, "expressions": ("NE",)}))
 
 
+def test_a_manifest_or_selection_of_one_subject_is_refused_naming_it(tmp_path, small_result, capsys):
+    path = _manifest(tmp_path, small_result)
+    first = small_result.infos[0].subject
+    one = tmp_path / "one.csv"
+    one.write_text("\n".join(line for line in path.read_text().splitlines() if "," + first + "," in line
+                             or line.startswith("mesh,")) + "\n")
+    expected = (f"manifest {one}: the selection (expressions NE, HA, SU, intensity 4) holds 3 scans of only one "
+                f"subject, {first!r}: verification and retrieval compare subjects with each other and need at least "
+                "two; list scans of more subjects in the manifest")
+    with pytest.raises(TprlError) as info:
+        run_study(StudyConfig.from_options(source="manifest", manifest=str(one), expressions=("NE", "HA", "SU")))
+    assert str(info.value) == expected
+    out = tmp_path / "out"
+    assert main(["study", "--source", "manifest", "--manifest", str(one), "--expressions", "NE,HA,SU", "--no-cache",
+                 "--out", str(out)]) == 2
+    assert capsys.readouterr().err == f"tprl: error: {expected}\n" and not out.exists()
+    # a selection of one subject of a larger source: the same, with what to ask for instead
+    with pytest.raises(TprlError, match=r"^synthetic population .*: the selection \(expressions NE, HA, intensity 4, "
+                                        r"subjects 1\) holds 2 scans of only one subject, 'M0001': .*; ask for at "
+                                        r"least 2 subjects$"):
+        run_study(StudyConfig.from_options(subjects=1, expressions=("NE", "HA")))
+
+
 @pytest.mark.parametrize("options, message", [
     ({"source": "kinect"}, "source must be one of"),
     ({"source": "manifest"}, "needs a manifest CSV"),

@@ -47,7 +47,7 @@ import numpy as np
 from . import __version__
 from .config import with_overrides
 from .config.descriptor import EXTRACTIONS, REPRESENTATIONS, DescriptorConfig
-from .errors import LandmarkError, TprlError
+from .errors import LandmarkError, TprlError, UnreachableVerticesError
 from .geodesics import GeodesicSolver
 from .levels import LevelValues, level_band, level_curves, level_values, three_polar_potential
 from .mesh import REFERENCE_LANDMARKS, FaceMesh, boundary_edges, mean_edge_length
@@ -65,6 +65,7 @@ __all__ = [
     "descriptor_from_stages",
     "check_reference_points_apart",
     "landmark_solver",
+    "reference_potentials",
     "solver_landmarks",
     "load_descriptor",
     "CURVE_ARRAYS",
@@ -387,6 +388,50 @@ def landmark_solver(mesh: FaceMesh, config: DescriptorConfig | None = None, *, l
                           points=mesh.landmark_points(names), name=mesh.name)
 
 
+def reference_potentials(solver: GeodesicSolver, mesh: FaceMesh, names) -> np.ndarray:
+    """The geodesic potentials of the landmarks ``names`` of ``mesh`` (its solver ``solver``), one row each.
+
+    Parameters
+    ----------
+    solver : GeodesicSolver
+        The face's solver (:func:`landmark_solver`).
+    mesh : FaceMesh
+    names : sequence of str
+        Landmarks of ``mesh``, e.g. a config's ``reference``.
+
+    Returns
+    -------
+    U : (len(names), n) float64
+
+    Raises
+    ------
+    LandmarkError
+        If the landmarks lie on different connected components of the surface
+        (the message says which lies where).
+    UnreachableVerticesError
+        If the surface has components that none of them lies on (stray pieces
+        the pre-processing would have removed).
+    """
+    names = list(names)
+    U = solver.distances(mesh.landmark_points(names), on_unreachable="inf")
+    reached = np.isfinite(U)
+    if reached.all():
+        return U
+    pieces = {}  # the vertices a landmark reaches (its component) -> the landmarks on it
+    for name, row in zip(names, reached):
+        pieces.setdefault(row.tobytes(), []).append(name)
+    if len(pieces) > 1:
+        sizes = {key: int(np.frombuffer(key, dtype=bool).sum()) for key in pieces}
+        where = ", ".join(f"{' and '.join(on)} on one of {sizes[key]} vertices" for key, on in pieces.items())
+        raise LandmarkError(f"{mesh.name}: the landmarks lie on different connected components of the surface "
+                            f"({where}): they must all lie on the face; check the landmarks")
+    missing = np.flatnonzero(~reached[0])
+    raise UnreachableVerticesError(
+        f"{mesh.name}: {missing.size} of {mesh.n_vertices} vertices lie in connected components apart from the "
+        f"one of the landmarks {', '.join(names)} (e.g. vertex {int(missing[0])}): no geodesic reaches them",
+        missing, advice="keep only the face's component first (tprl.preprocess with keep_component='landmarks')")
+
+
 def describe_stages(mesh: FaceMesh, config: DescriptorConfig | None = None, *, potentials=None,
                     solver: GeodesicSolver | None = None, **overrides) -> DescriptionStages:
     """Run the representation stages up to the radial curves (see :func:`describe`).
@@ -421,7 +466,7 @@ def describe_stages(mesh: FaceMesh, config: DescriptorConfig | None = None, *, p
             solver = landmark_solver(mesh, config)
         else:
             _check_solver(solver, mesh, config)
-        U = solver.distances(mesh.landmark_points(config.reference))
+        U = reference_potentials(solver, mesh, config.reference)
     else:
         U = np.asarray(potentials, dtype=np.float64)
         if U.shape != (len(config.reference), mesh.n_vertices):
@@ -486,10 +531,12 @@ def describe(mesh: FaceMesh, config: DescriptorConfig | None = None, *, solver: 
     Raises
     ------
     TprlError
-        Missing landmarks, reference points that coincide or are collinear,
-        a level-0 set on the mesh boundary, a band ``eps`` that catches no vertex.
+        Missing landmarks, reference points that coincide or are collinear or
+        lie on different connected components (a LandmarkError), a level-0 set
+        on the mesh boundary, a band ``eps`` that catches no vertex.
     UnreachableVerticesError
-        If the mesh has parts that the reference points cannot reach.
+        If the mesh has parts that the reference points cannot reach
+        (:func:`reference_potentials`).
     """
     stages = describe_stages(mesh, config, solver=solver, **overrides)
     return descriptor_from_stages(stages)

@@ -82,18 +82,31 @@ class MissingLandmarkError(LandmarkError, KeyError):
 class UnreachableVerticesError(TprlError):
     """Some vertices lie in a connected component that holds no source.
 
-    Attributes
+    Parameters
     ----------
+    message : str
+        What is wrong (the mesh, how many vertices).
     unreachable : (n,) int64
         Indices of the vertices no source reaches.
+    advice : str, optional
+        What a caller of the library can do about it (an option of a function),
+        appended to the message; the command line says its own instead.
+
+    Attributes
+    ----------
+    what, advice : str, str or None
+        The two parts of the message.
+    unreachable : (n,) int64
     """
 
-    def __init__(self, message: str, unreachable):
+    def __init__(self, message: str, unreachable, *, advice: str | None = None):
+        self.what = message
+        self.advice = advice
         self.unreachable = unreachable
-        super().__init__(message)
+        super().__init__(f"{message}; {advice}" if advice else message)
 
     def __reduce__(self):  # rebuilt from its own arguments (a worker process sends it back pickled)
-        return _rebuild, (type(self), (self.args[0], self.unreachable), {}, self.__dict__)
+        return _rebuild, (type(self), (self.what, self.unreachable), {"advice": self.advice}, self.__dict__)
 
 
 class GeodesicError(TprlError):

@@ -145,7 +145,7 @@ def geodesics_check(V, F, sources, *, methods=METHODS, truth=None, truth_name: s
     results = {}
     for method in dict.fromkeys(["exact", *methods]):
         start = time.perf_counter()
-        D = GeodesicSolver(V, F, method=method, heat_time_factor=heat_time_factor).distances(src)
+        D = GeodesicSolver(V, F, method=method, heat_time_factor=heat_time_factor, name=name).distances(src)
         results[method] = (D, time.perf_counter() - start)
 
     exact = results["exact"][0]

@@ -503,10 +503,10 @@ def _raise_if_unreachable(D, vertices=None, name=None):
     which = f"source {i}" + (f" (vertex {int(vertices[i])})" if vertices is not None else "")
     raise UnreachableVerticesError(
         f"{name + ': ' if name else ''}{missing.size} of {D.shape[1]} vertices lie in a connected component without "
-        f"{which}, e.g. vertex {int(missing[0])}; keep only the face's "
-        "component first (tprl.preprocess with keep_component='landmarks'), or pass "
-        "on_unreachable='inf' to get np.inf there explicitly",
+        f"{which}, e.g. vertex {int(missing[0])}",
         missing,
+        advice="keep only the face's component first (tprl.preprocess with keep_component='landmarks'), or pass "
+               "on_unreachable='inf' to get np.inf there explicitly",
     )
 
 

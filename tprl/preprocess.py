@@ -410,7 +410,8 @@ class _Run:
                 parts = ", ".join(f"{n} on component {k}" for n, k in zip(names, found))
                 raise LandmarkError(
                     f"{self.mesh.name}: the landmarks lie on different connected components "
-                    f"({parts}); keep_component='landmarks' needs them on one"
+                    f"({parts}): they must all lie on the face, the component the pre-processing keeps; check the "
+                    "landmarks"
                 )
             chosen = int(found[0])
             how = f"the component holding {', '.join(names)}"

@@ -68,7 +68,8 @@ import numpy as np
 from . import __version__
 from .config.study import (GALLERY_FALLBACKS, GENERATED_SUBJECTS, METRIC_NAMES, PROTOCOLS, SOURCES, STUDY_OPTIONS,
                            StudyConfig, flat_study_options)
-from .descriptor import describe_stages, descriptor_from_stages, landmark_solver, solver_landmarks
+from .descriptor import (describe_stages, descriptor_from_stages, landmark_solver, reference_potentials,
+                         solver_landmarks)
 from .distances import DistanceMatrix, canonical_points, default_icp_backend, hausdorff_icp
 from .evaluation import VERIFICATION_FARS, impostor_comparisons_needed, recognition_measures, vr_key
 from .pairwise import cross_indexed_matrix, cross_matrix, indexed_matrix, pairwise_matrix
@@ -419,7 +420,7 @@ def _describe_scan(data: FaceDataset, index: int, config: StudyConfig):
                 how = (dconfig.geodesic, dconfig.heat_time_factor)
                 if how not in solvers:
                     solvers[how] = landmark_solver(mesh, dconfig, landmarks=inserted)
-                return solvers[how].distances(mesh.landmark_points(dconfig.reference)), dconfig.reference
+                return reference_potentials(solvers[how], mesh, dconfig.reference), dconfig.reference
 
             potentials[pk] = cache.get_or_compute("potentials", pk, compute)[0]
         return potentials[pk]
@@ -529,13 +530,15 @@ def run_study(config: StudyConfig | None = None, *, dataset: FaceDataset | None 
     Raises
     ------
     TprlError
-        An empty selection, no query with a same-subject match, or (without
-        ``skip_bad``) a scan that cannot be read or described.
+        An empty selection, scans of fewer than two subjects (the message
+        names the source and the selection), no query with a same-subject
+        match, or (without ``skip_bad``) a scan that cannot be read or described.
     """
     config = config or StudyConfig()
     seconds = {}
     start = time.perf_counter()
     data, available = (dataset, None) if dataset is not None else _selected_source(config)
+    _require_two_subjects(data.infos, config, data, given=dataset is not None)
     infos, results, skipped = each_scan(data, functools.partial(_describe_scan, config=config),
                                         skip_bad=config.skip_bad, progress=progress,
                                         description="describing faces", jobs=config.jobs, load=False)
@@ -546,6 +549,7 @@ def run_study(config: StudyConfig | None = None, *, dataset: FaceDataset | None 
     seconds["describe"] = time.perf_counter() - start
     if len(infos) < 2:
         raise TprlError(f"only {len(infos)} scan(s) could be described: nothing to compare")
+    _require_two_subjects(infos, config, data, given=dataset is not None, skipped=len(skipped))
 
     # group by subject, in order of first appearance (Table 1's organization)
     first = {s: k for k, s in reversed(list(enumerate(i.subject for i in infos)))}
@@ -636,6 +640,28 @@ def run_study(config: StudyConfig | None = None, *, dataset: FaceDataset | None 
     return StudyResult(config, infos, matrices, measures, retrieval, skipped, meshes,
                        [d["3prl"] for d in described], seconds, cache_stats.to_dict(), split, recognition, notes,
                        available, paired.report(), None if cohort is None else cohort.report())
+
+
+def _require_two_subjects(infos, config: StudyConfig, data: FaceDataset, *, given: bool, skipped: int = 0) -> None:
+    """Refuse scans of fewer than two subjects, naming their source: a study compares subjects with each other."""
+    subjects = list(dict.fromkeys(i.subject for i in infos))
+    if len(subjects) >= 2:
+        return
+    if given:
+        where, selection, instead = data.name, "the dataset given", "give scans of at least two subjects"
+    else:
+        where = (f"manifest {config.manifest}" if config.source == "manifest" else
+                 f"{config.source} {config.data_dir}" if config.data_dir and config.source != "synthetic" else
+                 data.name)
+        subjects_asked = "" if config.subjects is None else f", subjects {config.subjects}"
+        selection = f"the selection ({_selection(config)}{subjects_asked})"
+        instead = ("ask for at least 2 subjects" if config.subjects == 1 else
+                   "list scans of more subjects in the manifest" if config.source == "manifest" else
+                   "give a source with scans of more subjects")
+    after = f", after {skipped} scans skipped," if skipped else ""
+    whose = f"only one subject, {subjects[0]!r}" if subjects else "no subject"
+    raise TprlError(f"{where}: {selection}{after} holds {len(infos)} scans of {whose}: verification and retrieval "
+                    f"compare subjects with each other and need at least two; {instead}")
 
 
 def _progressed(progress, description: str, total: int, compute):

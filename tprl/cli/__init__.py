@@ -12,7 +12,10 @@ arguments, and nothing in the library imports it:
 
 Every command turns bad input (a :class:`~tprl.errors.TprlError`, or a file
 the system cannot open or write) into one line on stderr, ``tprl: error: ...``,
-and exit status 2; it never leaves a half-written output file.  Any other
+and exit status 2; it never leaves a half-written output file.  Where the
+library's message ends in advice for its callers (an option of a function:
+:class:`~tprl.errors.UnreachableVerticesError`), the command's own advice
+(a flag, a config key) replaces it.  Any other
 exception is a bug: its traceback is printed with a line asking for a report,
 and the exit status is 1.  Ctrl-C prints ``tprl: interrupted`` (status 130).
 """
@@ -25,7 +28,7 @@ import shlex
 import sys
 import traceback
 
-from ..errors import TprlError
+from ..errors import TprlError, UnreachableVerticesError
 from . import cache, data, face, population, robustness
 
 __all__ = ["main", "build_parser"]
@@ -62,9 +65,17 @@ class _Version(argparse.Action):
 _USER_ERRORS = (TprlError, OSError)
 
 
-def _message(exc) -> str:
+#: What a user of a command can do about vertices no geodesic reaches, unless the command says otherwise
+#: (``set_defaults(unreachable_advice=...)``): the study's pre-processing keeps the landmarks' component.
+_UNREACHABLE_ADVICE = ("keep only the face's component: set keep_component to 'landmarks' (the default) or 'largest' "
+                       "in the [study.preprocess] table of the --config file")
+
+
+def _message(exc, args) -> str:
     if isinstance(exc, OSError) and exc.filename and exc.strerror:
         return f"{exc.filename}: {exc.strerror}"
+    if isinstance(exc, UnreachableVerticesError):  # the library's advice names function options
+        return f"{exc.what}; {getattr(args, 'unreachable_advice', None) or _UNREACHABLE_ADVICE}"
     return str(exc)
 
 
@@ -83,7 +94,7 @@ def main(argv=None) -> int:
     except _USER_ERRORS as exc:
         if args.verbose >= 2:  # -vv: the full traceback, for debugging
             raise
-        print(f"tprl: error: {_message(exc)}", file=sys.stderr)
+        print(f"tprl: error: {_message(exc, args)}", file=sys.stderr)
         return 2
     except Exception:  # a bug, not bad input: keep the traceback
         from .. import __version__

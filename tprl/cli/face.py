@@ -51,7 +51,9 @@ def _add_geodesics_check(sub):
     p.add_argument("--heat-time-factor", type=float, default=1.0,
                    help="heat method time step in units of the squared mean edge length (default 1)")
     p.add_argument("--json", type=Path, help="also write the result as JSON to this file")
-    p.set_defaults(run=_run_geodesics_check)
+    p.set_defaults(run=_run_geodesics_check,
+                   unreachable_advice="every source must reach every vertex: check a mesh of one connected "
+                                      "component (tprl preprocess keeps the face's)")
 
 
 def _spread_vertices(V, k: int):
@@ -236,7 +238,9 @@ def _add_describe(sub):
     p.add_argument("--no-preprocess", action="store_true", help="use the mesh as it is")
     add_option_flags(p, config_options(PreprocessConfig), ("target_vertices",))
     p.add_argument("--figure", type=Path, help="also draw the face, curves and points (.png or .svg)")
-    p.set_defaults(run=_run_describe)
+    p.set_defaults(run=_run_describe,
+                   unreachable_advice="drop --no-preprocess: the pre-processing keeps only the component that holds "
+                                      "the landmarks")
 
 
 def _run_describe(args):

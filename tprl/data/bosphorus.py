@@ -10,7 +10,8 @@ The ``.lm3`` file
 Text: a header line, then ``N landmarks:``, then ``N`` pairs of lines, a name
 (``Outer left eye corner``, ``Nose tip``, ...) and ``x y z``.  Blank lines
 and CRLF line ends are fine; a scan where some landmarks were occluded lists
-fewer of them.  :func:`read_lm3` maps the names to tprl's:
+fewer of them.  A name must be UTF-8 text (Bosphorus' are ASCII): one that is
+not is an error naming its line, not a landmark of another name.  :func:`read_lm3` maps the names to tprl's:
 
 =========================  ==================
 ``Outer right eye corner``  ``right_eye_outer``
@@ -28,8 +29,10 @@ outer eye corners, ``up`` from the nose tip to the eye corners' mean,
 ``forward`` = ``+z``, the sensor, which the listed frontal scans face), and
 swaps the two ``right_/left_eye_*`` pairs (logging it) if the file's names
 disagree.  It also refuses (naming the ``.lm3`` file) a file without the
-three reference points or with a landmark off the mesh's surface
-(:func:`tprl.mesh.check_landmarks_on_surface`, the rule of every landmark reader).
+three reference points, with a landmark off the mesh's surface
+(:func:`tprl.mesh.check_landmarks_on_surface`, the rule of every landmark reader)
+or with reference points that coincide
+(:func:`tprl.descriptor.check_reference_points_apart`, as every reader says it).
 
 File names and expressions
 --------------------------
@@ -52,10 +55,11 @@ from pathlib import Path
 
 import numpy as np
 
+from ..descriptor import check_reference_points_apart
 from ..errors import MeshFormatError, MissingLandmarkError
 from ..files import read_bytes, show
 from ..io.bnt import read_bnt
-from ..mesh import REFERENCE_LANDMARKS, check_landmarks_on_surface
+from ..mesh import REFERENCE_LANDMARKS, check_landmarks_on_surface, mean_edge_length
 from ._folders import Excluded, FolderDataset, database_files, list_folder
 from .faceframe import face_frame, is_subject_right
 from .scan import EXPRESSIONS, FaceScan, ScanInfo
@@ -111,8 +115,9 @@ def read_lm3(path) -> dict[str, np.ndarray]:
     Raises
     ------
     MeshFormatError
-        On a missing ``N landmarks:`` line, a coordinate line that is not
-        three numbers, a number of pairs other than ``N``, or a name given twice.
+        On a missing ``N landmarks:`` line, a name that is not UTF-8 text, a
+        coordinate line that is not three numbers, a number of pairs other than
+        ``N``, or a name given twice.
     FileNotFoundError
         If ``path`` does not exist.
     """
@@ -129,7 +134,13 @@ def read_lm3(path) -> dict[str, np.ndarray]:
                   "has no coordinates", line=body[-1][0],
         )
     marks: dict[str, np.ndarray] = {}
-    for (_, label), (lineno, coords) in zip(body[0::2], body[1::2]):
+    for (label_line, label), (lineno, coords) in zip(body[0::2], body[1::2]):
+        try:  # the lines were split as latin-1 (any byte); a name is UTF-8 text (Bosphorus': ASCII)
+            label = label.encode("latin-1").decode("utf-8")
+        except UnicodeDecodeError:
+            raise MeshFormatError(path, f"the landmark name {show(label.encode('latin-1'))} is not UTF-8 text; "
+                                        "correct it (Bosphorus names a landmark in ASCII, e.g. 'Nose tip')",
+                                  line=label_line) from None
         tokens = coords.split()
         try:
             point = np.array([float(t) for t in tokens], dtype=np.float64)
@@ -266,16 +277,21 @@ def lm3_landmarks(lm3, mesh, *, tolerance: float | None = None) -> dict[str, np.
     MeshFormatError
         On a bad ``.lm3`` file.
     LandmarkError
-        If the file lacks a reference point (a MissingLandmarkError) or a
-        landmark lies off the surface; the message names the ``.lm3`` file.
+        If the file lacks a reference point (a MissingLandmarkError), a
+        landmark lies off the surface, or two reference points coincide
+        (:func:`tprl.descriptor.check_reference_points_apart`); the message
+        names the ``.lm3`` file.
     """
     marks = read_lm3(lm3)
     missing = [n for n in REFERENCE_LANDMARKS if n not in marks]
     if missing:
-        raise MissingLandmarkError(f"{lm3}: no landmark {missing[0]!r} among its {len(marks)} (occluded?); a scan "
-                                   f"needs {', '.join(REFERENCE_LANDMARKS)}")
+        has = ", ".join(show(k) for k in list(marks)[:6]) + (f" and {len(marks) - 6} more" if len(marks) > 6 else "")
+        raise MissingLandmarkError(f"{lm3}: no landmark {missing[0]!r} among its {len(marks)} ({has}; occluded?); a "
+                                   f"scan needs {', '.join(REFERENCE_LANDMARKS)}")
     check_landmarks_on_surface(mesh.V, mesh.F, list(marks.values()), list(marks), source=str(lm3),
                                mesh_name=mesh.name, tolerance=tolerance)
+    check_reference_points_apart({n: marks[n] for n in REFERENCE_LANDMARKS}, mean_edge_length(mesh.V, mesh.F),
+                                 source=str(lm3))
     return _checked_sides(marks, str(lm3))
 
 

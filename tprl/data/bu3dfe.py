@@ -72,10 +72,11 @@ from typing import Iterable
 import numpy as np
 from scipy.spatial import cKDTree
 
+from ..descriptor import check_reference_points_apart
 from ..errors import LandmarkError, MeshFormatError
 from ..io import read_mesh, write_mesh, write_text_atomic
 from ..files import read_bytes, show
-from ..mesh import check_landmarks_on_surface
+from ..mesh import check_landmarks_on_surface, mean_edge_length
 from ._folders import Excluded, FolderDataset, database_files, list_folder
 from .faceframe import FaceFrame, face_frame, is_subject_right, most_prominent_vertex
 from .scan import EXPRESSIONS, FaceScan, ScanInfo
@@ -371,8 +372,9 @@ def read_bu3dfe_scan(path, *, bnd=None) -> FaceScan:
         On a bad name, mesh or ``.bnd`` file (the message names the file).
     LandmarkError
         On a ``.bnd`` index beyond the mesh, a row farther from its surface than
-        :func:`tprl.mesh.landmark_tolerance`, or rows that give no face frame;
-        the message names the ``.bnd`` file.
+        :func:`tprl.mesh.landmark_tolerance`, outer eye corners that coincide
+        (:func:`tprl.descriptor.check_reference_points_apart`), or rows that give
+        no face frame; the message names the ``.bnd`` file.
     FileNotFoundError
         If the mesh or the ``.bnd`` file does not exist.
     """
@@ -412,6 +414,10 @@ def bnd_landmarks(bnd, mesh, *, tolerance: float | None = None) -> tuple[dict[st
     _, points = read_bnd(bnd, n_vertices=mesh.n_vertices, mesh_name=mesh.name)
     check_landmarks_on_surface(mesh.V, mesh.F, points, [f"row {k}" for k in range(BND_ROWS)], source=str(bnd),
                                mesh_name=mesh.name, tolerance=tolerance)
+    # the outer eye corners, before their sides are known: points that coincide give no eye line (the rule and
+    # the message of every landmark reader)
+    check_reference_points_apart({"right_eye_outer": points[_OUTER[0]], "left_eye_outer": points[_OUTER[1]]},
+                                 mean_edge_length(mesh.V, mesh.F), source=str(bnd))
     return bu3dfe_landmarks(points, mesh.V, name=str(bnd)), points
 
 

@@ -104,8 +104,8 @@ def read_mesh(path) -> FaceMesh:
     Raises
     ------
     MeshFormatError
-        On an unknown extension, or a file that is empty, unreadable, truncated
-        or malformed (the message says where and what).
+        On a folder, an unknown extension, or a file that is empty, unreadable,
+        truncated or malformed (the message says where and what).
     FileNotFoundError
         If ``path`` does not exist.
 
@@ -119,6 +119,9 @@ def read_mesh(path) -> FaceMesh:
     ((3, 3), [[0, 1, 2]])
     """
     extension = _extension(path)
+    if Path(path).is_dir():  # whatever its name: say so, not "unknown format" or "does not exist"
+        raise MeshFormatError(path, f"is a folder, not a file: give a mesh file ({', '.join(MESH_EXTENSIONS)}, or a "
+                                    f"range image {', '.join(RANGE_IMAGE_EXTENSIONS)})")
     if extension in _FORMATS:
         return _FORMATS[extension][0](path)
     if extension in _RANGE_IMAGES:

@@ -59,8 +59,9 @@ def read_bnt(path, *, max_edge_ratio: float | None = 5.0) -> FaceMesh:
     ------
     MeshFormatError
         On a file shorter than its header says (the message gives the bytes
-        expected and found), a count that is not ``5 * rows * cols``, or no
-        valid triangle.
+        expected and found), a count that is not ``5 * rows * cols``, a valid
+        point beyond :data:`tprl.io.rangegrid.MAX_COORDINATE` (a damaged file),
+        or no valid triangle.
     FileNotFoundError
         If ``path`` does not exist.
     """

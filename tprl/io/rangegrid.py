@@ -20,17 +20,29 @@ is built over the valid ones:
   result independent of whether a file stores its rows top-down or
   bottom-up;
 - points that no triangle uses (invalid ones, isolated valid ones) are not
-  in the mesh.
+  in the mesh;
+- a point marked valid with a non-finite coordinate is left out (logged); one
+  beyond :data:`MAX_COORDINATE` (a kilometre, in millimetres: a damaged file,
+  e.g. a flipped exponent byte) is an error naming the file, the point and
+  its value.
 """
 
 from __future__ import annotations
+
+import logging
 
 import numpy as np
 
 from ..errors import MeshFormatError
 from ..mesh import FaceMesh, compact
 
-__all__ = ["grid_mesh"]
+__all__ = ["MAX_COORDINATE", "grid_mesh"]
+
+logger = logging.getLogger("tprl.io")
+
+#: The largest coordinate of a valid point, in the grid's units (millimetres: a kilometre).  A face scan
+#: spans some 300 mm; a value beyond this is a damaged file, and would overflow the triangulation's squares.
+MAX_COORDINATE = 1.0e6
 
 
 def grid_mesh(P, valid, *, max_edge_ratio: float | None = 5.0, name: str = "range grid") -> FaceMesh:
@@ -60,7 +72,8 @@ def grid_mesh(P, valid, *, max_edge_ratio: float | None = 5.0, name: str = "rang
     ValueError
         On wrong shapes or a non-positive ``max_edge_ratio``.
     MeshFormatError
-        If no triangle can be built (fewer than 3 valid neighbouring points).
+        If no triangle can be built (fewer than 3 valid neighbouring points),
+        or a valid point has a coordinate beyond :data:`MAX_COORDINATE`.
 
     Examples
     --------
@@ -80,7 +93,18 @@ def grid_mesh(P, valid, *, max_edge_ratio: float | None = 5.0, name: str = "rang
     if max_edge_ratio is not None and not max_edge_ratio > 0:
         raise ValueError(f"max_edge_ratio must be positive or None, got {max_edge_ratio!r}")
     rows, cols = valid.shape
-    valid = valid & np.isfinite(P).all(axis=2)
+    finite = np.isfinite(P).all(axis=2)
+    if (valid & ~finite).any():
+        logger.warning("%s: %d points marked valid have a non-finite coordinate; they are left out", name,
+                       int((valid & ~finite).sum()))
+    valid = valid & finite
+    far = valid & (np.abs(P) > MAX_COORDINATE).any(axis=2)
+    if far.any():
+        r, c = (int(k) for k in np.argwhere(far)[0])
+        raise MeshFormatError(name, f"{int(far.sum())} of its {int(valid.sum())} valid points have a coordinate "
+                                    f"beyond ±{MAX_COORDINATE:g} mm (e.g. row {r}, column {c}: "
+                                    f"[{', '.join(f'{x:.3g}' for x in P[r, c])}]): the file is damaged; "
+                                    "copy it again from the database")
     if rows < 2 or cols < 2:
         raise MeshFormatError(name, f"a {rows} x {cols} grid has no cells to triangulate")
     F = _cell_triangles(P, valid)
