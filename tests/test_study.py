@@ -430,6 +430,30 @@ def test_a_corrupt_cache_entry_is_recomputed_and_reported(tmp_path):
     assert run_study(config).cache["corrupt"] == 0                 # rewritten
 
 
+def test_the_cache_line_counts_the_corrupt_pair_rows_too(tmp_path, capsys):
+    from damage import flip_bytes
+
+    argv = ["study", "--subjects", "2", "--expressions", "NE,HA,SU", "--target-vertices", "3000", "--levels", "8",
+            "--lines", "12", "--metrics", "hausdorff", "--cache-dir", str(tmp_path / "cache")]
+    assert main([*argv, "--out", str(tmp_path / "first")]) == 0
+    capsys.readouterr()
+    rows = sorted((tmp_path / "cache" / "pairs").rglob("*.npz"))
+    for path in [*rows, sorted((tmp_path / "cache" / "descriptor").rglob("*.npz"))[0]]:
+        flip_bytes(path)
+    assert main([*argv, "--out", str(tmp_path / "again")]) == 0
+    report = json.loads((tmp_path / "again" / "report.json").read_text())
+    scans, pairs = report["cache"], report["pairs"]["entries"]
+    assert scans["corrupt"] == 1 and pairs["corrupt"] >= 1           # report.json counted the rows already
+    total = {k: scans[k] + pairs[k] for k in scans}
+    assert report["cache_totals"] == total
+    line = (f"cache (scans, pairs): {total['hits']} hits, {total['misses']} misses, {total['corrupt']} corrupt entries "
+            f"recomputed, {total['writes']} writes, {total['write_errors']} write errors")
+    assert capsys.readouterr().out.splitlines()[-1] == line
+    md = (tmp_path / "again" / "report.md").read_text()
+    assert f"Cache, every stage (scans, pairs): {line.split(': ', 1)[1]}." in md
+    assert f"row entries: {pairs['hits']} read, {pairs['corrupt']} corrupt (recomputed)" in md
+
+
 # ------------------------------------------------------------------ distance pairs in the cache
 
 #: Every way a study computes distance pairs: ICP tiles, elastic curves, weighted Kabsch (cells of

@@ -131,3 +131,33 @@ def test_the_benchmark_pairs_each_normalization_with_none(normalized):
     text = report_markdown(report)
     assert "## Score normalization against none" in text and "| small / indexed+as |" in text
     assert report["runs"]["small"]["studies"]["0"]["cohort"]["seed"] == 100
+
+
+def test_the_cache_line_counts_the_corrupt_entries_of_the_cohort_too(normalized, tmp_path, capsys):
+    import json
+    import shutil
+
+    from damage import flip_bytes
+    from tprl.cli import main
+
+    cache = tmp_path / "cache"
+    shutil.copytree(normalized.config.cache_dir, cache)   # the fixture's own cache stays whole
+    for stage in ("pairs", "descriptor"):
+        for path in (cache / stage).rglob("*.npz"):
+            flip_bytes(path)
+    out = tmp_path / "out"
+    assert main(["study", "--subjects", "3", "--expressions", "NE,HA,SU", "--intensity", "4", "--target-vertices",
+                 "3000", "--levels", "8", "--lines", "12", "--protocol", "identification", "--metrics",
+                 "indexed,fusion", "--score-norm", "z,t,s,as", "--cohort-source", "synthetic", "--cohort-seed", "100",
+                 "--cohort-subjects", "3", "--cohort-top-k", "2", "--cache-dir", str(cache), "--out", str(out)]) == 0
+    report = json.loads((out / "report.json").read_text())
+    stages = {"scans": report["cache"], "pairs": report["pairs"]["entries"],
+              "cohort scans": report["cohort"]["cache"], "cohort pairs": report["cohort"]["pairs"]["entries"]}
+    assert all(stats["corrupt"] > 0 for stats in stages.values()), stages   # every stage found damaged entries
+    corrupt = sum(stats["corrupt"] for stats in stages.values())
+    assert report["cache_totals"]["corrupt"] == corrupt
+    line = capsys.readouterr().out.splitlines()[-1]
+    assert line.startswith("cache (scans, pairs, cohort scans, cohort pairs): ") and \
+        f" {corrupt} corrupt entries recomputed" in line
+    md = (out / "report.md").read_text()
+    assert f"{corrupt} corrupt entries recomputed" in md and "Cohort pairs: " in md

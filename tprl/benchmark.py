@@ -343,7 +343,7 @@ def run_benchmark(config: BenchmarkConfig, *, progress: Callable | None = None,
                                 [_scan_label(result.infos[j]) for j in split.probes]))
         report = result.report()
         studies[run.name][seed] = {k: report[k] for k in ("n_scans", "notes", "skipped", "seconds", "cache",
-                                                          "pairs", "cohort") if k in report}
+                                                          "cache_totals", "pairs", "cohort") if k in report}
         studies[run.name][seed]["n_gallery"] = len(split.gallery)
         studies[run.name][seed]["n_probes"] = len(split.probes)
         log.info("%s, seed %d: %d scans in %.1f s", run.name, seed, len(result.infos),

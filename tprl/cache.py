@@ -531,8 +531,8 @@ class CacheStats:
         return dataclasses.asdict(self)
 
     def summary(self) -> str:
-        """One line, e.g. ``"cache: 10 hits, 2 misses, 0 corrupt, 2 writes, 0 write errors"``."""
-        return (f"cache: {self.hits} hits, {self.misses} misses, {self.corrupt} corrupt, "
+        """In words, e.g. ``"10 hits, 2 misses, 1 corrupt entries recomputed, 3 writes, 0 write errors"``."""
+        return (f"{self.hits} hits, {self.misses} misses, {self.corrupt} corrupt entries recomputed, "
                 f"{self.writes} writes, {self.write_errors} write errors")
 
 
@@ -1043,8 +1043,8 @@ class Cache:
             pk = potentials_key(pre, dconfig.geodesic, dconfig.heat_time_factor, dconfig.reference,
                                 inserted=inserted)
             U, _ = cache.get_or_compute("potentials", pk, lambda: (
-                landmark_solver(mesh, dconfig, landmarks=inserted)
-                .distances(mesh.landmark_points(dconfig.reference)), dconfig.reference))
+                reference_potentials(landmark_solver(mesh, dconfig, landmarks=inserted), mesh, dconfig.reference),
+                dconfig.reference))
             stages = describe_stages(mesh, dconfig, potentials=U)
         """
         _check_stage(stage)

@@ -286,8 +286,11 @@ class StudyResult:
         errors), or None without a cache.
     cohort : dict or None
         With score normalization (``config.score_norm``): the cohort's source,
-        seed, subjects, scans, skipped scans and distance pairs; its
+        seed, subjects, scans, skipped scans, what the cache did with its
+        scans (``"cache"``, empty without a cache) and distance pairs; its
         normalized matrices are in ``matrices`` as ``metric+norm``.
+
+    :meth:`cache_totals` adds up what the cache did in every stage.
     """
 
     config: StudyConfig
@@ -310,6 +313,28 @@ class StudyResult:
     @property
     def labels(self) -> tuple:
         return tuple(i.key for i in self.infos)
+
+    def cache_stages(self) -> dict:
+        """What the cache did in each stage that used it, as CacheStats dicts (empty without a cache).
+
+        ``"scans"`` (the meshes, potentials and descriptors: ``cache``),
+        ``"pairs"`` (the distance pairs' row entries: ``pairs["entries"]``)
+        and, with score normalization, ``"cohort scans"`` and ``"cohort pairs"``.
+        """
+        if not self.config.cache:
+            return {}
+        cohort = self.cohort or {}
+        stages = {"scans": self.cache, "pairs": self.pairs.get("entries"),
+                  "cohort scans": cohort.get("cache"), "cohort pairs": (cohort.get("pairs") or {}).get("entries")}
+        return {name: stats for name, stats in stages.items() if stats}
+
+    def cache_totals(self) -> dict | None:
+        """The counts of :meth:`cache_stages` added up over every stage (hits, misses, corrupt entries
+        recomputed, writes, write errors); None without a cache."""
+        stages = self.cache_stages()
+        if not stages:
+            return None
+        return sum((CacheStats(**stats) for stats in stages.values()), CacheStats()).to_dict()
 
     @property
     def primary(self) -> str:
@@ -340,6 +365,7 @@ class StudyResult:
             "skipped": [{"item": item, "reason": reason} for item, reason in self.skipped],
             "seconds": self.seconds,
             "cache": self.cache,
+            **({} if self.cache_totals() is None else {"cache_totals": self.cache_totals()}),
             "pairs": self.pairs,
             **({} if self.cohort is None else {"cohort": self.cohort}),
         }
@@ -704,6 +730,7 @@ class _Cohort:
     keys: list
     skipped: list
     pairs: dict = dataclasses.field(default_factory=dict)
+    cache: dict = dataclasses.field(default_factory=dict)
 
     @property
     def subjects(self) -> list:
@@ -728,7 +755,7 @@ class _Cohort:
                 "manifest": self.config.manifest, "subjects": self.subjects,
                 "scans": [i.key for i in self.infos],
                 "skipped": [{"item": item, "reason": reason} for item, reason in self.skipped],
-                "pairs": self.pairs}
+                "cache": self.cache, "pairs": self.pairs}
 
 
 def _cohort_config(config: StudyConfig) -> StudyConfig:
@@ -761,7 +788,8 @@ def _describe_cohort(config: StudyConfig, infos, progress) -> _Cohort:
                             f"(first: {shared[0]!r}); the cohort must be faces of a training population, "
                             f"never the test's people")
     return _Cohort(cconfig, tuple(cinfos), [r[0] for r in results], [r[1] for r in results],
-                   [r[3] for r in results], skipped)
+                   [r[3] for r in results], skipped,
+                   cache=sum((r[2] for r in results), CacheStats()).to_dict() if config.cache else {})
 
 
 def _normalized_matrices(config: StudyConfig, matrices: dict, near: dict, split) -> dict:
@@ -1114,12 +1142,15 @@ def _report_markdown(result: StudyResult) -> str:
 
 
 def _cache_lines(result: StudyResult) -> list:
-    """What the cache did, for report.md: the scans' entries, then the distance pairs (none without a cache)."""
-    if not result.config.cache:
+    """What the cache did, for report.md: every stage added up, then the scans' entries and the distance pairs."""
+    totals = result.cache_totals()
+    if totals is None:
         return []
     k = result.cache
-    lines = ["", f"Cache: {k['hits']} hits, {k['misses']} misses, {k['corrupt']} corrupt entries "
-                 f"(detected, recomputed and rewritten), {k['writes']} writes, {k['write_errors']} failed writes."]
+    stages = result.cache_stages()
+    lines = ["", f"Cache, every stage ({', '.join(stages)}): {CacheStats(**totals).summary()}.",
+             f"Scans: {k['hits']} hits, {k['misses']} misses, {k['corrupt']} corrupt entries "
+             f"(detected, recomputed and rewritten), {k['writes']} writes, {k['write_errors']} failed writes."]
     counts = result.pairs.get("metrics", {})
     entries = result.pairs.get("entries")
     if counts and entries is not None:
@@ -1128,6 +1159,9 @@ def _cache_lines(result: StudyResult) -> list:
         lines.append(f"Distance pairs: {cached} read from the cache, {computed} computed; row entries: "
                      f"{entries['hits']} read, {entries['corrupt']} corrupt (recomputed), {entries['writes']} "
                      f"written, {entries['write_errors']} failed writes.")
+    for stage in ("cohort scans", "cohort pairs"):
+        if stage in stages:
+            lines.append(f"{stage.capitalize()}: {CacheStats(**stages[stage]).summary()}.")
     return lines
 
 

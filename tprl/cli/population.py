@@ -53,6 +53,7 @@ def _study_config(args):
 
 
 def _run_study(args):
+    from ..cache import CacheStats
     from ..config.matching import CURVE_METRICS
     from ..study import RECOGNITION_COLUMNS, format_interval, not_measurable_notes, run_study, write_study
 
@@ -81,10 +82,9 @@ def _run_study(args):
                   f"{m['map']:6.3f} {m['eer']:6.3f}")
     if result.skipped:
         print(f"skipped {len(result.skipped)}: see report.md")
-    if config.cache:
-        c = result.cache
-        print(f"cache: {c['hits']} hits, {c['misses']} misses, {c['corrupt']} corrupt entries recomputed, "
-              f"{c['write_errors']} write errors")
+    totals = result.cache_totals()
+    if totals is not None:  # every stage: the scans, the distance pairs and the score normalization's cohort
+        print(f"cache ({', '.join(result.cache_stages())}): {CacheStats(**totals).summary()}")
     return 0
 
 
