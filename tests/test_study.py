@@ -231,6 +231,29 @@ def test_empty_selection_and_no_match(tmp_path, small_result):
         run_study(StudyConfig.from_options(**{**SMALL, "expressions": ("NE",)}))
 
 
+def test_a_manifest_or_selection_of_one_subject_is_refused_naming_it(tmp_path, small_result, capsys):
+    path = _manifest(tmp_path, small_result)
+    first = small_result.infos[0].subject
+    one = tmp_path / "one.csv"
+    one.write_text("\n".join(line for line in path.read_text().splitlines() if "," + first + "," in line
+                             or line.startswith("mesh,")) + "\n")
+    expected = (f"manifest {one}: the selection (expressions NE, HA, SU, intensity 4) holds 3 scans of only one "
+                f"subject, {first!r}: verification and retrieval compare subjects with each other and need at least "
+                "two; list scans of more subjects in the manifest")
+    with pytest.raises(TprlError) as info:
+        run_study(StudyConfig.from_options(source="manifest", manifest=str(one), expressions=("NE", "HA", "SU")))
+    assert str(info.value) == expected
+    out = tmp_path / "out"
+    assert main(["study", "--source", "manifest", "--manifest", str(one), "--expressions", "NE,HA,SU", "--no-cache",
+                 "--out", str(out)]) == 2
+    assert capsys.readouterr().err == f"tprl: error: {expected}\n" and not out.exists()
+    # a selection of one subject of a larger source: the same, with what to ask for instead
+    with pytest.raises(TprlError, match=r"^synthetic population .*: the selection \(expressions NE, HA, intensity 4, "
+                                        r"subjects 1\) holds 2 scans of only one subject, 'M0001': .*; ask for at "
+                                        r"least 2 subjects$"):
+        run_study(StudyConfig.from_options(subjects=1, expressions=("NE", "HA")))
+
+
 @pytest.mark.parametrize("options, message", [
     ({"source": "kinect"}, "source must be one of"),
     ({"source": "manifest"}, "needs a manifest CSV"),
@@ -405,6 +428,30 @@ def test_a_corrupt_cache_entry_is_recomputed_and_reported(tmp_path):
     assert json.loads((tmp_path / "out" / "report.json").read_text())["cache"]["corrupt"] == 1
     assert "1 corrupt entries (detected, recomputed and rewritten)" in (tmp_path / "out" / "report.md").read_text()
     assert run_study(config).cache["corrupt"] == 0                 # rewritten
+
+
+def test_the_cache_line_counts_the_corrupt_pair_rows_too(tmp_path, capsys):
+    from damage import flip_bytes
+
+    argv = ["study", "--subjects", "2", "--expressions", "NE,HA,SU", "--target-vertices", "3000", "--levels", "8",
+            "--lines", "12", "--metrics", "hausdorff", "--cache-dir", str(tmp_path / "cache")]
+    assert main([*argv, "--out", str(tmp_path / "first")]) == 0
+    capsys.readouterr()
+    rows = sorted((tmp_path / "cache" / "pairs").rglob("*.npz"))
+    for path in [*rows, sorted((tmp_path / "cache" / "descriptor").rglob("*.npz"))[0]]:
+        flip_bytes(path)
+    assert main([*argv, "--out", str(tmp_path / "again")]) == 0
+    report = json.loads((tmp_path / "again" / "report.json").read_text())
+    scans, pairs = report["cache"], report["pairs"]["entries"]
+    assert scans["corrupt"] == 1 and pairs["corrupt"] >= 1           # report.json counted the rows already
+    total = {k: scans[k] + pairs[k] for k in scans}
+    assert report["cache_totals"] == total
+    line = (f"cache (scans, pairs): {total['hits']} hits, {total['misses']} misses, {total['corrupt']} corrupt entries "
+            f"recomputed, {total['writes']} writes, {total['write_errors']} write errors")
+    assert capsys.readouterr().out.splitlines()[-1] == line
+    md = (tmp_path / "again" / "report.md").read_text()
+    assert f"Cache, every stage (scans, pairs): {line.split(': ', 1)[1]}." in md
+    assert f"row entries: {pairs['hits']} read, {pairs['corrupt']} corrupt (recomputed)" in md
 
 
 # ------------------------------------------------------------------ distance pairs in the cache

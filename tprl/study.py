@@ -68,7 +68,8 @@ import numpy as np
 from . import __version__
 from .config.study import (GALLERY_FALLBACKS, GENERATED_SUBJECTS, METRIC_NAMES, PROTOCOLS, SOURCES, STUDY_OPTIONS,
                            StudyConfig, flat_study_options)
-from .descriptor import describe_stages, descriptor_from_stages, landmark_solver, solver_landmarks
+from .descriptor import (describe_stages, descriptor_from_stages, landmark_solver, reference_potentials,
+                         solver_landmarks)
 from .distances import DistanceMatrix, canonical_points, default_icp_backend, hausdorff_icp
 from .evaluation import VERIFICATION_FARS, impostor_comparisons_needed, recognition_measures, vr_key
 from .pairwise import cross_indexed_matrix, cross_matrix, indexed_matrix, pairwise_matrix
@@ -136,7 +137,8 @@ def _selected_source(config: StudyConfig):
     else:
         from .data.manifest import manifest_dataset
 
-        data = manifest_dataset(config.manifest, skip_bad=config.skip_bad)
+        # a row that gives no intensity is one scan at the study's (first) intensity: always selected
+        data = manifest_dataset(config.manifest, intensity=config.intensities[0], skip_bad=config.skip_bad)
     available = (len(data), len(data.subjects))
     subjects = (min(wanted, len(data.subjects)) if wanted else max(len(data.subjects) - config.distractors, 0)) \
         if data.subjects else None
@@ -284,8 +286,11 @@ class StudyResult:
         errors), or None without a cache.
     cohort : dict or None
         With score normalization (``config.score_norm``): the cohort's source,
-        seed, subjects, scans, skipped scans and distance pairs; its
+        seed, subjects, scans, skipped scans, what the cache did with its
+        scans (``"cache"``, empty without a cache) and distance pairs; its
         normalized matrices are in ``matrices`` as ``metric+norm``.
+
+    :meth:`cache_totals` adds up what the cache did in every stage.
     """
 
     config: StudyConfig
@@ -308,6 +313,28 @@ class StudyResult:
     @property
     def labels(self) -> tuple:
         return tuple(i.key for i in self.infos)
+
+    def cache_stages(self) -> dict:
+        """What the cache did in each stage that used it, as CacheStats dicts (empty without a cache).
+
+        ``"scans"`` (the meshes, potentials and descriptors: ``cache``),
+        ``"pairs"`` (the distance pairs' row entries: ``pairs["entries"]``)
+        and, with score normalization, ``"cohort scans"`` and ``"cohort pairs"``.
+        """
+        if not self.config.cache:
+            return {}
+        cohort = self.cohort or {}
+        stages = {"scans": self.cache, "pairs": self.pairs.get("entries"),
+                  "cohort scans": cohort.get("cache"), "cohort pairs": (cohort.get("pairs") or {}).get("entries")}
+        return {name: stats for name, stats in stages.items() if stats}
+
+    def cache_totals(self) -> dict | None:
+        """The counts of :meth:`cache_stages` added up over every stage (hits, misses, corrupt entries
+        recomputed, writes, write errors); None without a cache."""
+        stages = self.cache_stages()
+        if not stages:
+            return None
+        return sum((CacheStats(**stats) for stats in stages.values()), CacheStats()).to_dict()
 
     @property
     def primary(self) -> str:
@@ -338,6 +365,7 @@ class StudyResult:
             "skipped": [{"item": item, "reason": reason} for item, reason in self.skipped],
             "seconds": self.seconds,
             "cache": self.cache,
+            **({} if self.cache_totals() is None else {"cache_totals": self.cache_totals()}),
             "pairs": self.pairs,
             **({} if self.cohort is None else {"cohort": self.cohort}),
         }
@@ -418,7 +446,7 @@ def _describe_scan(data: FaceDataset, index: int, config: StudyConfig):
                 how = (dconfig.geodesic, dconfig.heat_time_factor)
                 if how not in solvers:
                     solvers[how] = landmark_solver(mesh, dconfig, landmarks=inserted)
-                return solvers[how].distances(mesh.landmark_points(dconfig.reference)), dconfig.reference
+                return reference_potentials(solvers[how], mesh, dconfig.reference), dconfig.reference
 
             potentials[pk] = cache.get_or_compute("potentials", pk, compute)[0]
         return potentials[pk]
@@ -528,13 +556,15 @@ def run_study(config: StudyConfig | None = None, *, dataset: FaceDataset | None 
     Raises
     ------
     TprlError
-        An empty selection, no query with a same-subject match, or (without
-        ``skip_bad``) a scan that cannot be read or described.
+        An empty selection, scans of fewer than two subjects (the message
+        names the source and the selection), no query with a same-subject
+        match, or (without ``skip_bad``) a scan that cannot be read or described.
     """
     config = config or StudyConfig()
     seconds = {}
     start = time.perf_counter()
     data, available = (dataset, None) if dataset is not None else _selected_source(config)
+    _require_two_subjects(data.infos, config, data, given=dataset is not None)
     infos, results, skipped = each_scan(data, functools.partial(_describe_scan, config=config),
                                         skip_bad=config.skip_bad, progress=progress,
                                         description="describing faces", jobs=config.jobs, load=False)
@@ -545,6 +575,7 @@ def run_study(config: StudyConfig | None = None, *, dataset: FaceDataset | None 
     seconds["describe"] = time.perf_counter() - start
     if len(infos) < 2:
         raise TprlError(f"only {len(infos)} scan(s) could be described: nothing to compare")
+    _require_two_subjects(infos, config, data, given=dataset is not None, skipped=len(skipped))
 
     # group by subject, in order of first appearance (Table 1's organization)
     first = {s: k for k, s in reversed(list(enumerate(i.subject for i in infos)))}
@@ -637,6 +668,28 @@ def run_study(config: StudyConfig | None = None, *, dataset: FaceDataset | None 
                        available, paired.report(), None if cohort is None else cohort.report())
 
 
+def _require_two_subjects(infos, config: StudyConfig, data: FaceDataset, *, given: bool, skipped: int = 0) -> None:
+    """Refuse scans of fewer than two subjects, naming their source: a study compares subjects with each other."""
+    subjects = list(dict.fromkeys(i.subject for i in infos))
+    if len(subjects) >= 2:
+        return
+    if given:
+        where, selection, instead = data.name, "the dataset given", "give scans of at least two subjects"
+    else:
+        where = (f"manifest {config.manifest}" if config.source == "manifest" else
+                 f"{config.source} {config.data_dir}" if config.data_dir and config.source != "synthetic" else
+                 data.name)
+        subjects_asked = "" if config.subjects is None else f", subjects {config.subjects}"
+        selection = f"the selection ({_selection(config)}{subjects_asked})"
+        instead = ("ask for at least 2 subjects" if config.subjects == 1 else
+                   "list scans of more subjects in the manifest" if config.source == "manifest" else
+                   "give a source with scans of more subjects")
+    after = f", after {skipped} scans skipped," if skipped else ""
+    whose = f"only one subject, {subjects[0]!r}" if subjects else "no subject"
+    raise TprlError(f"{where}: {selection}{after} holds {len(infos)} scans of {whose}: verification and retrieval "
+                    f"compare subjects with each other and need at least two; {instead}")
+
+
 def _progressed(progress, description: str, total: int, compute):
     """``compute(advance)`` under a progress bar of ``total`` pairs; the pairs it did not count were cached."""
     bar = progress(description, total)
@@ -677,6 +730,7 @@ class _Cohort:
     keys: list
     skipped: list
     pairs: dict = dataclasses.field(default_factory=dict)
+    cache: dict = dataclasses.field(default_factory=dict)
 
     @property
     def subjects(self) -> list:
@@ -701,7 +755,7 @@ class _Cohort:
                 "manifest": self.config.manifest, "subjects": self.subjects,
                 "scans": [i.key for i in self.infos],
                 "skipped": [{"item": item, "reason": reason} for item, reason in self.skipped],
-                "pairs": self.pairs}
+                "cache": self.cache, "pairs": self.pairs}
 
 
 def _cohort_config(config: StudyConfig) -> StudyConfig:
@@ -734,7 +788,8 @@ def _describe_cohort(config: StudyConfig, infos, progress) -> _Cohort:
                             f"(first: {shared[0]!r}); the cohort must be faces of a training population, "
                             f"never the test's people")
     return _Cohort(cconfig, tuple(cinfos), [r[0] for r in results], [r[1] for r in results],
-                   [r[3] for r in results], skipped)
+                   [r[3] for r in results], skipped,
+                   cache=sum((r[2] for r in results), CacheStats()).to_dict() if config.cache else {})
 
 
 def _normalized_matrices(config: StudyConfig, matrices: dict, near: dict, split) -> dict:
@@ -1087,12 +1142,15 @@ def _report_markdown(result: StudyResult) -> str:
 
 
 def _cache_lines(result: StudyResult) -> list:
-    """What the cache did, for report.md: the scans' entries, then the distance pairs (none without a cache)."""
-    if not result.config.cache:
+    """What the cache did, for report.md: every stage added up, then the scans' entries and the distance pairs."""
+    totals = result.cache_totals()
+    if totals is None:
         return []
     k = result.cache
-    lines = ["", f"Cache: {k['hits']} hits, {k['misses']} misses, {k['corrupt']} corrupt entries "
-                 f"(detected, recomputed and rewritten), {k['writes']} writes, {k['write_errors']} failed writes."]
+    stages = result.cache_stages()
+    lines = ["", f"Cache, every stage ({', '.join(stages)}): {CacheStats(**totals).summary()}.",
+             f"Scans: {k['hits']} hits, {k['misses']} misses, {k['corrupt']} corrupt entries "
+             f"(detected, recomputed and rewritten), {k['writes']} writes, {k['write_errors']} failed writes."]
     counts = result.pairs.get("metrics", {})
     entries = result.pairs.get("entries")
     if counts and entries is not None:
@@ -1101,6 +1159,9 @@ def _cache_lines(result: StudyResult) -> list:
         lines.append(f"Distance pairs: {cached} read from the cache, {computed} computed; row entries: "
                      f"{entries['hits']} read, {entries['corrupt']} corrupt (recomputed), {entries['writes']} "
                      f"written, {entries['write_errors']} failed writes.")
+    for stage in ("cohort scans", "cohort pairs"):
+        if stage in stages:
+            lines.append(f"{stage.capitalize()}: {CacheStats(**stages[stage]).summary()}.")
     return lines
 
 
