@@ -34,6 +34,8 @@ __all__ = [
     "Locator",
     "MAX_DECOMPRESSED_BYTES",
     "read_bytes",
+    "read_blocks",
+    "file_size",
     "to_floats",
     "to_ints",
     "show",
@@ -87,16 +89,8 @@ def read_bytes(path, *, gunzip: bool = False) -> bytes:
     >>> read_bytes(path, gunzip=True)
     b'480 rows'
     """
-    try:
+    with _reading(path):
         data = Path(path).read_bytes()
-    except FileNotFoundError:
-        raise
-    except IsADirectoryError as exc:
-        raise MeshFormatError(path, "is a folder, not a file") from exc
-    except PermissionError as exc:
-        raise MeshFormatError(path, "cannot be read: permission denied") from exc
-    except OSError as exc:
-        raise MeshFormatError(path, f"cannot be read: {exc.strerror or exc}") from exc
     unpacked = ""
     if gunzip and data.startswith(_GZIP_MAGIC):
         data, unpacked = _gunzip(path, data), " once decompressed"
@@ -105,6 +99,60 @@ def read_bytes(path, *, gunzip: bool = False) -> bytes:
     if data.isspace():
         raise MeshFormatError(path, f"the file holds only white space{unpacked}")
     return data
+
+
+def read_blocks(path, size: int | None = None) -> Iterator[bytes]:
+    """The content of ``path``, ``size`` bytes at a time, for a reader that parses as it reads (so that
+    the file is never held whole; ``size`` 1 MiB by default): the errors of :func:`read_bytes`, that of
+    a file holding only white space raised once its end is reached.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> path = pathlib.Path(tempfile.mkdtemp()) / "a.obj"
+    >>> _ = path.write_bytes(b"v 0 0 0\\n" * 3)
+    >>> [len(block) for block in read_blocks(path, 10)]
+    [10, 10, 4]
+    """
+    size = size or _STEP
+    with _reading(path):
+        file = open(path, "rb")
+    with file:
+        with _reading(path):
+            block = file.read(size)
+        if not block:
+            raise MeshFormatError(path, "the file is empty")
+        if len(block) < size and block.isspace():  # the whole file
+            raise MeshFormatError(path, "the file holds only white space")
+        content = False
+        while block:
+            content = content or not block.isspace()
+            yield block
+            with _reading(path):
+                block = file.read(size)
+    if not content:
+        raise MeshFormatError(path, "the file holds only white space")
+
+
+def file_size(path) -> int:
+    """The size of ``path`` in bytes, with the errors of :func:`read_bytes`."""
+    with _reading(path):
+        return os.stat(path).st_size
+
+
+@contextmanager
+def _reading(path):
+    """Errors reading ``path`` as MeshFormatErrors naming it (a missing file stays a FileNotFoundError)."""
+    try:
+        yield
+    except FileNotFoundError:
+        raise
+    except IsADirectoryError as exc:
+        raise MeshFormatError(path, "is a folder, not a file") from exc
+    except PermissionError as exc:
+        raise MeshFormatError(path, "cannot be read: permission denied") from exc
+    except OSError as exc:
+        raise MeshFormatError(path, f"cannot be read: {exc.strerror or exc}") from exc
 
 
 def _gunzip(path, data: bytes) -> bytes:

@@ -473,6 +473,9 @@ class FaceMesh:
 
     The arrays are validated and made read-only on construction, so a
     ``FaceMesh`` can be shared freely; every operation returns a new one.
+    They are copied, unless an array is read-only already and owns its memory
+    (another FaceMesh's, or a reader's that hands its arrays over): such an
+    array is shared, so that a large scan is held once.
     """
 
     V: np.ndarray
@@ -483,9 +486,9 @@ class FaceMesh:
 
     def __post_init__(self):
         V, F = validate_mesh(self.V, self.F, name=self.name)
-        if V is self.V:
+        if V is self.V and (V.flags.writeable or V.base is not None):
             V = V.copy()
-        if F is self.F:
+        if F is self.F and (F.flags.writeable or F.base is not None):
             F = F.copy()
         V.flags.writeable = False
         F.flags.writeable = False

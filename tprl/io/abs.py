@@ -29,7 +29,8 @@ import numpy as np
 from ..errors import MeshFormatError
 from ..files import read_bytes, show, to_floats
 from ..mesh import FaceMesh
-from .checks import token_line
+from .budget import check_grid
+from .checks import token_blocks, token_line
 from .rangegrid import grid_mesh
 
 __all__ = ["read_abs"]
@@ -37,8 +38,6 @@ __all__ = ["read_abs"]
 _ROWS = re.compile(rb"\s*(\d+)\s+rows\s*", re.IGNORECASE)
 _COLUMNS = re.compile(rb"\s*(\d+)\s+columns\s*", re.IGNORECASE)
 _HEADER_BYTES = 1024  # the three header lines are some 40 bytes
-_STEP = 2**20  # bytes of numbers parsed at a time
-_SPACE = re.compile(rb"\s")
 
 
 def read_abs(path, *, max_edge_ratio: float | None = 5.0) -> FaceMesh:
@@ -62,18 +61,22 @@ def read_abs(path, *, max_edge_ratio: float | None = 5.0) -> FaceMesh:
     MeshFormatError
         On a missing ``R rows`` / ``C columns`` line, a bad number, a number
         of values other than ``4 * rows * cols`` (the message gives both),
-        or no valid triangle.
+        more than :data:`tprl.io.budget.MAX_GRID_POINTS` points, or no
+        valid triangle.
     FileNotFoundError
         If ``path`` does not exist.
     """
     data = read_bytes(path, gunzip=True)
     rows, cols, start = _grid_size(path, data)
     n = rows * cols
-    values = _values(path, data, start, 4 * n, f"a {rows} x {cols} grid needs 4 x {n} = {4 * n} values "
-                                               "(flags, X, Y, Z)").reshape(4, rows, cols)
-    valid = values[0] != 0
-    P = np.ascontiguousarray(np.moveaxis(values[1:], 0, -1))
-    return grid_mesh(P, valid, max_edge_ratio=max_edge_ratio, name=str(path))
+    if 2 * 4 * n - 1 <= len(data) - start:  # the file can hold the grid (else: truncated, counted below)
+        check_grid(path, rows, cols)
+    flags, P = _values(path, data, start, n, f"a {rows} x {cols} grid needs 4 x {n} = {4 * n} values "
+                                             "(flags, X, Y, Z)")
+    del data  # before the mesh is built: the text may be 128 MiB
+    valid = (flags != 0).reshape(rows, cols)
+    del flags
+    return grid_mesh(P.reshape(rows, cols, 3), valid, max_edge_ratio=max_edge_ratio, name=str(path))
 
 
 def _grid_size(path, data: bytes):
@@ -96,24 +99,29 @@ def _grid_size(path, data: bytes):
     return int(rows.group(1)), int(cols.group(1)), sum(len(h) + 1 for h in head[:3])
 
 
-def _values(path, data: bytes, start: int, count: int, needs: str) -> np.ndarray:
-    """The ``count`` numbers of ``data[start:]``, parsed a step at a time.
+def _values(path, data: bytes, start: int, n: int, needs: str):
+    """The ``4 * n`` numbers of ``data[start:]``, parsed a block at a time: the flags (n,) and X Y Z (n, 3).
 
-    Only one step's tokens exist as Python objects at any time, and the result
-    is allocated only if the file is long enough to hold ``count`` numbers (two
+    Only one block's tokens exist as Python objects at any time, and the result
+    is allocated only if the file is long enough to hold ``4 * n`` numbers (two
     bytes each at least), so a header that announces a huge grid costs nothing.
     """
-    values = np.empty(count if 2 * count - 1 <= len(data) - start else 0)
-    found, pos = 0, start
-    while pos < len(data):
-        space = _SPACE.search(data, min(pos + _STEP, len(data)))
-        end = space.start() if space else len(data)
-        tokens = data[pos:end].split()
-        take = tokens[:max(values.size - found, 0)]
+    count = 4 * n
+    fits = 2 * count - 1 <= len(data) - start
+    flags, P = np.empty(n if fits else 0), np.empty((n if fits else 0, 3))
+    planes = (flags, P[:, 0], P[:, 1], P[:, 2])  # value k goes to plane k // n, at k % n
+    found = 0
+    for pos, end, tokens in token_blocks(data, start, len(data)):
+        take = tokens[:max(count - found, 0) if fits else 0]
         if take:
-            values[found:found + len(take)] = to_floats(path, take, "values",
-                                                        locate=lambda k: token_line(data, pos, end, k))
-        found, pos = found + len(tokens), end
+            values = to_floats(path, take, "values", locate=lambda k: token_line(data, pos, end, k))
+            at = found
+            while at < found + len(take):
+                plane, offset = divmod(at, n)
+                size = min(n - offset, found + len(take) - at)
+                planes[plane][offset:offset + size] = values[at - found:at - found + size]
+                at += size
+        found += len(tokens)
     if found != count:
         raise MeshFormatError(path, f"{needs}, the file holds {found}" + (" (truncated)" if found < count else ""))
-    return values
+    return flags, P

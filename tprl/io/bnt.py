@@ -29,6 +29,7 @@ import numpy as np
 from ..errors import MeshFormatError
 from ..files import read_bytes
 from ..mesh import FaceMesh
+from .budget import check_grid
 from .rangegrid import grid_mesh
 
 __all__ = ["read_bnt"]
@@ -59,8 +60,9 @@ def read_bnt(path, *, max_edge_ratio: float | None = 5.0) -> FaceMesh:
     ------
     MeshFormatError
         On a file shorter than its header says (the message gives the bytes
-        expected and found), a count that is not ``5 * rows * cols``, or no
-        valid triangle.
+        expected and found), a count that is not ``5 * rows * cols``, more
+        than :data:`tprl.io.budget.MAX_GRID_POINTS` points, or no valid
+        triangle.
     FileNotFoundError
         If ``path`` does not exist.
     """
@@ -80,11 +82,13 @@ def read_bnt(path, *, max_edge_ratio: float | None = 5.0) -> FaceMesh:
             path, f"the file is truncated: a {rows} x {cols} grid needs {expected} bytes, "
                   f"the file has {len(data)}"
         )
+    check_grid(path, rows, cols)
     if len(data) > expected:
         logger.warning("%s: %d bytes after the data are ignored", path, len(data) - expected)
     values = np.frombuffer(data, dtype="<f8", count=count, offset=at).reshape(5, rows, cols)
     P = np.ascontiguousarray(np.moveaxis(values[:3], 0, -1), dtype=np.float64)
     valid = values[2] != zmin
+    del data, values  # before the mesh is built: the file may be 128 MiB
     return grid_mesh(P, valid, max_edge_ratio=max_edge_ratio, name=str(path))
 
 

@@ -21,6 +21,12 @@ is built over the valid ones:
   bottom-up;
 - points that no triangle uses (invalid ones, isolated valid ones) are not
   in the mesh.
+
+Memory: a grid of more than :data:`tprl.io.budget.MAX_GRID_POINTS` points is
+refused before anything is built; the triangles are built from the cells that
+have them (never an array of every cell's candidate triangles), and the edge
+lengths and orientation are measured a block of triangles at a time, so that
+beyond the grid and the mesh itself a few tens of MB are allocated at a time.
 """
 
 from __future__ import annotations
@@ -28,9 +34,12 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import MeshFormatError
-from ..mesh import FaceMesh, compact
+from ..mesh import FaceMesh
+from . import budget
 
 __all__ = ["grid_mesh"]
+
+_BLOCK = 2**18  # cells or triangles measured at a time
 
 
 def grid_mesh(P, valid, *, max_edge_ratio: float | None = 5.0, name: str = "range grid") -> FaceMesh:
@@ -60,7 +69,9 @@ def grid_mesh(P, valid, *, max_edge_ratio: float | None = 5.0, name: str = "rang
     ValueError
         On wrong shapes or a non-positive ``max_edge_ratio``.
     MeshFormatError
-        If no triangle can be built (fewer than 3 valid neighbouring points).
+        If the grid has more than :data:`tprl.io.budget.MAX_GRID_POINTS`
+        points, or no triangle can be built (fewer than 3 valid neighbouring
+        points).
 
     Examples
     --------
@@ -80,69 +91,136 @@ def grid_mesh(P, valid, *, max_edge_ratio: float | None = 5.0, name: str = "rang
     if max_edge_ratio is not None and not max_edge_ratio > 0:
         raise ValueError(f"max_edge_ratio must be positive or None, got {max_edge_ratio!r}")
     rows, cols = valid.shape
+    budget.check_grid(name, rows, cols)
     valid = valid & np.isfinite(P).all(axis=2)
     if rows < 2 or cols < 2:
         raise MeshFormatError(name, f"a {rows} x {cols} grid has no cells to triangulate")
-    F = _cell_triangles(P, valid)
+    V = P.reshape(-1, 3)
+    F = _cell_triangles(V, valid)
     if len(F) and max_edge_ratio is not None:
-        F = F[_short_edges(P.reshape(-1, 3), valid, F, max_edge_ratio)]
+        F = _kept(F, _short_edges(P, valid, V, F, max_edge_ratio))
     if len(F) == 0:
         raise MeshFormatError(
             name, f"the {rows} x {cols} grid has {int(valid.sum())} valid points but no triangle "
                   "of valid neighbours"
         )
-    V = P.reshape(-1, 3)
-    a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
-    if np.cross(b - a, c - a).sum(axis=0)[2] < 0:
-        F = F[:, [0, 2, 1]]
-    V, F, _ = compact(V, F)
+    if _normal_z(V, F) < 0:
+        F[:, [1, 2]] = F[:, [2, 1]]
+    V, F = _compact(V, F)
+    V.flags.writeable = F.flags.writeable = False  # handed over to the mesh, not copied
     return FaceMesh(V, F, name=str(name))
 
 
-def _cell_triangles(P: np.ndarray, valid: np.ndarray) -> np.ndarray:
-    """Triangles (into the flattened grid) of every cell with 3 or 4 valid corners.
+def _blocks(n: int):
+    """Slices of ``range(n)``, :data:`_BLOCK` at a time."""
+    for start in range(0, n, _BLOCK):
+        yield slice(start, min(start + _BLOCK, n))
+
+
+def _cell_triangles(V: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """Triangles (into the flattened grid ``V``) of every cell with 3 or 4 valid corners.
 
     With a = (r, c), b = (r, c+1), c = (r+1, c), d = (r+1, c+1), every
-    triangle below has the same winding in the (column, row) plane.
+    triangle below has the same winding in the (column, row) plane.  The
+    triangles come in eight groups, each in cell order: a full cell split along
+    a-d gives (a, c, d) and (a, d, b), along b-c (a, c, b) and (b, c, d); a cell
+    without d, c, b or a gives the triangle of the other three.
     """
     rows, cols = valid.shape
-    r, c = np.mgrid[0 : rows - 1, 0 : cols - 1]
-    a = (r * cols + c).ravel()
-    b, cc, d = a + 1, a + cols, a + cols + 1
-    ok = valid.ravel()
-    va, vb, vc, vd = ok[a], ok[b], ok[cc], ok[d]
-    n_valid = va.astype(int) + vb + vc + vd
-    V = P.reshape(-1, 3)
-    full = n_valid == 4
-    split_ad = ((V[a] - V[d]) ** 2).sum(axis=1) <= ((V[b] - V[cc]) ** 2).sum(axis=1)
-    on_ad, on_bc = full & split_ad, full & ~split_ad
+    n_valid = valid[:-1, :-1].astype(np.uint8)
+    n_valid += valid[:-1, 1:]
+    n_valid += valid[1:, :-1]
+    n_valid += valid[1:, 1:]
+    full = _corner_a(np.flatnonzero(n_valid == 4), cols)
+    split_ad = np.empty(full.size, dtype=bool)
+    for part in _blocks(full.size):  # along the shorter diagonal
+        a = full[part]
+        split_ad[part] = ((V[a] - V[a + cols + 1]) ** 2).sum(axis=1) <= ((V[a + 1] - V[a + cols]) ** 2).sum(axis=1)
+    on_ad, on_bc = full[split_ad], full[~split_ad]
+    del full, split_ad
     three = n_valid == 3
-    parts = [
-        np.stack([a, cc, d], 1)[on_ad], np.stack([a, d, b], 1)[on_ad],
-        np.stack([a, cc, b], 1)[on_bc], np.stack([b, cc, d], 1)[on_bc],
-        np.stack([b, cc, d], 1)[three & ~va],
-        np.stack([a, cc, d], 1)[three & ~vb],
-        np.stack([a, d, b], 1)[three & ~vc],
-        np.stack([a, cc, b], 1)[three & ~vd],
-    ]
-    return np.concatenate(parts).astype(np.int64)
+    del n_valid
+    missing = [_corner_a(np.flatnonzero(three & ~corner), cols)
+               for corner in (valid[:-1, :-1], valid[:-1, 1:], valid[1:, :-1], valid[1:, 1:])]
+    del three
+    a, b, c, d = 0, 1, cols, cols + 1  # offsets of the corners from a
+    groups = [(on_ad, (a, c, d)), (on_ad, (a, d, b)), (on_bc, (a, c, b)), (on_bc, (b, c, d)),
+              (missing[0], (b, c, d)), (missing[1], (a, c, d)), (missing[2], (a, d, b)), (missing[3], (a, c, b))]
+    F = np.empty((sum(len(cells) for cells, _ in groups), 3), dtype=np.int64)
+    at = 0
+    for cells, offsets in groups:
+        for k, offset in enumerate(offsets):
+            np.add(cells, offset, out=F[at:at + len(cells), k])
+        at += len(cells)
+    return F
 
 
-def _short_edges(V: np.ndarray, valid: np.ndarray, F: np.ndarray, ratio: float) -> np.ndarray:
+def _corner_a(cells: np.ndarray, cols: int) -> np.ndarray:
+    """The grid index of corner a of each cell (cells numbered row by row over the (rows-1) x (cols-1) cells)."""
+    return cells + cells // (cols - 1)
+
+
+def _short_edges(P: np.ndarray, valid: np.ndarray, V: np.ndarray, F: np.ndarray, ratio: float) -> np.ndarray:
     """Mask of the triangles whose longest edge is at most ``ratio`` grid spacings."""
-    rows, cols = valid.shape
-    G = V.reshape(rows, cols, 3)
-    horizontal = np.linalg.norm(G[:, 1:] - G[:, :-1], axis=2)[valid[:, 1:] & valid[:, :-1]]
-    vertical = np.linalg.norm(G[1:] - G[:-1], axis=2)[valid[1:] & valid[:-1]]
-    spacing = np.concatenate([horizontal, vertical])
-    spacing = spacing[spacing > 0]
-    if spacing.size == 0:
+    spacing = np.empty(int(np.count_nonzero(valid[:, 1:] & valid[:, :-1]))
+                       + int(np.count_nonzero(valid[1:] & valid[:-1])))
+    at, step = 0, max(1, _BLOCK // P.shape[1])
+    for r in range(0, P.shape[0], step):  # the valid horizontal and vertical neighbour edges, some rows at a time
+        G, ok = P[r:r + step + 1], valid[r:r + step + 1]
+        for lengths in (np.linalg.norm(G[:step, 1:] - G[:step, :-1], axis=2)[ok[:step, 1:] & ok[:step, :-1]],
+                        np.linalg.norm(G[1:] - G[:-1], axis=2)[ok[1:] & ok[:-1]]):
+            lengths = lengths[lengths > 0]
+            spacing[at:at + lengths.size] = lengths
+            at += lengths.size
+    if at == 0:
         return np.ones(len(F), dtype=bool)
-    limit = ratio * float(np.median(spacing))
-    T = V[F]
-    longest = np.max(np.stack([
-        np.linalg.norm(T[:, 1] - T[:, 0], axis=1),
-        np.linalg.norm(T[:, 2] - T[:, 1], axis=1),
-        np.linalg.norm(T[:, 0] - T[:, 2], axis=1),
-    ]), axis=0)
-    return longest <= limit
+    limit = ratio * float(np.median(spacing[:at], overwrite_input=True))
+    del spacing
+    keep = np.empty(len(F), dtype=bool)
+    for part in _blocks(len(F)):
+        T = V[F[part]]
+        longest = np.max(np.stack([
+            np.linalg.norm(T[:, 1] - T[:, 0], axis=1),
+            np.linalg.norm(T[:, 2] - T[:, 1], axis=1),
+            np.linalg.norm(T[:, 0] - T[:, 2], axis=1),
+        ]), axis=0)
+        keep[part] = longest <= limit
+    return keep
+
+
+def _kept(F: np.ndarray, keep: np.ndarray) -> np.ndarray:
+    """The rows of ``F`` where ``keep``, moved to its start in place a block at a time (no second ``F``)."""
+    at = 0
+    for part in _blocks(len(F)):
+        rows = F[part][keep[part]]
+        F[at:at + len(rows)] = rows
+        at += len(rows)
+    F.resize((at, 3), refcheck=False)
+    return F
+
+
+def _normal_z(V: np.ndarray, F: np.ndarray) -> float:
+    """The z component of the sum of the triangles' cross products (twice their area-weighted normal),
+    added up in triangle order."""
+    total = 0.0
+    for part in _blocks(len(F)):
+        a, b, c = (V[F[part, k]] for k in range(3))
+        u, w = b - a, c - a
+        z = u[:, 0] * w[:, 1] - u[:, 1] * w[:, 0]
+        z[0] += total
+        total = float(np.cumsum(z)[-1])
+    return total
+
+
+def _compact(V: np.ndarray, F: np.ndarray):
+    """The points that a triangle uses, in grid order, and ``F`` renumbered (in place) to them.
+
+    What :func:`tprl.mesh.compact` gives, without a copy of ``F`` (libigl's copies both).
+    """
+    used = np.zeros(len(V), dtype=bool)
+    used[F.ravel()] = True
+    new_index = np.cumsum(used, dtype=np.int64)
+    new_index -= 1
+    for part in _blocks(len(F)):
+        F[part] = new_index[F[part]]
+    return V[used], F

@@ -27,7 +27,10 @@ import numpy as np
 from ..errors import MeshFormatError
 from ..files import atomic_write, read_bytes, show, to_floats, to_ints
 from ..mesh import FaceMesh
-from .checks import check_polygon_sizes, fan_triangulate, line_at, make_mesh, token_line, writable_mesh
+from . import budget
+from .budget import check_triangles, check_vertices
+from .checks import (BLOCK_BYTES, GrowingArray, check_polygon_sizes, fan_triangulate, line_at, make_mesh,
+                     token_blocks, token_line, writable_mesh)
 
 __all__ = ["read_vrml", "write_vrml"]
 
@@ -45,6 +48,7 @@ _POINT = re.compile(rb"(?<![\w-])point\s*\[")
 _COORD_INDEX = re.compile(rb"(?<![\w-])coordIndex\s*\[")
 _PARTNER = {ord("{"): "}", ord("["): "]"}
 _WORD_BEFORE = re.compile(rb"(" + _NAME + rb")\s*$")
+_BLOCK = 4 * BLOCK_BYTES  # bytes blanked or searched for brackets at a time
 
 
 def read_vrml(path) -> FaceMesh:
@@ -63,40 +67,45 @@ def read_vrml(path) -> FaceMesh:
         raise MeshFormatError(path, f"only VRML 2.0 is supported, the file is {show(first_line)}", line=1)
     if not first_line.startswith(b"#VRML V2.0"):
         raise MeshFormatError(path, "not a VRML file: it does not begin with '#VRML V2.0 utf8'", line=1)
-    text = _COMMENT_OR_STRING.sub(lambda m: m.group().translate(_BLANK), data)
+    text = _blanked(data)
+    del data
     closing = _Partners(path, text)
     definitions = {}  # name: open positions of its 'DEF name Coordinate {' nodes, in file order
     for match in _DEF_COORDINATE.finditer(text):
-        definitions.setdefault(match.group(1), []).append(match.end() - 1)
-    vertices, faces, polygons = [], [], []
+        definitions.setdefault(bytes(match.group(1)), []).append(match.end() - 1)
+    values, counts, corners = GrowingArray(np.float64), GrowingArray(np.int32), GrowingArray(np.int32)
     used = {}  # open position of a Coordinate node read: (index of its first point in V, number of points)
-    n_vertices = n_polygons = pos = 0
+    n_polygons = n_triangles = pos = 0
     while (node := _IFS.search(text, pos)) is not None:
         body_end = closing[node.end() - 1]
         coordinate = _coordinate_node(path, text, node.start(), node.end(), body_end, definitions)
         if coordinate not in used:
-            V = _points(path, text, coordinate, closing)
-            vertices.append(V)
-            used[coordinate] = (n_vertices, len(V))
-            n_vertices += len(V)
+            first = values.size // 3
+            _points(path, text, coordinate, closing, values)
+            used[coordinate] = (first, values.size // 3 - first)
         first, n_points = used[coordinate]
-        counts, flat, corner_tokens, start, stop = _polygons(path, text, node.end(), body_end, closing)
-        outside = np.flatnonzero(flat >= n_points)
-        if outside.size:
-            j = int(outside[0])
-            k = int(np.searchsorted(np.cumsum(counts), j, side="right"))
-            where = "the file has" if pos == 0 and _IFS.search(text, body_end) is None else \
-                "its IndexedFaceSet has"
-            raise MeshFormatError(path, f"face {n_polygons + k} refers to vertex {int(flat[j])}, but {where} "
-                                        f"{n_points} vertices (valid indices 0 to {n_points - 1})",
-                                  line=token_line(text, start, stop, int(corner_tokens[j])))
-        F, polygon = fan_triangulate(counts, flat)
-        faces.append(F + first)
-        polygons.append(polygon + n_polygons)
-        n_polygons, pos = n_polygons + len(counts), body_end + 1
-    if not vertices:
+        where = "the file has" if pos == 0 and _IFS.search(text, body_end) is None else "its IndexedFaceSet has"
+        n_polygons, n_triangles = _polygons(path, text, node.end(), body_end, closing, n_points, first,
+                                            n_polygons, n_triangles, where, counts, corners)
+        pos = body_end + 1
+    if not used:
         raise MeshFormatError(path, "the file has no IndexedFaceSet node")
-    return make_mesh(path, np.concatenate(vertices), np.concatenate(faces), polygon=np.concatenate(polygons))
+    del text, closing  # before the mesh is built
+    V = values.array()
+    V.shape = (-1, 3)
+    counts = counts.array()
+    return make_mesh(path, V, fan_triangulate(path, counts, corners.array()), counts=counts)
+
+
+def _blanked(data: bytes) -> bytearray:
+    """``data`` with its comments and strings blanked out (newlines kept), a block at a time, in a copy
+    (a bytearray: made as bytes, it would be copied once more)."""
+    text = bytearray(data)
+    for match in _COMMENT_OR_STRING.finditer(data):
+        for start in range(match.start(), match.end(), _BLOCK):
+            stop = min(start + _BLOCK, match.end())
+            text[start:stop] = text[start:stop].translate(_BLANK)
+    return text
 
 
 class _Partners:
@@ -109,8 +118,15 @@ class _Partners:
     """
 
     def __init__(self, path, text: bytes):
+        n = sum(text.count(c) for c in (b"{", b"}", b"[", b"]"))
+        if n > budget.MAX_VRML_BRACKETS:
+            raise MeshFormatError(path, f"the file has {n} braces and brackets, more than the "
+                                        f"{budget.MAX_VRML_BRACKETS} tprl reads (tprl.io.budget.MAX_VRML_BRACKETS); "
+                                        "write the mesh as one IndexedFaceSet, or in another format")
         codes = np.frombuffer(text, dtype=np.uint8)
-        at = np.flatnonzero((codes == ord("{")) | (codes == ord("}")) | (codes == ord("[")) | (codes == ord("]")))
+        at = np.concatenate([np.zeros(0, dtype=np.int64)] + [
+            start + np.flatnonzero((part == ord("{")) | (part == ord("}")) | (part == ord("[")) | (part == ord("]")))
+            for start in range(0, len(codes), _BLOCK) for part in (codes[start:start + _BLOCK],)])
         opens = (codes[at] == ord("{")) | (codes[at] == ord("["))
         depth = np.cumsum(np.where(opens, 1, -1).astype(np.int32))  # after each bracket
         stray = np.flatnonzero(depth < 0)
@@ -155,7 +171,7 @@ def _coordinate_node(path, text: bytes, node_start: int, body_start: int, body_e
                               line=line_at(text, node_start))
     if not coord.group("use"):
         return coord.end() - 1
-    name = coord.group("use")
+    name = bytes(coord.group("use"))
     earlier = definitions.get(name, [])[:bisect.bisect_left(definitions.get(name, []), coord.start())]
     if not earlier:
         raise MeshFormatError(path, f"'coord USE {show(name)[1:-1]}' refers to no 'DEF ... Coordinate' node "
@@ -163,52 +179,104 @@ def _coordinate_node(path, text: bytes, node_start: int, body_start: int, body_e
     return earlier[-1]  # VRML: the latest DEF of that name
 
 
-def _points(path, text: bytes, open_pos: int, closing) -> np.ndarray:
-    """The (n, 3) points of the Coordinate node whose ``{`` is at ``open_pos``."""
+def _points(path, text: bytes, open_pos: int, closing, values: GrowingArray) -> None:
+    """Append to ``values`` the x y z of the points of the Coordinate node whose ``{`` is at ``open_pos``,
+    parsed a block at a time; points beyond MAX_VERTICES in all are refused before they are converted."""
     node_end = closing[open_pos]
     point = _POINT.search(text, open_pos, node_end)
     if point is None:
         raise MeshFormatError(path, "a Coordinate node has no 'point [ ... ]' field", line=line_at(text, open_pos))
-    tokens, start, stop = _list_tokens(text, point.end() - 1, closing)
-    values = to_floats(path, tokens, "point", locate=lambda k: token_line(text, start, stop, k))
-    if values.size % 3:
-        raise MeshFormatError(path, f"the point list holds {values.size} numbers, not a multiple of 3 "
+    start, stop = point.end(), closing[point.end() - 1]
+    before = values.size
+    for pos, end, tokens in token_blocks(text, start, stop, commas=True):
+        if values.size + len(tokens) > 3 * budget.MAX_VERTICES:
+            check_vertices(path, budget.MAX_VERTICES + 1, found=f"the file's point {budget.MAX_VERTICES} (counted "
+                           "from 0) is on this line", line=token_line(text, pos, end, 3 * budget.MAX_VERTICES
+                                                                       - values.size))
+        values.extend(to_floats(path, tokens, "point", locate=lambda k: token_line(text, pos, end, k)))
+    n = values.size - before
+    if n % 3:
+        raise MeshFormatError(path, f"the point list holds {n} numbers, not a multiple of 3 "
                                     "(x y z per point)", line=line_at(text, point.start()))
-    V = values.reshape(-1, 3)
-    bad = np.flatnonzero(~np.isfinite(V).all(axis=1))
+    points = values.rows(before).reshape(-1, 3)
+    bad = np.flatnonzero(~np.isfinite(points).all(axis=1))
     if bad.size:
         i = int(bad[0])
-        raise MeshFormatError(path, f"point {i} has a NaN or infinite coordinate {V[i].tolist()}",
+        point = points[i]
+        raise MeshFormatError(path, f"point {i} has a NaN or infinite coordinate {point.tolist()}",
                               line=token_line(text, start, stop, 3 * i))
-    return V
 
 
-def _list_tokens(text: bytes, open_pos: int, closing):
-    """Tokens of the ``[`` list at ``open_pos``, and where its contents start and stop."""
-    stop = closing[open_pos]
-    return text[open_pos + 1:stop].replace(b",", b" ").split(), open_pos + 1, stop
+def _polygons(path, text: bytes, body_start: int, body_end: int, closing, n_points: int, first: int,
+              n_polygons: int, n_triangles: int, where: str, counts: GrowingArray, corners: GrowingArray):
+    """Append to ``counts`` and ``corners`` the sizes and corners (plus ``first``, where the node's points
+    begin in V) of the polygons of an IndexedFaceSet's ``coordIndex``, parsed a block at a time; return
+    the numbers of polygons and triangles so far.
 
-
-def _polygons(path, text: bytes, body_start: int, body_end: int, closing):
-    """Polygons of a ``coordIndex``: counts (k,), corners (sum(counts),), the token number of each
-    corner in the list, and where the list's contents start and stop."""
+    ``n_polygons`` and ``n_triangles`` are those of the nodes before, for messages and the budget;
+    ``where`` names what holds the ``n_points`` points, for messages.  A face of fewer than 3
+    corners (numbered within the node), or an index of no point (numbered in the file), is
+    reported once the list is read, the first of each and in that order.
+    """
     field = _COORD_INDEX.search(text, body_start, body_end)
     if field is None:
-        empty = np.zeros(0, dtype=np.int64)
-        return empty, empty, empty, body_start, body_start
-    tokens, start, stop = _list_tokens(text, field.end() - 1, closing)
-    index = to_ints(path, tokens, "coordIndex", locate=lambda k: token_line(text, start, stop, k))
-    below = np.flatnonzero(index < -1)
-    if below.size:
-        raise MeshFormatError(path, f"coordIndex holds {int(index[below[0]])}; indices must be 0 or more, and -1 "
-                                    "ends a face", line=token_line(text, start, stop, int(below[0])))
-    is_end = index == -1
-    polygon_of_corner = (np.cumsum(is_end) - is_end)[~is_end]
-    counts = np.bincount(polygon_of_corner) if polygon_of_corner.size else np.zeros(0, dtype=np.int64)
-    counts = counts[counts > 0].astype(np.int64)  # '-1, -1' (an empty face) is skipped
-    corner_tokens, first = np.flatnonzero(~is_end), np.cumsum(counts) - counts
-    check_polygon_sizes(path, counts, locate=lambda k: token_line(text, start, stop, int(corner_tokens[first[k]])))
-    return counts, index[~is_end], corner_tokens, start, stop
+        return n_polygons, n_triangles
+    start, stop = field.end(), closing[field.end() - 1]
+    carry, carry_token = np.zeros(0, dtype=np.int64), 0  # the face a block ends inside: its corners, first token
+    taken = faces = made = 0  # tokens before the block; faces and triangles before it
+    small = outside = None  # (face, size, token) of the first face of fewer than 3 corners; (face, index, token)
+    for pos, end, tokens in token_blocks(text, start, stop, commas=True):
+        index = to_ints(path, tokens, "coordIndex", locate=lambda k: token_line(text, pos, end, k))
+        below = np.flatnonzero(index < -1)
+        if below.size:
+            raise MeshFormatError(path, f"coordIndex holds {int(index[below[0]])}; indices must be 0 or more, "
+                                        "and -1 ends a face", line=token_line(text, pos, end, int(below[0])))
+        ends = np.flatnonzero(index == -1)
+        sizes = np.diff(ends, prepend=-1) - 1  # the corners of the faces that end in the block
+        if sizes.size:
+            sizes[0] += carry.size
+        real = sizes > 0  # '-1, -1' (an empty face) is skipped
+        if outside is None and (index >= n_points).any():
+            j = int(np.flatnonzero(index >= n_points)[0])
+            outside = (faces + int(np.count_nonzero(real[:np.searchsorted(ends, j)])), int(index[j]), taken + j)
+        if ends.size:
+            block_counts = sizes[real]
+            short = np.flatnonzero(block_counts < 3)
+            if small is None and short.size:
+                face = int(np.flatnonzero(real)[short[0]])  # the face's place among those ending in the block
+                token = carry_token if face == 0 and carry.size else taken + (int(ends[face - 1]) + 1 if face else 0)
+                small = (faces + int(short[0]), int(block_counts[short[0]]), token)
+            head = index[:ends[-1]]
+            block_corners = np.concatenate([carry, head[head != -1]])
+            carry, carry_token = index[ends[-1] + 1:].copy(), taken + int(ends[-1]) + 1
+            faces += block_counts.size
+            made += int(block_counts.sum()) - 2 * block_counts.size
+            counts.extend(block_counts)
+            corners.extend(block_corners + first)
+        else:
+            carry_token = carry_token if carry.size else taken
+            carry = np.concatenate([carry, index])
+        so_far = n_triangles + made + max(carry.size - 2, 0)
+        if so_far > budget.MAX_TRIANGLES:
+            check_triangles(path, so_far, line=token_line(text, pos, end, 0),
+                            found=f"the faces up to this line split into {so_far} triangles")
+        taken += len(tokens)
+    if carry.size:  # the last face may omit its -1
+        if small is None and carry.size < 3:
+            small = (faces, carry.size, carry_token)
+        counts.extend([carry.size])
+        corners.extend(carry + first)
+        faces += 1
+        made += carry.size - 2
+    if small is not None:
+        k, c, token = small
+        check_polygon_sizes(path, np.array([c]), locate=lambda _: token_line(text, start, stop, token), first=k)
+    if outside is not None:
+        k, value, token = outside
+        raise MeshFormatError(path, f"face {n_polygons + k} refers to vertex {value}, but {where} "
+                                    f"{n_points} vertices (valid indices 0 to {n_points - 1})",
+                              line=token_line(text, start, stop, token))
+    return n_polygons + faces, n_triangles + made
 
 
 def write_vrml(path, mesh: FaceMesh) -> None:
