@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from tprl.distances import load_distance_matrix
+from tprl.errors import TprlError
 from tprl.evaluation import verification_rate
 from tprl.io import write_text_atomic
 
@@ -86,7 +87,11 @@ def main(argv=None) -> int:
             print(f"error: {path} does not exist (is {metric!r} a metric of this study?)", file=sys.stderr)
             return 2
         matrix = load_distance_matrix(path)
-        r = false_accepts(matrix.values, matrix.labels, matrix.columns, args.far)
+        try:
+            r = false_accepts(matrix.values, matrix.labels, matrix.columns, args.far)
+        except TprlError as exc:
+            print(f"error: {path}: {exc}", file=sys.stderr)
+            return 2
         by_gallery = Counter(g for g, _, _ in r["accepted"])
         by_expression = Counter(split_label(p)[1][:2] for _, p, _ in r["accepted"])
         rejected = Counter(split_label(p)[1][:2] for _, p, _ in r["rejected"])
