@@ -186,3 +186,12 @@ def test_the_cache_line_counts_the_corrupt_entries_of_the_cohort_too(normalized,
         f" {corrupt} corrupt entries recomputed" in line
     md = (out / "report.md").read_text()
     assert f"{corrupt} corrupt entries recomputed" in md and "Cohort pairs: " in md
+
+
+def test_the_report_says_how_the_learned_fusion_was_fitted(tmp_path):
+    # the shipped model is for K = 20 and M = 36, the built-in weights' sizes
+    config = StudyConfig.from_options(**{**SMALL, "subjects": 2, "levels": 20, "lines": 36},
+                                      metrics=("fusion_learned",), weights="builtin", cache_dir=str(tmp_path))
+    note = [n for n in run_study(config).notes if n.startswith("fusion_learned")]
+    assert note == ["fusion_learned: a logistic model of 59 distances (C = 1), fitted with the weights on 2340 "
+                    "genuine and 7800 impostor pairs"]

@@ -1010,6 +1010,10 @@ def _weights_notes(config: StudyConfig, weights, tasks) -> tuple:
                f"normalized by the mean and standard deviation of this study's own distances for "
                f"{', '.join(missing)} (no labels used; fit weights for training statistics)")
         notes.append(f"fusion of {', '.join(config.match.fusion)}: {how}")
+    if "fusion_learned" in tasks and weights.fusion is not None:
+        model = weights.fusion
+        notes.append(f"fusion_learned: a logistic model of {len(model.features)} distances (C = {model.C:g}), "
+                     f"fitted with the weights on {model.n_positive} genuine and {model.n_negative} impostor pairs")
     return tuple(notes)
 
 
