@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from tprl.config.normalization import unnormalized_name
 from tprl.io import write_text_atomic
 from tprl.study import StudyConfig, run_study
 
@@ -77,8 +78,8 @@ def main(argv=None) -> int:
         print(f"seed {seed}: " + ", ".join(f"{m} {w[-1]}" for m, w in wrong.items()), file=sys.stderr)
     summary = {m: {"wrong": w, "mean": float(np.mean(w)), "ci": mean_interval(w)} for m, w in wrong.items()}
     for m, s in summary.items():
-        base_metric = m.rpartition("+")[0]
-        if base_metric:  # a normalization: its change per seed against the metric as it is
+        base_metric = unnormalized_name(m)
+        if base_metric is not None:  # a normalization: its change per seed against the metric as it is
             change = np.subtract(s["wrong"], wrong[base_metric])
             s["change"] = {"per_seed": change.tolist(), "mean": float(change.mean()), "ci": mean_interval(change)}
     lines = [f"# The paper's protocol over {len(seeds)} populations", "",

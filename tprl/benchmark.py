@@ -49,6 +49,7 @@ import numpy as np
 
 from . import __version__
 from .config.matching import WEIGHT_NAMES
+from .config.normalization import unnormalized_name
 from .errors import ConfigError, TprlError
 from .evaluation import paired_differences, pooled_recognition_measures
 from .study import (RECOGNITION_COLUMNS, STUDY_OPTIONS, StudyConfig, flat_study_options, format_interval,
@@ -430,8 +431,8 @@ def _normalization_gains(config: BenchmarkConfig, blocks) -> dict:
     out = {}
     for run in config.runs:
         for metric, parts in blocks[run.name].items():
-            base = metric.rpartition("+")[0]
-            if base and base in blocks[run.name]:
+            base = unnormalized_name(metric)
+            if base in blocks[run.name]:
                 d = paired_differences(parts, blocks[run.name][base], n_resamples=run.study.bootstrap_resamples,
                                        seed=min(config.seeds))
                 d["probes"] = sum(np.shape(part["D"])[1] for part in parts)

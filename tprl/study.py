@@ -66,6 +66,7 @@ from typing import Callable
 import numpy as np
 
 from . import __version__
+from .config.normalization import normalized_name
 from .config.study import (GALLERY_FALLBACKS, GENERATED_SUBJECTS, METRIC_NAMES, PROTOCOLS, SOURCES, STUDY_OPTIONS,
                            StudyConfig, flat_study_options)
 from .descriptor import (describe_stages, descriptor_from_stages, landmark_solver, reference_potentials,
@@ -809,7 +810,7 @@ def _normalized_matrices(config: StudyConfig, matrices: dict, near: dict, split)
                                           top_k=min(config.cohort_top_k, B.shape[1]) if norm == "as" else None)
             except TprlError as exc:
                 raise TprlError(f"score normalization {norm!r} of {name}: {exc}") from exc
-            label = f"{name}+{norm}"
+            label = normalized_name(name, norm)
             out[label] = dataclasses.replace(matrix, values=values, metric=label,
                                              meta={**matrix.meta, "score_norm": norm, "of": name})
     return out

@@ -18,7 +18,7 @@ from ..errors import ConfigError
 from . import check_count, config_options, config_to_dict, flatten_options, is_bool, nested_configs, option
 from .descriptor import DescriptorConfig
 from .matching import MatchConfig
-from .normalization import SCORE_NORMS
+from .normalization import SCORE_NORMS, normalized_name
 from .preprocess import MIN_TARGET_VERTICES, RAW_OPTION, PreprocessConfig
 
 __all__ = ["GENERATED_SUBJECTS", "SOURCES", "LANDMARK_SOURCES", "ARTIFACT_PRESETS", "PROTOCOLS", "GALLERY_FALLBACKS",
@@ -373,7 +373,8 @@ class StudyConfig:
 
     def measured_names(self) -> tuple:
         """:meth:`metric_names`, each followed by its score normalizations (``fusion+s``), as the study reports them."""
-        return tuple(n for m in self.metric_names() for n in (m, *(f"{m}+{norm}" for norm in self.score_norm)))
+        return tuple(n for m in self.metric_names()
+                     for n in (m, *(normalized_name(m, norm) for norm in self.score_norm)))
 
     @property
     def intensities(self) -> tuple:
